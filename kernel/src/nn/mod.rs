@@ -1,0 +1,1 @@
+//! Neural networks over one preallocated arena: layers, MLPs, ensembles, Adam, losses.

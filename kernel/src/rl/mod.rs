@@ -1,0 +1,1 @@
+//! Reinforcement-learning core: replay rings, the TD3 learner, the PID Lagrangian.
