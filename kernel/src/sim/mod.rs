@@ -14,7 +14,10 @@
 
 use crate::math::Rng;
 
+pub mod ant_maze;
+pub mod pusher;
 pub mod render;
+pub mod safety_gym;
 
 /// What an environment is: sizes, bounds, horizon, cost limit.
 #[derive(Clone, Debug, PartialEq)]
