@@ -1,0 +1,164 @@
+//! A fixed-capacity FIFO replay ring of fixed-width `f32` records.
+//!
+//! A record is one flat row (for example `[s, s', ag, ag', sg, a, r, done]`); its layout is
+//! the caller's. Memory is allocated once, at creation, for the full capacity.
+//!
+//! Sampling follows the reference (`ites-reference.md` §4): when the ring holds at most `B`
+//! records, a batch is every record in insertion order (so the batch is smaller than `B`);
+//! otherwise `B` indices are drawn uniformly **with** replacement.
+
+use crate::math::Rng;
+
+/// A FIFO ring of `capacity` records of `width` floats.
+#[derive(Clone, Debug)]
+pub struct ReplayRing {
+    width: usize,
+    capacity: usize,
+    data: Vec<f32>,
+    /// Number of records held (≤ capacity).
+    len: usize,
+    /// Slot the next record goes to.
+    head: usize,
+    /// Total records ever pushed.
+    pushed: u64,
+}
+
+impl ReplayRing {
+    /// A ring of `capacity` records of `width` floats. Panics if either is zero.
+    pub fn new(width: usize, capacity: usize) -> ReplayRing {
+        assert!(width > 0 && capacity > 0, "replay ring needs a positive width and capacity");
+        ReplayRing { width, capacity, data: vec![0.0; width * capacity], len: 0, head: 0, pushed: 0 }
+    }
+
+    /// Bytes this ring allocates for `width` and `capacity`.
+    pub fn memory_bytes(width: usize, capacity: usize) -> usize {
+        width * capacity * core::mem::size_of::<f32>()
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Total number of records ever pushed (including those overwritten).
+    pub fn pushed(&self) -> u64 {
+        self.pushed
+    }
+
+    /// Appends a record, overwriting the oldest when full. `record.len()` must equal the width.
+    pub fn push(&mut self, record: &[f32]) {
+        assert_eq!(record.len(), self.width, "replay record width");
+        let at = self.head * self.width;
+        self.data[at..at + self.width].copy_from_slice(record);
+        self.head = (self.head + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        self.pushed += 1;
+    }
+
+    /// Appends a record assembled in place by `fill` (which receives the zeroed slot).
+    pub fn push_with(&mut self, fill: impl FnOnce(&mut [f32])) {
+        let at = self.head * self.width;
+        let slot = &mut self.data[at..at + self.width];
+        slot.fill(0.0);
+        fill(slot);
+        self.head = (self.head + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        self.pushed += 1;
+    }
+
+    /// The `i`-th record in insertion order (0 = oldest held).
+    pub fn get(&self, i: usize) -> &[f32] {
+        assert!(i < self.len, "replay index {i} out of {}", self.len);
+        let slot = if self.len < self.capacity { i } else { (self.head + i) % self.capacity };
+        &self.data[slot * self.width..(slot + 1) * self.width]
+    }
+
+    /// Draws a batch of record indices into `out[..b]` following the reference rule and
+    /// returns the batch size: `len` (all records in order) when `len ≤ b`, else `b` uniform
+    /// draws with replacement. `out` must hold at least `b` entries.
+    pub fn sample(&self, rng: &mut Rng, b: usize, out: &mut [usize]) -> usize {
+        assert!(out.len() >= b, "sample buffer too small");
+        if self.len <= b {
+            for (i, o) in out.iter_mut().take(self.len).enumerate() {
+                *o = i;
+            }
+            self.len
+        } else {
+            rng.sample_with_replacement(self.len, &mut out[..b]);
+            b
+        }
+    }
+
+    /// Copies columns `cols` of the records `idx` into `dst`, row after row
+    /// (`dst.len()` must be `idx.len() * cols.len()`).
+    pub fn gather(&self, idx: &[usize], cols: core::ops::Range<usize>, dst: &mut [f32]) {
+        let w = cols.len();
+        assert_eq!(dst.len(), idx.len() * w, "gather destination size");
+        for (r, &i) in idx.iter().enumerate() {
+            dst[r * w..(r + 1) * w].copy_from_slice(&self.get(i)[cols.clone()]);
+        }
+    }
+
+    /// Empties the ring (keeps its memory).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.head = 0;
+    }
+
+    /// The raw storage and cursors, for checkpoints and digests.
+    pub fn raw(&self) -> (&[f32], usize, usize, u64) {
+        (&self.data, self.len, self.head, self.pushed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fifo_overwrites_oldest_and_keeps_order() {
+        let mut r = ReplayRing::new(2, 3);
+        for i in 0..5 {
+            r.push(&[i as f32, -(i as f32)]);
+        }
+        assert_eq!(r.len(), 3);
+        assert_eq!(r.pushed(), 5);
+        assert_eq!(r.get(0), &[2.0, -2.0]);
+        assert_eq!(r.get(2), &[4.0, -4.0]);
+    }
+
+    #[test]
+    fn small_ring_returns_everything_in_order_large_ring_samples_with_replacement() {
+        let mut rng = Rng::stream(1, "replay.test");
+        let mut r = ReplayRing::new(1, 100);
+        let mut idx = [0usize; 8];
+        for i in 0..5 {
+            r.push(&[i as f32]);
+        }
+        assert_eq!(r.sample(&mut rng, 8, &mut idx), 5);
+        assert_eq!(&idx[..5], &[0, 1, 2, 3, 4]);
+        for i in 5..100 {
+            r.push(&[i as f32]);
+        }
+        let mut seen = [0u32; 100];
+        let mut buf = [0usize; 64];
+        for _ in 0..200 {
+            assert_eq!(r.sample(&mut rng, 64, &mut buf), 64);
+            for &i in &buf {
+                seen[i] += 1;
+            }
+        }
+        // 12 800 draws over 100 records: every record drawn, none wildly over-represented.
+        assert!(seen.iter().all(|&c| c > 60 && c < 200), "{seen:?}");
+        let mut dst = [0.0f32; 3];
+        r.gather(&[3, 1, 99], 0..1, &mut dst);
+        assert_eq!(dst, [3.0, 1.0, 99.0]);
+    }
+}
