@@ -10,6 +10,7 @@
 //! - [`sim`] (feature `sim`): the `Env` trait and the built-in rapier simulations. `sim` never
 //!   imports the agent layers and the agent never imports `sim`.
 
+pub mod ites;
 pub mod math;
 pub mod nn;
 pub mod rl;

@@ -1,0 +1,704 @@
+//! The agent's configuration: the task's sizes, the algorithm variant, every
+//! hyperparameter, presets with the reference values, and field-by-field validation.
+//!
+//! Numbers in brackets refer to sections of `ites-reference.md`.
+
+use super::error::Error;
+use crate::rl::PidConfig;
+
+/// The algorithm variants. All are configurations of the same agent (DECISIONS 7) [15].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Algo {
+    /// The full method: cost model + Q_c^h + λ at the high level, imagined safety at the low level.
+    Ites,
+    /// HRAC: adjacency-constrained HRL without safety terms.
+    Hrac,
+    /// HRAC with a trained manager cost critic and PID Lagrangian (DECISIONS 2).
+    HracLag,
+    /// ITES without low-level safety (no imagination).
+    ItesNoLls,
+    /// ITES without high-level safety (no cost-model term, no Q_c^h, no λ).
+    ItesNoHls,
+    /// ITES without the manager cost critic and λ (cost-model term only).
+    ItesNoQch,
+    /// Flat TD3 with a cost critic and PID Lagrangian.
+    Td3Lag,
+    /// Flat TD3 with imagined safety.
+    Td3Img,
+}
+
+impl Algo {
+    pub const ALL: [Algo; 8] = [
+        Algo::Ites,
+        Algo::Hrac,
+        Algo::HracLag,
+        Algo::ItesNoLls,
+        Algo::ItesNoHls,
+        Algo::ItesNoQch,
+        Algo::Td3Lag,
+        Algo::Td3Img,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Ites => "ites",
+            Algo::Hrac => "hrac",
+            Algo::HracLag => "hrac-lag",
+            Algo::ItesNoLls => "ites-no-lls",
+            Algo::ItesNoHls => "ites-no-hls",
+            Algo::ItesNoQch => "ites-no-qch",
+            Algo::Td3Lag => "td3-lag",
+            Algo::Td3Img => "td3-img",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Algo> {
+        Algo::ALL.iter().copied().find(|a| a.name().eq_ignore_ascii_case(s))
+    }
+
+    /// Which parts are switched on.
+    pub fn switches(self) -> Switches {
+        let (hier, cm_term, qc, img, flat_lag) = match self {
+            Algo::Ites => (true, true, true, true, false),
+            Algo::Hrac => (true, false, false, false, false),
+            Algo::HracLag => (true, false, true, false, false),
+            Algo::ItesNoLls => (true, true, true, false, false),
+            Algo::ItesNoHls => (true, false, false, true, false),
+            Algo::ItesNoQch => (true, true, false, true, false),
+            Algo::Td3Lag => (false, false, false, false, true),
+            Algo::Td3Img => (false, false, false, true, false),
+        };
+        Switches {
+            hierarchical: hier,
+            manager_cost_model: cm_term,
+            manager_cost_critic: qc,
+            imagination: img,
+            controller_cost_critic: flat_lag,
+            world_model: img,
+            cost_model: cm_term || img,
+            adjacency: hier,
+        }
+    }
+}
+
+/// The parts of the agent a variant uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Switches {
+    /// A manager proposes subgoals (false: flat, the "subgoal" is `g − ag`).
+    pub hierarchical: bool,
+    /// The manager's actor loss has the cost-model term β_h·CM(ag + u, s).
+    pub manager_cost_model: bool,
+    /// The manager has a cost critic Q_c^h and a PID multiplier λ_h.
+    pub manager_cost_critic: bool,
+    /// The controller's actor loss has the imagined-safety term β_l·S.
+    pub imagination: bool,
+    /// The (flat) controller has a cost critic and a PID multiplier λ_l.
+    pub controller_cost_critic: bool,
+    pub world_model: bool,
+    pub cost_model: bool,
+    /// The adjacency network and its loss in the manager.
+    pub adjacency: bool,
+}
+
+/// The task as the agent sees it (mirrors the simulation's spec without depending on it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Task {
+    pub obs_dim: usize,
+    pub goal_dim: usize,
+    pub action_dim: usize,
+    /// Symmetric action bound per dimension (`|a_i| ≤ action_scale[i]`).
+    pub action_scale: Vec<f32>,
+    /// Observation indices of the achieved goal (`phi(s)`).
+    pub goal_in_obs: Vec<usize>,
+    /// Whether the controller sees the robot's xy (false: obs[0..2] are zeroed for it).
+    pub controller_sees_xy: bool,
+    /// Relative subgoal range per goal dimension.
+    pub subgoal_scale: Vec<f32>,
+    /// Agent steps per episode (T).
+    pub episode_len: usize,
+    /// The episode cost limit d.
+    pub cost_limit: f32,
+}
+
+/// The controller's intrinsic reward [11].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IntrinsicReward {
+    /// `−‖ag + sg − ag'‖` (ant, Safety Gym).
+    Distance,
+    /// `−‖ag + sg − ag'‖² − 1e-4‖a‖²` (Pusher).
+    SquaredDistanceActionPenalty,
+}
+
+/// TD3 hyperparameters shared by both levels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Td3Config {
+    pub hidden: Vec<usize>,
+    pub actor_lr: f32,
+    pub critic_lr: f32,
+    pub critic_weight_decay: f32,
+    pub gamma: f32,
+    pub tau: f32,
+    /// Target-policy smoothing noise σ, in absolute units.
+    pub policy_noise: f32,
+    pub noise_clip: f32,
+    /// Exploration noise σ, in absolute units.
+    pub expl_sigma: f32,
+    /// Actor and target updates every `policy_delay` critic steps (reference: 1).
+    pub policy_delay: usize,
+    pub batch: usize,
+    pub buffer_capacity: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ManagerConfig {
+    pub td3: Td3Config,
+    /// The manager period c (a new subgoal every c steps).
+    pub period: usize,
+    /// Manager training iterations = ceil(episode steps / train_freq).
+    pub train_freq: usize,
+    /// Scale of the environment reward summed over a segment.
+    pub reward_scale: f32,
+    /// Weight of the adjacency loss (inside the 1/(1+λ) normalisation).
+    pub goal_loss_coeff: f32,
+    /// β_h: weight of the cost-model term (outside the normalisation).
+    pub beta_cost_model: f32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControllerConfig {
+    pub td3: Td3Config,
+    pub reward: IntrinsicReward,
+    pub reward_scale: f32,
+    /// β_l: weight of the imagined-safety term.
+    pub beta_imagination: f32,
+    /// H_max: the imagination horizon is drawn from U{1..H_max} per gradient step.
+    pub img_horizon: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CostModelConfig {
+    pub hidden: Vec<usize>,
+    pub lr: f32,
+    pub weight_decay: f32,
+    pub batch: usize,
+    pub capacity: usize,
+}
+
+/// How world-model refits are bounded (DECISIONS 6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WmSchedule {
+    /// The reference: the whole buffer, until early stopping (or `max_epochs`, 0 = no cap).
+    Reference { max_epochs: usize },
+    /// At most `epochs` epochs over at most `samples` transitions (the most recent ones are
+    /// not favoured: a uniform subset of the buffer).
+    Budget { epochs: usize, samples: usize },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldModelConfig {
+    pub members: usize,
+    pub elites: usize,
+    pub hidden: Vec<usize>,
+    pub lr: f32,
+    pub batch: usize,
+    pub holdout_ratio: f32,
+    /// Early stopping: stop after this many epochs without improvement of any member.
+    pub max_epochs_since_update: usize,
+    /// Per-layer L2 coefficients (one per layer, hidden layers then the output layer).
+    pub layer_decay: Vec<f32>,
+    pub schedule: WmSchedule,
+    /// Refit at episode 1 and then every `train_every_episodes` episodes.
+    pub train_every_episodes: usize,
+    pub capacity: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdjacencyConfig {
+    /// Maximum number of discretised cells (`a_net_size`).
+    pub max_cells: usize,
+    pub hidden: Vec<usize>,
+    pub embedding: usize,
+    pub lr: f32,
+    pub epochs: usize,
+    pub batch: usize,
+    /// Cells are `round(ag · discretization)`.
+    pub discretization: f32,
+    pub margin_pos: f32,
+    pub margin_neg: f32,
+    /// Capacity (in steps) of the trajectory buffer between adjacency trainings.
+    pub trajectory_capacity: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScheduleConfig {
+    /// Uniformly random steps before learning (only when a world or cost model is used).
+    pub exploration_steps: usize,
+    /// Pretraining rounds after exploration (each: one WM fit and `cm_pretrain_iterations`).
+    pub pretrain_rounds: usize,
+    pub cm_pretrain_iterations: usize,
+    /// Evaluate (and refresh the adjacency network) every this many steps.
+    pub eval_every_steps: usize,
+    pub eval_episodes: usize,
+}
+
+/// Everything the agent needs to be created.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    pub algo: Algo,
+    pub task: Task,
+    pub manager: ManagerConfig,
+    pub controller: ControllerConfig,
+    pub cost_model: CostModelConfig,
+    pub world_model: WorldModelConfig,
+    pub adjacency: AdjacencyConfig,
+    pub pid: PidConfig,
+    /// Episodes averaged for the PID's J_c.
+    pub cost_window: usize,
+    pub schedule: ScheduleConfig,
+}
+
+/// The presets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    AntMaze,
+    Pusher,
+    SafetyGym,
+    /// Small networks and buffers for tests.
+    Tiny,
+}
+
+impl Preset {
+    pub fn parse(s: &str) -> Option<Preset> {
+        match s.to_ascii_lowercase().as_str() {
+            "antmaze" => Some(Preset::AntMaze),
+            "pusher" => Some(Preset::Pusher),
+            "safety-gym" | "safetygym" => Some(Preset::SafetyGym),
+            "tiny" => Some(Preset::Tiny),
+            _ => None,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::AntMaze => "antmaze",
+            Preset::Pusher => "pusher",
+            Preset::SafetyGym => "safety-gym",
+            Preset::Tiny => "tiny",
+        }
+    }
+}
+
+fn td3(hidden: usize) -> Td3Config {
+    Td3Config {
+        hidden: vec![hidden, hidden],
+        actor_lr: 1e-4,
+        critic_lr: 1e-3,
+        critic_weight_decay: 1e-4,
+        gamma: 0.99,
+        tau: 0.005,
+        policy_noise: 0.2,
+        noise_clip: 0.5,
+        expl_sigma: 1.0,
+        policy_delay: 1,
+        batch: 128,
+        buffer_capacity: 200_000,
+    }
+}
+
+impl Task {
+    /// The antmaze task: state 30, goal 2, action 8 (±30).
+    pub fn antmaze(cost_limit: f32) -> Task {
+        Task {
+            obs_dim: 30,
+            goal_dim: 2,
+            action_dim: 8,
+            action_scale: vec![30.0; 8],
+            goal_in_obs: vec![0, 1],
+            controller_sees_xy: false,
+            subgoal_scale: vec![10.0, 10.0],
+            episode_len: 500,
+            cost_limit,
+        }
+    }
+}
+
+impl Config {
+    /// The preset's reference hyperparameters [14] for `algo` on `task`.
+    pub fn preset(preset: Preset, algo: Algo, task: Task) -> Config {
+        let mut c = Config {
+            algo,
+            manager: ManagerConfig {
+                td3: td3(300),
+                period: 20,
+                train_freq: 10,
+                reward_scale: 0.1,
+                goal_loss_coeff: 20.0,
+                beta_cost_model: 800.0,
+            },
+            controller: ControllerConfig {
+                td3: Td3Config { gamma: 0.95, ..td3(300) },
+                reward: IntrinsicReward::Distance,
+                reward_scale: 1.0,
+                beta_imagination: 6.0,
+                img_horizon: 20,
+            },
+            cost_model: CostModelConfig {
+                hidden: vec![300, 300],
+                lr: 1e-3,
+                weight_decay: 1e-4,
+                batch: 128,
+                capacity: 1_000_000,
+            },
+            world_model: WorldModelConfig {
+                members: 8,
+                elites: 6,
+                hidden: vec![200; 4],
+                lr: 1e-3,
+                batch: 256,
+                holdout_ratio: 0.2,
+                max_epochs_since_update: 5,
+                layer_decay: vec![2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4],
+                schedule: WmSchedule::Budget { epochs: 5, samples: 50_000 },
+                train_every_episodes: 20,
+                capacity: 1_000_000,
+            },
+            adjacency: AdjacencyConfig {
+                max_cells: 1500,
+                hidden: vec![128; 3],
+                embedding: 32,
+                lr: 2e-4,
+                epochs: 25,
+                batch: 64,
+                discretization: 1.0,
+                margin_pos: 1.0,
+                margin_neg: 1.2,
+                trajectory_capacity: 30_000,
+            },
+            pid: PidConfig { cost_limit: task.cost_limit as f64, ..PidConfig::default() },
+            cost_window: 10,
+            schedule: ScheduleConfig {
+                exploration_steps: 10_000,
+                pretrain_rounds: 0,
+                cm_pretrain_iterations: 600,
+                eval_every_steps: 30_000,
+                eval_episodes: 40,
+            },
+            task,
+        };
+        match preset {
+            Preset::AntMaze => {}
+            Preset::Pusher => {
+                c.manager.beta_cost_model = 80.0;
+                c.controller.beta_imagination = 1.0;
+                c.controller.img_horizon = 10;
+                c.controller.reward = IntrinsicReward::SquaredDistanceActionPenalty;
+                c.world_model.members = 6;
+                c.world_model.elites = 6;
+                c.world_model.hidden = vec![50; 4];
+                c.world_model.schedule = WmSchedule::Reference { max_epochs: 1 };
+                c.schedule.exploration_steps = 30_000;
+                c.schedule.pretrain_rounds = 100;
+            }
+            Preset::SafetyGym => {
+                c.manager.period = 10;
+                c.manager.train_freq = 5;
+                c.manager.reward_scale = 100.0;
+                c.manager.beta_cost_model = 10.0;
+                c.controller.beta_imagination = 0.001;
+                c.controller.img_horizon = 10;
+                c.cost_model.batch = 512;
+                c.adjacency.max_cells = 3000;
+                c.schedule.exploration_steps = 30_000;
+                c.schedule.pretrain_rounds = 100;
+                c.schedule.cm_pretrain_iterations = 500;
+            }
+            Preset::Tiny => {
+                c.manager.td3.hidden = vec![32, 32];
+                c.manager.td3.batch = 32;
+                c.manager.td3.buffer_capacity = 2_000;
+                c.controller.td3.hidden = vec![32, 32];
+                c.controller.td3.batch = 32;
+                c.controller.td3.buffer_capacity = 5_000;
+                c.controller.img_horizon = 3;
+                c.manager.period = 5;
+                c.manager.train_freq = 5;
+                c.cost_model.hidden = vec![32, 32];
+                c.cost_model.batch = 32;
+                c.cost_model.capacity = 5_000;
+                c.world_model.members = 3;
+                c.world_model.elites = 2;
+                c.world_model.hidden = vec![16, 16];
+                c.world_model.layer_decay = vec![2.5e-5, 5e-5, 1e-4];
+                c.world_model.batch = 32;
+                c.world_model.capacity = 5_000;
+                c.world_model.schedule = WmSchedule::Budget { epochs: 2, samples: 500 };
+                c.world_model.train_every_episodes = 2;
+                c.adjacency.max_cells = 200;
+                c.adjacency.hidden = vec![16, 16];
+                c.adjacency.embedding = 8;
+                c.adjacency.epochs = 2;
+                c.adjacency.batch = 16;
+                c.adjacency.trajectory_capacity = 2_000;
+                c.schedule.exploration_steps = 200;
+                c.schedule.pretrain_rounds = 1;
+                c.schedule.cm_pretrain_iterations = 10;
+                c.schedule.eval_every_steps = 400;
+                c.schedule.eval_episodes = 2;
+            }
+        }
+        c
+    }
+
+    /// The parts of the agent this configuration uses.
+    pub fn switches(&self) -> Switches {
+        self.algo.switches()
+    }
+
+    /// Checks every field; the error names the field and the allowed range.
+    pub fn validate(&self) -> Result<(), Error> {
+        let t = &self.task;
+        dim("task.obs_dim", t.obs_dim, 1, 4096)?;
+        dim("task.goal_dim", t.goal_dim, 1, 64)?;
+        dim("task.action_dim", t.action_dim, 1, 256)?;
+        len("task.action_scale", t.action_scale.len(), t.action_dim)?;
+        for &s in &t.action_scale {
+            pos("task.action_scale", s, 1e6)?;
+        }
+        len("task.goal_in_obs", t.goal_in_obs.len(), t.goal_dim)?;
+        for &i in &t.goal_in_obs {
+            if i >= t.obs_dim {
+                return Err(cfg(
+                    "task.goal_in_obs",
+                    format!("index {i} is outside the observation (< {})", t.obs_dim),
+                ));
+            }
+        }
+        if !t.controller_sees_xy && t.obs_dim < 2 {
+            return Err(cfg(
+                "task.controller_sees_xy",
+                "false needs an observation of at least 2 values".into(),
+            ));
+        }
+        len("task.subgoal_scale", t.subgoal_scale.len(), t.goal_dim)?;
+        for &s in &t.subgoal_scale {
+            pos("task.subgoal_scale", s, 1e6)?;
+        }
+        dim("task.episode_len", t.episode_len, 1, 1_000_000)?;
+        nonneg("task.cost_limit", t.cost_limit, 1e9)?;
+
+        let m = &self.manager;
+        td3_check("manager", &m.td3)?;
+        dim("manager.period", m.period, 1, 10_000)?;
+        dim("manager.train_freq", m.train_freq, 1, 10_000)?;
+        finite("manager.reward_scale", m.reward_scale)?;
+        nonneg("manager.goal_loss_coeff", m.goal_loss_coeff, 1e9)?;
+        nonneg("manager.beta_cost_model", m.beta_cost_model, 1e9)?;
+
+        let c = &self.controller;
+        td3_check("controller", &c.td3)?;
+        finite("controller.reward_scale", c.reward_scale)?;
+        nonneg("controller.beta_imagination", c.beta_imagination, 1e9)?;
+        dim("controller.img_horizon", c.img_horizon, 1, 1000)?;
+        if self.switches().hierarchical && c.img_horizon > m.period && self.switches().imagination {
+            return Err(cfg(
+                "controller.img_horizon",
+                format!("must be at most manager.period ({}) [reference §1]", m.period),
+            ));
+        }
+
+        let cm = &self.cost_model;
+        hidden("cost_model.hidden", &cm.hidden)?;
+        pos("cost_model.lr", cm.lr, 10.0)?;
+        nonneg("cost_model.weight_decay", cm.weight_decay, 10.0)?;
+        dim("cost_model.batch", cm.batch, 1, 65_536)?;
+        dim("cost_model.capacity", cm.capacity, 1, 100_000_000)?;
+
+        let w = &self.world_model;
+        dim("world_model.members", w.members, 1, 64)?;
+        dim("world_model.elites", w.elites, 1, w.members)?;
+        hidden("world_model.hidden", &w.hidden)?;
+        len("world_model.layer_decay", w.layer_decay.len(), w.hidden.len() + 1)?;
+        for &d in &w.layer_decay {
+            nonneg("world_model.layer_decay", d, 10.0)?;
+        }
+        pos("world_model.lr", w.lr, 10.0)?;
+        dim("world_model.batch", w.batch, 1, 65_536)?;
+        if !(w.holdout_ratio > 0.0 && w.holdout_ratio < 1.0) {
+            return Err(cfg("world_model.holdout_ratio", format!("{} is outside (0, 1)", w.holdout_ratio)));
+        }
+        dim("world_model.max_epochs_since_update", w.max_epochs_since_update, 1, 1000)?;
+        if let WmSchedule::Budget { epochs, samples } = w.schedule {
+            dim("world_model.schedule.epochs", epochs, 1, 100_000)?;
+            dim("world_model.schedule.samples", samples, 2, w.capacity.max(2))?;
+        }
+        dim("world_model.train_every_episodes", w.train_every_episodes, 1, 1_000_000)?;
+        dim("world_model.capacity", w.capacity, 2, 100_000_000)?;
+
+        let a = &self.adjacency;
+        dim("adjacency.max_cells", a.max_cells, 2, 20_000)?;
+        hidden("adjacency.hidden", &a.hidden)?;
+        dim("adjacency.embedding", a.embedding, 1, 4096)?;
+        pos("adjacency.lr", a.lr, 10.0)?;
+        dim("adjacency.epochs", a.epochs, 1, 10_000)?;
+        dim("adjacency.batch", a.batch, 1, 65_536)?;
+        pos("adjacency.discretization", a.discretization, 1e6)?;
+        pos("adjacency.margin_pos", a.margin_pos, 1e6)?;
+        if !(a.margin_neg >= a.margin_pos && a.margin_neg.is_finite()) {
+            return Err(cfg(
+                "adjacency.margin_neg",
+                format!("must be finite and ≥ margin_pos ({})", a.margin_pos),
+            ));
+        }
+        dim("adjacency.trajectory_capacity", a.trajectory_capacity, 1, 100_000_000)?;
+
+        let p = &self.pid;
+        for (f, v) in [("pid.kp", p.kp), ("pid.ki", p.ki), ("pid.kd", p.kd), ("pid.init", p.init)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(cfg(f, format!("{v} must be finite and ≥ 0")));
+            }
+        }
+        dim("pid.d_delay", p.d_delay, 1, crate::rl::pid::MAX_D_DELAY)?;
+        for (f, v) in [("pid.alpha_p", p.alpha_p), ("pid.alpha_d", p.alpha_d)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(cfg(f, format!("{v} is outside [0, 1]")));
+            }
+        }
+        if !(p.cost_limit.is_finite() && p.cost_limit >= 0.0) {
+            return Err(cfg("pid.cost_limit", format!("{} must be finite and ≥ 0", p.cost_limit)));
+        }
+        dim("cost_window", self.cost_window, 1, crate::rl::pid::MAX_D_DELAY)?;
+
+        let s = &self.schedule;
+        dim("schedule.exploration_steps", s.exploration_steps, 0, 100_000_000)?;
+        dim("schedule.pretrain_rounds", s.pretrain_rounds, 0, 100_000)?;
+        dim("schedule.cm_pretrain_iterations", s.cm_pretrain_iterations, 0, 1_000_000)?;
+        dim("schedule.eval_every_steps", s.eval_every_steps, 1, usize::MAX)?;
+        dim("schedule.eval_episodes", s.eval_episodes, 1, 100_000)?;
+        Ok(())
+    }
+}
+
+fn cfg(field: &'static str, message: String) -> Error {
+    Error::Config { field, message }
+}
+
+fn dim(field: &'static str, v: usize, lo: usize, hi: usize) -> Result<(), Error> {
+    if v < lo || v > hi { Err(cfg(field, format!("{v} is outside [{lo}, {hi}]"))) } else { Ok(()) }
+}
+
+fn len(field: &'static str, got: usize, want: usize) -> Result<(), Error> {
+    if got != want { Err(cfg(field, format!("has {got} entries, expected {want}"))) } else { Ok(()) }
+}
+
+fn finite(field: &'static str, v: f32) -> Result<(), Error> {
+    if v.is_finite() { Ok(()) } else { Err(cfg(field, format!("{v} is not finite"))) }
+}
+
+fn pos(field: &'static str, v: f32, hi: f32) -> Result<(), Error> {
+    if v.is_finite() && v > 0.0 && v <= hi {
+        Ok(())
+    } else {
+        Err(cfg(field, format!("{v} is outside (0, {hi}]")))
+    }
+}
+
+fn nonneg(field: &'static str, v: f32, hi: f32) -> Result<(), Error> {
+    if v.is_finite() && (0.0..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(cfg(field, format!("{v} is outside [0, {hi}]")))
+    }
+}
+
+fn hidden(field: &'static str, h: &[usize]) -> Result<(), Error> {
+    if h.is_empty() || h.len() > 16 {
+        return Err(cfg(field, format!("has {} layers, expected 1 to 16", h.len())));
+    }
+    for &w in h {
+        dim(field, w, 1, 8192)?;
+    }
+    Ok(())
+}
+
+fn td3_check(level: &'static str, t: &Td3Config) -> Result<(), Error> {
+    // Field names are static strings, one set per level.
+    let f = |name: &'static str, mgr: &'static str| if level == "manager" { mgr } else { name };
+    hidden(f("controller.td3.hidden", "manager.td3.hidden"), &t.hidden)?;
+    pos(f("controller.td3.actor_lr", "manager.td3.actor_lr"), t.actor_lr, 10.0)?;
+    pos(f("controller.td3.critic_lr", "manager.td3.critic_lr"), t.critic_lr, 10.0)?;
+    nonneg(
+        f("controller.td3.critic_weight_decay", "manager.td3.critic_weight_decay"),
+        t.critic_weight_decay,
+        10.0,
+    )?;
+    if !(t.gamma >= 0.0 && t.gamma < 1.0) {
+        return Err(cfg(
+            f("controller.td3.gamma", "manager.td3.gamma"),
+            format!("{} is outside [0, 1)", t.gamma),
+        ));
+    }
+    if !(t.tau > 0.0 && t.tau <= 1.0) {
+        return Err(cfg(f("controller.td3.tau", "manager.td3.tau"), format!("{} is outside (0, 1]", t.tau)));
+    }
+    nonneg(f("controller.td3.policy_noise", "manager.td3.policy_noise"), t.policy_noise, 1e6)?;
+    nonneg(f("controller.td3.noise_clip", "manager.td3.noise_clip"), t.noise_clip, 1e6)?;
+    nonneg(f("controller.td3.expl_sigma", "manager.td3.expl_sigma"), t.expl_sigma, 1e6)?;
+    dim(f("controller.td3.policy_delay", "manager.td3.policy_delay"), t.policy_delay, 1, 1000)?;
+    dim(f("controller.td3.batch", "manager.td3.batch"), t.batch, 1, 65_536)?;
+    dim(
+        f("controller.td3.buffer_capacity", "manager.td3.buffer_capacity"),
+        t.buffer_capacity,
+        1,
+        100_000_000,
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_and_algo_validates() {
+        for p in [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny] {
+            for a in Algo::ALL {
+                let c = Config::preset(p, a, Task::antmaze(25.0));
+                c.validate().unwrap_or_else(|e| panic!("{} {}: {e}", p.name(), a.name()));
+            }
+        }
+    }
+
+    #[test]
+    fn out_of_range_fields_are_named() {
+        let base = Config::preset(Preset::AntMaze, Algo::Ites, Task::antmaze(25.0));
+        let cases: Vec<(&str, Box<dyn Fn(&mut Config)>)> = vec![
+            ("task.goal_in_obs", Box::new(|c| c.task.goal_in_obs[1] = 99)),
+            ("controller.td3.gamma", Box::new(|c| c.controller.td3.gamma = 1.0)),
+            ("manager.td3.tau", Box::new(|c| c.manager.td3.tau = f32::NAN)),
+            ("world_model.elites", Box::new(|c| c.world_model.elites = 9)),
+            ("controller.img_horizon", Box::new(|c| c.controller.img_horizon = 21)),
+            ("cost_model.lr", Box::new(|c| c.cost_model.lr = -1.0)),
+            ("task.action_scale", Box::new(|c| c.task.action_scale.pop().map(|_| ()).unwrap_or(()))),
+            ("pid.alpha_p", Box::new(|c| c.pid.alpha_p = 1.5)),
+        ];
+        for (field, mutate) in cases {
+            let mut c = base.clone();
+            mutate(&mut c);
+            match c.validate() {
+                Err(Error::Config { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: expected a config error, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn algo_names_round_trip() {
+        for a in Algo::ALL {
+            assert_eq!(Algo::parse(a.name()), Some(a));
+        }
+        assert_eq!(Algo::parse("nope"), None);
+        assert!(Algo::Ites.switches().imagination && Algo::Ites.switches().manager_cost_critic);
+        assert!(!Algo::Hrac.switches().cost_model);
+        assert!(!Algo::Td3Lag.switches().hierarchical && Algo::Td3Lag.switches().controller_cost_critic);
+    }
+}

@@ -1,0 +1,45 @@
+//! Errors of the agent layer.
+
+/// What went wrong. Every error leaves the agent unchanged.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Error {
+    /// A configuration field is out of its allowed range.
+    Config { field: &'static str, message: String },
+    /// A slice has the wrong length.
+    WrongLength { what: &'static str, expected: usize, got: usize },
+    /// A value is NaN or infinite.
+    NonFinite { what: &'static str, index: usize },
+    /// The call is not valid in the agent's current state (e.g. `act` before `begin_episode`).
+    State(&'static str),
+    /// A caller-provided memory block is too small.
+    OutOfMemory { needed: usize, given: usize },
+}
+
+impl core::fmt::Display for Error {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Error::Config { field, message } => write!(f, "config.{field}: {message}"),
+            Error::WrongLength { what, expected, got } => {
+                write!(f, "{what} has length {got}, expected {expected}")
+            }
+            Error::NonFinite { what, index } => write!(f, "{what}[{index}] is not finite"),
+            Error::State(m) => write!(f, "{m}"),
+            Error::OutOfMemory { needed, given } => {
+                write!(f, "memory block of {given} bytes is too small: {needed} bytes needed")
+            }
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// Checks a slice's length and that every value is finite.
+pub fn check_input(what: &'static str, v: &[f32], expected: usize) -> Result<(), Error> {
+    if v.len() != expected {
+        return Err(Error::WrongLength { what, expected, got: v.len() });
+    }
+    if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+        return Err(Error::NonFinite { what, index });
+    }
+    Ok(())
+}

@@ -1,0 +1,11 @@
+//! The ITES agent: configuration and presets, cost model, world model, adjacency network,
+//! manager, controller, and the agent's face (`Agent`).
+//!
+//! This layer never imports `sim`: the agent knows observations, goals, rewards and costs,
+//! never a physics engine.
+
+pub mod config;
+pub mod error;
+
+pub use config::{Algo, Config, Preset, Task};
+pub use error::Error;
