@@ -1,0 +1,475 @@
+//! An ensemble of E identical MLPs where each row of a batch is routed to one member.
+
+use core::fmt;
+
+use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
+use super::optim::{AdamConfig, AdamStep, digest, polyak};
+use super::spec::{MlpSpec, Shape, init_params};
+use super::stack::{Acts, DxOut, backward_rows, forward_rows};
+use crate::math::Rng;
+
+/// E MLPs of one spec, each with its own parameters, sharing one arena.
+///
+/// The arena holds the E parameter blocks (member `e` at `e · param_count`, each laid out as
+/// an [`super::Mlp`]'s), then the E first moments, the E second moments, the E gradient
+/// blocks, two scratch buffers and the slots. A slot's activations are shared by the members:
+/// a routed forward pass sorts its rows by member (stably, by a counting sort) so that member
+/// `e` works on one contiguous block of rows, and only on the rows routed to it. A slot of
+/// `R` rows therefore costs the same whatever the routing and whatever E.
+///
+/// Nothing allocates after construction.
+#[derive(Clone)]
+pub struct Ensemble {
+    spec: MlpSpec,
+    shape: Shape,
+    members: usize,
+    arena: Vec<f32>,
+    slots: Vec<SlotInfo>,
+    /// Per slot, from `perm_off[slot]`: sorted position → original row.
+    perm: Vec<usize>,
+    perm_off: Vec<usize>,
+    /// Per slot, `members + 1` row bounds of each member's block in sorted order.
+    bounds: Vec<usize>,
+    cursor: Vec<usize>,
+    l2: Vec<f32>,
+    steps: u64,
+    scratch_rows: usize,
+}
+
+impl fmt::Debug for Ensemble {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Ensemble")
+            .field("spec", &self.spec)
+            .field("members", &self.members)
+            .field("params_per_member", &self.shape.n_params)
+            .field("slots", &self.slots.len())
+            .field("adam_steps", &self.steps)
+            .field("digest", &format_args!("{:016x}", self.digest()))
+            .finish()
+    }
+}
+
+impl Ensemble {
+    /// `members` networks of `spec` (initialised one after the other from `rng`), with
+    /// `slots` activation slots of `max_rows` rows each (the rows of a routed batch, all
+    /// members together).
+    ///
+    /// Panics if `spec` is invalid, `members` is 0 or above 256, or `slots` is 0.
+    pub fn new(spec: &MlpSpec, members: usize, max_rows: usize, slots: usize, rng: &mut Rng) -> Ensemble {
+        assert!(slots > 0, "Ensemble::new: at least one slot");
+        let caps = vec![max_rows; slots];
+        Ensemble::with_slot_rows(spec, members, &caps, rng)
+    }
+
+    /// Like [`Ensemble::new`], with one row capacity per slot (for example one large slot
+    /// for training minibatches and many small ones for imagined rollouts).
+    pub fn with_slot_rows(spec: &MlpSpec, members: usize, slot_rows: &[usize], rng: &mut Rng) -> Ensemble {
+        if let Err(e) = spec.validate() {
+            panic!("Ensemble: invalid spec: {e}");
+        }
+        assert!((1..=256).contains(&members), "Ensemble: {members} members (1 ..= 256 allowed)");
+        assert!(!slot_rows.is_empty(), "Ensemble: at least one slot");
+        let shape = Shape::new(spec);
+        let rows = slot_rows.iter().copied().max().unwrap_or(0);
+        let head = head_floats(shape.n_params, members, shape.max_width, rows);
+        let (slots, slot_floats) = slot_table(slot_rows, shape.slot_cols, head);
+        let mut arena = vec![0.0f32; head + slot_floats];
+        for e in 0..members {
+            let np = shape.n_params;
+            init_params(spec, &shape, &mut arena[e * np..(e + 1) * np], rng);
+        }
+        let mut perm_off = Vec::with_capacity(slot_rows.len());
+        let mut total = 0;
+        for &c in slot_rows {
+            perm_off.push(total);
+            total += c;
+        }
+        Ensemble {
+            spec: spec.clone(),
+            l2: vec![0.0; shape.layers.len()],
+            shape,
+            members,
+            arena,
+            slots,
+            perm: vec![0; total],
+            perm_off,
+            bounds: vec![0; slot_rows.len() * (members + 1)],
+            cursor: vec![0; members],
+            steps: 0,
+            scratch_rows: rows,
+        }
+    }
+
+    /// Heap bytes [`Ensemble::new`] allocates for these arguments, computed without
+    /// allocating.
+    pub fn memory_bytes(spec: &MlpSpec, members: usize, max_rows: usize, slots: usize) -> usize {
+        Ensemble::memory_bytes_impl(spec, members, slots, max_rows, slots * max_rows)
+    }
+
+    /// Heap bytes [`Ensemble::with_slot_rows`] allocates, computed without allocating.
+    pub fn memory_bytes_slot_rows(spec: &MlpSpec, members: usize, slot_rows: &[usize]) -> usize {
+        let max = slot_rows.iter().copied().max().unwrap_or(0);
+        Ensemble::memory_bytes_impl(spec, members, slot_rows.len(), max, slot_rows.iter().sum())
+    }
+
+    fn memory_bytes_impl(
+        spec: &MlpSpec,
+        members: usize,
+        slots: usize,
+        max_rows: usize,
+        total: usize,
+    ) -> usize {
+        // One member with the same slots, minus what the ensemble does not duplicate.
+        let one = super::Mlp::memory_bytes_impl(spec, slots, max_rows, total);
+        let np = spec.param_count();
+        one + 4 * (members - 1) * np * size_of::<f32>()
+            + (total + slots + slots * (members + 1) + members) * size_of::<usize>()
+    }
+
+    /// Number of members.
+    pub fn members(&self) -> usize {
+        self.members
+    }
+
+    /// The spec of every member.
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+
+    /// Parameters per member.
+    pub fn member_param_count(&self) -> usize {
+        self.shape.n_params
+    }
+
+    /// Number of activation slots.
+    pub fn slots(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Row capacity of `slot`.
+    pub fn slot_capacity(&self, slot: usize) -> usize {
+        self.slot(slot).cap
+    }
+
+    /// Rows of the last forward pass in `slot` routed to `member` (0 before any).
+    pub fn member_rows(&self, slot: usize, member: usize) -> usize {
+        let s = self.slot(slot);
+        if s.rows == NO_ROWS {
+            return 0;
+        }
+        let b = &self.bounds[slot * (self.members + 1)..];
+        b[member + 1] - b[member]
+    }
+
+    #[track_caller]
+    fn slot(&self, slot: usize) -> SlotInfo {
+        assert!(slot < self.slots.len(), "Ensemble: slot {slot} out of range ({} slots)", self.slots.len());
+        self.slots[slot]
+    }
+
+    fn head_len(&self) -> usize {
+        head_floats(self.shape.n_params, self.members, self.shape.max_width, self.scratch_rows)
+    }
+
+    /// Forward pass of `n` rows of `x` (`n × inputs`) in `slot`, row `r` through member
+    /// `member_of_row[r]` only; writes the `n × outputs` outputs to `y` in the original row
+    /// order.
+    pub fn forward_routed(&mut self, slot: usize, x: &[f32], member_of_row: &[u8], n: usize, y: &mut [f32]) {
+        let s = self.slot(slot);
+        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        assert!(n <= s.cap, "Ensemble: {n} rows exceed slot {slot}'s capacity {}", s.cap);
+        assert_eq!(
+            x.len(),
+            n * inp,
+            "Ensemble::forward_routed: x has {} entries, expected {n} × {inp}",
+            x.len()
+        );
+        assert_eq!(
+            member_of_row.len(),
+            n,
+            "Ensemble::forward_routed: {} members for {n} rows",
+            member_of_row.len()
+        );
+        assert_eq!(
+            y.len(),
+            n * out,
+            "Ensemble::forward_routed: y has {} entries, expected {n} × {out}",
+            y.len()
+        );
+        // Counting sort of the rows by member.
+        let bounds = &mut self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        bounds.fill(0);
+        for &m in member_of_row {
+            assert!((m as usize) < e_n, "Ensemble: row routed to member {m} of {e_n}");
+            bounds[m as usize + 1] += 1;
+        }
+        for e in 0..e_n {
+            bounds[e + 1] += bounds[e];
+        }
+        self.cursor.copy_from_slice(&bounds[..e_n]);
+        let perm = &mut self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        let xs = &mut self.arena[s.off..s.off + n * inp];
+        for (r, &m) in member_of_row.iter().enumerate() {
+            let p = self.cursor[m as usize];
+            self.cursor[m as usize] += 1;
+            perm[p] = r;
+            xs[p * inp..(p + 1) * inp].copy_from_slice(&x[r * inp..(r + 1) * inp]);
+        }
+        self.run_members(slot);
+        let ly = self.shape.layers.last().expect("at least one layer");
+        let ob = s.off + s.cap * ly.col_post;
+        let ys = &self.arena[ob..ob + n * out];
+        let perm = &self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        for (p, &r) in perm.iter().enumerate() {
+            y[r * out..(r + 1) * out].copy_from_slice(&ys[p * out..(p + 1) * out]);
+        }
+        self.slots[slot].rows = n;
+    }
+
+    /// Forward pass of all `n` rows of `x` through member `member` alone (validation passes,
+    /// or training one member at a time); returns its `n × outputs` outputs.
+    /// [`Ensemble::backward_routed`] works on the slot as after a routed pass.
+    pub fn forward_member(&mut self, member: usize, slot: usize, x: &[f32], n: usize) -> &[f32] {
+        let s = self.slot(slot);
+        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        assert!(member < e_n, "Ensemble: member {member} of {e_n}");
+        assert!(n <= s.cap, "Ensemble: {n} rows exceed slot {slot}'s capacity {}", s.cap);
+        assert_eq!(
+            x.len(),
+            n * inp,
+            "Ensemble::forward_member: x has {} entries, expected {n} × {inp}",
+            x.len()
+        );
+        let bounds = &mut self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        for (e, b) in bounds.iter_mut().enumerate() {
+            *b = if e <= member { 0 } else { n };
+        }
+        let perm = &mut self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        for (p, v) in perm.iter_mut().enumerate() {
+            *v = p;
+        }
+        self.arena[s.off..s.off + n * inp].copy_from_slice(x);
+        self.run_members(slot);
+        self.slots[slot].rows = n;
+        let ly = self.shape.layers.last().expect("at least one layer");
+        let ob = s.off + s.cap * ly.col_post;
+        &self.arena[ob..ob + n * out]
+    }
+
+    /// Runs every member on its block of sorted rows (the inputs are in the slot already).
+    fn run_members(&mut self, slot: usize) {
+        let s = self.slots[slot];
+        let e_n = self.members;
+        let np = self.shape.n_params;
+        let head = self.head_len();
+        let (h, rest) = self.arena.split_at_mut(head);
+        let sl = &mut rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
+        let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
+        let bounds = &self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        for e in 0..e_n {
+            let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
+            if cnt > 0 {
+                forward_rows(&self.shape, acts, &h[e * np..(e + 1) * np], sl, s.cap, r0, cnt);
+            }
+        }
+    }
+
+    /// Back-propagates `dy` = dL/d(output) (`rows × outputs`, original row order) through the
+    /// last forward pass in `slot`. Each member accumulates parameter gradients (when
+    /// `param_grads`) from its own rows only; a member that received no rows is not touched.
+    /// Writes dL/dx (`rows × inputs`, original order) to `dx` when given. As for
+    /// [`super::Mlp::backward`], work nobody reads is skipped.
+    pub fn backward_routed(&mut self, slot: usize, dy: &[f32], dx: Option<&mut [f32]>, param_grads: bool) {
+        self.backward_impl(slot, dy, dx, false, param_grads);
+    }
+
+    /// Like [`Ensemble::backward_routed`], but **adds** dL/dx to `dx`.
+    pub fn backward_routed_add(&mut self, slot: usize, dy: &[f32], dx: &mut [f32], param_grads: bool) {
+        self.backward_impl(slot, dy, Some(dx), true, param_grads);
+    }
+
+    fn backward_impl(&mut self, slot: usize, dy: &[f32], mut dx: Option<&mut [f32]>, acc: bool, pg: bool) {
+        let s = self.slot(slot);
+        assert!(s.rows != NO_ROWS, "Ensemble::backward: slot {slot} has no forward pass");
+        let n = s.rows;
+        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        assert_eq!(
+            dy.len(),
+            n * out,
+            "Ensemble::backward: dy has {} entries, expected {n} × {out}",
+            dy.len()
+        );
+        if let Some(d) = &dx {
+            assert_eq!(
+                d.len(),
+                n * inp,
+                "Ensemble::backward: dx has {} entries, expected {n} × {inp}",
+                d.len()
+            );
+        }
+        if !pg && dx.is_none() {
+            return;
+        }
+        let np = self.shape.n_params;
+        let sw = self.scratch_rows * self.shape.max_width;
+        let head = self.head_len();
+        let (h, rest) = self.arena.split_at_mut(head);
+        let sl = &rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
+        let (pmv, rest) = h.split_at_mut(3 * e_n * np);
+        let (grads, scratch) = rest.split_at_mut(e_n * np);
+        let (ga, gb) = scratch.split_at_mut(sw);
+        let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
+        let bounds = &self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        let perm = &self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        for e in 0..e_n {
+            let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
+            if cnt == 0 {
+                continue;
+            }
+            let rows = &perm[r0..r0 + cnt];
+            for (i, &r) in rows.iter().enumerate() {
+                ga[i * out..(i + 1) * out].copy_from_slice(&dy[r * out..(r + 1) * out]);
+            }
+            let g = if pg { Some(&mut grads[e * np..(e + 1) * np]) } else { None };
+            let mode = if dx.is_some() { DxOut::Scratch } else { DxOut::None };
+            backward_rows(&self.shape, acts, &pmv[e * np..(e + 1) * np], g, sl, s.cap, r0, cnt, ga, gb, mode);
+            if let Some(d) = dx.as_deref_mut() {
+                for (i, &r) in rows.iter().enumerate() {
+                    let src = &gb[i * inp..(i + 1) * inp];
+                    let dst = &mut d[r * inp..(r + 1) * inp];
+                    if acc {
+                        for (a, &b) in dst.iter_mut().zip(src) {
+                            *a += b;
+                        }
+                    } else {
+                        dst.copy_from_slice(src);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sets every gradient of every member to zero.
+    pub fn zero_grad(&mut self) {
+        let np = self.shape.n_params * self.members;
+        self.arena[3 * np..4 * np].fill(0.0);
+    }
+
+    /// Sets the extra L2 coefficient of layer `layer`'s weights, for every member (see
+    /// [`super::Mlp::set_layer_l2`]).
+    pub fn set_layer_l2(&mut self, layer: usize, coef: f32) {
+        assert!(layer < self.l2.len(), "Ensemble: layer {layer} out of range");
+        self.l2[layer] = coef;
+    }
+
+    /// The extra L2 coefficient of layer `layer`'s weights.
+    pub fn layer_l2(&self, layer: usize) -> f32 {
+        self.l2[layer]
+    }
+
+    /// `Σ_members Σ_l coef_l·‖W_l‖²/2` (accumulated in `f64`).
+    pub fn l2_penalty(&self) -> f32 {
+        l2_penalty_blocks(&self.shape, &self.l2, self.params(), self.members)
+    }
+
+    /// One Adam step over every member's parameters (one optimiser, one step count).
+    pub fn adam_step(&mut self, cfg: &AdamConfig) {
+        self.steps += 1;
+        let step = AdamStep::new(cfg, self.steps);
+        let head = self.head_len();
+        adam_blocks(&self.shape, &self.l2, &mut self.arena[..head], self.members, &step);
+    }
+
+    /// Number of Adam steps taken.
+    pub fn adam_steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Sets the Adam step count (checkpoint restore).
+    pub fn set_adam_steps(&mut self, steps: u64) {
+        self.steps = steps;
+    }
+
+    /// `θ ← τ·θ_online + (1 − τ)·θ` over every member's parameters.
+    pub fn polyak_from(&mut self, online: &Ensemble, tau: f64) {
+        assert!(self.shape == online.shape && self.members == online.members, "Ensemble: shapes differ");
+        polyak(self.params_mut(), online.params(), tau);
+    }
+
+    /// Copies every member's parameters from `other` (same shape and member count).
+    pub fn copy_params_from(&mut self, other: &Ensemble) {
+        assert!(self.shape == other.shape && self.members == other.members, "Ensemble: shapes differ");
+        self.params_mut().copy_from_slice(other.params());
+    }
+
+    /// All parameters, member after member.
+    pub fn params(&self) -> &[f32] {
+        &self.arena[..self.shape.n_params * self.members]
+    }
+
+    /// All parameters, mutable.
+    pub fn params_mut(&mut self) -> &mut [f32] {
+        let np = self.shape.n_params * self.members;
+        &mut self.arena[..np]
+    }
+
+    /// All gradients, member after member.
+    pub fn grads(&self) -> &[f32] {
+        let np = self.shape.n_params * self.members;
+        &self.arena[3 * np..4 * np]
+    }
+
+    /// All gradients, mutable.
+    pub fn grads_mut(&mut self) -> &mut [f32] {
+        let np = self.shape.n_params * self.members;
+        &mut self.arena[3 * np..4 * np]
+    }
+
+    /// Member `e`'s parameters (laid out as an [`super::Mlp`]'s).
+    pub fn member_params(&self, e: usize) -> &[f32] {
+        let np = self.shape.n_params;
+        &self.params()[e * np..(e + 1) * np]
+    }
+
+    /// Member `e`'s parameters, mutable.
+    pub fn member_params_mut(&mut self, e: usize) -> &mut [f32] {
+        let np = self.shape.n_params;
+        &mut self.params_mut()[e * np..(e + 1) * np]
+    }
+
+    /// Member `e`'s gradients.
+    pub fn member_grads(&self, e: usize) -> &[f32] {
+        let np = self.shape.n_params;
+        &self.grads()[e * np..(e + 1) * np]
+    }
+
+    /// `(wt, b)` of layer `l` of member `e` (as [`super::Mlp::layer_params`]).
+    pub fn member_layer_params(&self, e: usize, l: usize) -> (&[f32], &[f32]) {
+        let ly = &self.shape.layers[l];
+        let p = self.member_params(e);
+        (&p[ly.w_off..ly.b_off], &p[ly.b_off..ly.b_off + ly.out])
+    }
+
+    /// `(dwt, db)` of layer `l` of member `e`.
+    pub fn member_layer_grads(&self, e: usize, l: usize) -> (&[f32], &[f32]) {
+        let ly = &self.shape.layers[l];
+        let g = self.member_grads(e);
+        (&g[ly.w_off..ly.b_off], &g[ly.b_off..ly.b_off + ly.out])
+    }
+
+    /// The persistent state: all parameters, all first moments, all second moments.
+    pub fn state(&self) -> &[f32] {
+        &self.arena[..3 * self.shape.n_params * self.members]
+    }
+
+    /// The persistent state, mutable.
+    pub fn state_mut(&mut self) -> &mut [f32] {
+        let np = self.shape.n_params * self.members;
+        &mut self.arena[..3 * np]
+    }
+
+    /// FNV-1a digest of every member's parameter bits, in order.
+    pub fn digest(&self) -> u64 {
+        digest(self.params())
+    }
+}

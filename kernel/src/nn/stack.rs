@@ -1,0 +1,124 @@
+//! Forward and backward of one layer stack over a range of rows of a slot (shared by
+//! [`super::Mlp`] and [`super::Ensemble`]).
+
+use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
+use super::spec::Shape;
+use crate::math::gemm::{linear_backward_input, linear_backward_params, linear_forward};
+
+/// The activations of a stack.
+#[derive(Clone, Copy)]
+pub(crate) struct Acts<'a> {
+    pub hidden: Activation,
+    pub out: &'a OutAct,
+}
+
+/// Runs the stack on rows `r0 .. r0 + cnt` of a slot of capacity `cap`. The inputs must
+/// already be in the slot's `x` buffer.
+pub(crate) fn forward_rows(
+    shape: &Shape,
+    acts: Acts<'_>,
+    params: &[f32],
+    slot: &mut [f32],
+    cap: usize,
+    r0: usize,
+    cnt: usize,
+) {
+    let last = shape.layers.len() - 1;
+    for (l, ly) in shape.layers.iter().enumerate() {
+        let (lo, hi) = slot.split_at_mut(cap * ly.col_post);
+        let xb = cap * ly.col_in;
+        let x = &lo[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
+        let (post, rest) = hi.split_at_mut(cap * ly.out);
+        let post = &mut post[r0 * ly.out..(r0 + cnt) * ly.out];
+        let aux: &mut [f32] = if ly.aux { &mut rest[r0 * ly.out..(r0 + cnt) * ly.out] } else { &mut [] };
+        let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
+        let b = &params[ly.b_off..ly.b_off + ly.out];
+        linear_forward(x, wt, b, post, cnt, ly.inp, ly.out);
+        if l == last {
+            out_forward(acts.out, post, aux);
+        } else {
+            hidden_forward(acts.hidden, post, aux);
+        }
+    }
+}
+
+/// Where the input gradient of a backward pass goes.
+pub(crate) enum DxOut<'a> {
+    /// Not wanted.
+    None,
+    /// Written to (or, with `true`, added to) this `cnt × inputs` slice.
+    Direct(&'a mut [f32], bool),
+    /// Left in rows `0 .. cnt` of the second scratch buffer, returned by [`backward_rows`].
+    Scratch,
+}
+
+/// Back-propagates through rows `r0 .. r0 + cnt` of a slot. On entry `ga[.. cnt × outputs]`
+/// holds dL/dy (y after the output activation); `ga` and `gb` are scratch buffers of at
+/// least `cnt × shape.max_width` entries. Accumulates into `grads` (a member's gradient
+/// block) when given. With [`DxOut::Scratch`] the input gradient ends in `gb[.. cnt × inputs]`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward_rows(
+    shape: &Shape,
+    acts: Acts<'_>,
+    params: &[f32],
+    mut grads: Option<&mut [f32]>,
+    slot: &[f32],
+    cap: usize,
+    r0: usize,
+    cnt: usize,
+    ga: &mut [f32],
+    gb: &mut [f32],
+    mut dx: DxOut<'_>,
+) {
+    let want_dx = !matches!(dx, DxOut::None);
+    if grads.is_none() && !want_dx {
+        return;
+    }
+    let nl = shape.layers.len();
+    let (mut a, mut b) = (ga, gb);
+    let mut in_b = false;
+    for l in (0..nl).rev() {
+        let ly = &shape.layers[l];
+        let post_b = cap * ly.col_post;
+        let post = &slot[post_b + r0 * ly.out..post_b + (r0 + cnt) * ly.out];
+        let aux: &[f32] = if ly.aux {
+            let ab = post_b + cap * ly.out;
+            &slot[ab + r0 * ly.out..ab + (r0 + cnt) * ly.out]
+        } else {
+            &[]
+        };
+        let dz = &mut a[..cnt * ly.out];
+        if l == nl - 1 {
+            out_backward(acts.out, post, aux, dz);
+        } else {
+            hidden_backward(acts.hidden, post, aux, dz);
+        }
+        let dz = &a[..cnt * ly.out];
+        let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
+        if let Some(g) = grads.as_deref_mut() {
+            let xb = cap * ly.col_in;
+            let x = &slot[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
+            let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
+            linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+        }
+        if l > 0 {
+            linear_backward_input(dz, wt, &mut b[..cnt * ly.inp], cnt, ly.inp, ly.out, false);
+            core::mem::swap(&mut a, &mut b);
+            in_b = !in_b;
+        } else {
+            match &mut dx {
+                DxOut::None => {}
+                DxOut::Direct(d, acc) => linear_backward_input(dz, wt, d, cnt, ly.inp, ly.out, *acc),
+                DxOut::Scratch => {
+                    linear_backward_input(dz, wt, &mut b[..cnt * ly.inp], cnt, ly.inp, ly.out, false);
+                }
+            }
+        }
+    }
+    // With `DxOut::Scratch` the input gradient is in `b`: the caller's `gb` after an even
+    // number of swaps, its `ga` (and then `a` is `gb`) after an odd number.
+    if matches!(dx, DxOut::Scratch) && in_b {
+        let w = shape.layers[0].inp * cnt;
+        a[..w].copy_from_slice(&b[..w]);
+    }
+}

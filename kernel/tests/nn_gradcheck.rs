@@ -1,0 +1,739 @@
+//! Gradient checks of the neural core against central finite differences in `f64`.
+//!
+//! Each check evaluates the network (or loss) with an independent `f64` reference written
+//! here, on the `f32` parameters cast to `f64`, differentiates that reference by central
+//! differences, and compares with the kernel's `f32` analytic gradient. The comparison
+//! ([`check`]) is per element: `|a − f| ≤ 1e-3 · (|f| + 0.01·max|f|)`, tight enough that a
+//! doubled or dropped term fails (see `checker_rejects_wrong_gradients`).
+
+// Index loops read like the formulas they check.
+#![allow(clippy::needless_range_loop)]
+
+use ites::math::Rng;
+use ites::nn::loss;
+use ites::nn::{Activation, AdamConfig, Ensemble, Init, Mlp, MlpSpec, OutAct};
+
+// ---------------------------------------------------------------------------------------
+// The checker
+
+/// Compares an analytic gradient with a numeric one (see the module docs).
+fn check(analytic: &[f32], numeric: &[f64]) -> Result<(), String> {
+    assert_eq!(analytic.len(), numeric.len());
+    let m = numeric.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    let mut worst = (0.0f64, 0usize);
+    for (i, (&a, &f)) in analytic.iter().zip(numeric).enumerate() {
+        let err = (a as f64 - f).abs() / (f.abs() + 0.01 * m + 1e-30);
+        if err > worst.0 {
+            worst = (err, i);
+        }
+    }
+    if worst.0 < 1e-3 {
+        Ok(())
+    } else {
+        let i = worst.1;
+        Err(format!(
+            "element {i}: analytic {} vs numeric {} (err {:.3e}, max|f| {m:.3e})",
+            analytic[i], numeric[i], worst.0
+        ))
+    }
+}
+
+#[track_caller]
+fn assert_grad(what: &str, analytic: &[f32], numeric: &[f64]) {
+    let m = numeric.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    assert!(m > 1e-6, "{what}: numeric gradient is (almost) zero, the check would be vacuous");
+    if let Err(e) = check(analytic, numeric) {
+        panic!("{what}: {e}");
+    }
+}
+
+/// Central differences of `f` at `p` (in place, restored), step `1e-6·max(1, |p_i|)`.
+fn fd(p: &mut [f64], mut f: impl FnMut(&[f64]) -> f64) -> Vec<f64> {
+    let mut out = vec![0.0; p.len()];
+    for i in 0..p.len() {
+        let p0 = p[i];
+        let h = 1e-6 * p0.abs().max(1.0);
+        p[i] = p0 + h;
+        let fp = f(p);
+        p[i] = p0 - h;
+        let fm = f(p);
+        p[i] = p0;
+        out[i] = (fp - fm) / (2.0 * h);
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------
+// The f64 reference
+
+fn sig(z: f64) -> f64 {
+    1.0 / (1.0 + libm::exp(-z))
+}
+
+fn act64(a: Activation, z: f64) -> f64 {
+    match a {
+        Activation::Relu => z.max(0.0),
+        Activation::Tanh => libm::tanh(z),
+        Activation::Sigmoid => sig(z),
+        Activation::Swish => z * sig(z),
+        Activation::Identity => z,
+    }
+}
+
+fn out64(a: &OutAct, o: usize, z: f64) -> f64 {
+    match a {
+        OutAct::Identity => z,
+        OutAct::ScaledTanh(s) => s[o] as f64 * libm::tanh(z),
+        OutAct::Sigmoid => sig(z),
+    }
+}
+
+/// `spec`'s network on `n` rows of `x`, with parameters `p` in the kernel's layout
+/// (per layer `wt[k·out + o]`, then `b`).
+fn ref_forward(spec: &MlpSpec, p: &[f64], x: &[f64], n: usize) -> Vec<f64> {
+    let mut cur = x.to_vec();
+    let mut off = 0;
+    let nl = spec.layers();
+    for l in 0..nl {
+        let (i, o) = spec.layer_dims(l);
+        let wt = &p[off..off + i * o];
+        let b = &p[off + i * o..off + i * o + o];
+        off += i * o + o;
+        let mut next = vec![0.0; n * o];
+        for r in 0..n {
+            for c in 0..o {
+                let mut z = b[c];
+                for k in 0..i {
+                    z += cur[r * i + k] * wt[k * o + c];
+                }
+                next[r * o + c] =
+                    if l + 1 == nl { out64(&spec.out_act, c, z) } else { act64(spec.hidden_act, z) };
+            }
+        }
+        cur = next;
+    }
+    assert_eq!(off, p.len());
+    cur
+}
+
+fn dot(a: &[f64], w: &[f32]) -> f64 {
+    a.iter().zip(w).map(|(&a, &w)| a * w as f64).sum()
+}
+
+fn to64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+fn randv(rng: &mut Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.range_f32(lo, hi)).collect()
+}
+
+#[track_caller]
+fn assert_close(what: &str, got: &[f32], want: &[f64], tol: f64) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        assert!((g as f64 - w).abs() <= tol * (1.0 + w.abs()), "{what}[{i}]: {g} vs reference {w}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// MLPs
+
+const HIDDEN: [Activation; 5] =
+    [Activation::Relu, Activation::Tanh, Activation::Sigmoid, Activation::Swish, Activation::Identity];
+
+fn out_acts() -> [OutAct; 3] {
+    [OutAct::Identity, OutAct::ScaledTanh(vec![1.5, 0.5, 3.0]), OutAct::Sigmoid]
+}
+
+/// Parameter and input gradients of a 5→7→6→3 MLP for one activation pair.
+fn mlp_case(hidden: Activation, out: OutAct, init: Init, seed: u64) {
+    let spec = MlpSpec::new(5, &[7, 6], 3).hidden_act(hidden).out_act(out).init(init);
+    let what = format!("{hidden:?}/{:?}/{init:?}", spec.out_act);
+    let mut rng = Rng::stream(seed, "gradcheck.mlp");
+    let mut net = Mlp::new(&spec, 8, 2, &mut rng);
+    // Biases are 0 under TruncatedNormal; give them values so their gradients are generic.
+    if init == Init::TruncatedNormal {
+        for l in 0..spec.layers() {
+            let (i, o) = spec.layer_dims(l);
+            let _ = i;
+            let off: usize =
+                (0..l).map(|j| spec.layer_dims(j)).map(|(a, b)| a * b + b).sum::<usize>() + i * o;
+            for v in &mut net.params_mut()[off..off + o] {
+                *v = rng.range_f32(-0.3, 0.3);
+            }
+        }
+    }
+    let n = 4;
+    let x = randv(&mut rng, n * 5, -2.0, 2.0);
+    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let y = net.forward(1, &x, n).to_vec();
+    let p64 = to64(net.params());
+    let x64 = to64(&x);
+    assert_close(&format!("{what} forward"), &y, &ref_forward(&spec, &p64, &x64, n), 1e-5);
+
+    let mut dx = vec![0.0f32; n * 5];
+    net.zero_grad();
+    net.backward(1, &w, Some(&mut dx), true);
+
+    let mut p = p64.clone();
+    let num_p = fd(&mut p, |p| dot(&ref_forward(&spec, p, &x64, n), &w));
+    assert_grad(&format!("{what} params"), net.grads(), &num_p);
+    let mut xv = x64.clone();
+    let num_x = fd(&mut xv, |xv| dot(&ref_forward(&spec, &p64, xv, n), &w));
+    assert_grad(&format!("{what} input"), &dx, &num_x);
+}
+
+#[test]
+fn mlp_gradients_every_activation_pair() {
+    let mut seed = 1;
+    for h in HIDDEN {
+        for o in out_acts() {
+            for init in [Init::TorchDefault, Init::TruncatedNormal] {
+                mlp_case(h, o.clone(), init, seed);
+                seed += 1;
+            }
+        }
+    }
+}
+
+#[test]
+fn linear_only_network() {
+    // No hidden layer: one linear layer with a scaled tanh.
+    let spec = MlpSpec::new(4, &[], 2).out_act(OutAct::ScaledTanh(vec![2.0, 0.7]));
+    let mut rng = Rng::stream(7, "gradcheck.linear");
+    let mut net = Mlp::new(&spec, 3, 1, &mut rng);
+    let x = randv(&mut rng, 12, -1.0, 1.0);
+    let w = randv(&mut rng, 6, -1.0, 1.0);
+    net.forward(0, &x, 3);
+    let mut dx = vec![0.0; 12];
+    net.backward(0, &w, Some(&mut dx), true);
+    let (p64, x64) = (to64(net.params()), to64(&x));
+    let num_p = fd(&mut p64.clone(), |p| dot(&ref_forward(&spec, p, &x64, 3), &w));
+    assert_grad("linear params", net.grads(), &num_p);
+    let num_x = fd(&mut x64.clone(), |xv| dot(&ref_forward(&spec, &p64, xv, 3), &w));
+    assert_grad("linear input", &dx, &num_x);
+}
+
+#[test]
+fn backward_modes_compute_only_what_is_asked_and_agree() {
+    let spec = MlpSpec::new(5, &[7, 6], 3).hidden_act(Activation::Swish);
+    let mut rng = Rng::stream(3, "gradcheck.modes");
+    let mut net = Mlp::new(&spec, 6, 1, &mut rng);
+    let x = randv(&mut rng, 30, -1.0, 1.0);
+    let w = randv(&mut rng, 18, -1.0, 1.0);
+    net.forward(0, &x, 6);
+    let mut dx_full = vec![0.0; 30];
+    net.backward(0, &w, Some(&mut dx_full), true);
+    let g_full = net.grads().to_vec();
+
+    // Input gradient only: gradients untouched, same dx bits.
+    net.zero_grad();
+    let mut dx = vec![0.0; 30];
+    net.backward(0, &w, Some(&mut dx), false);
+    assert!(net.grads().iter().all(|&g| g == 0.0));
+    assert_eq!(dx, dx_full);
+
+    // Parameter gradients only: same bits.
+    net.backward(0, &w, None, true);
+    assert_eq!(net.grads(), &g_full[..]);
+
+    // Gradients accumulate over calls (the kernels' chains start from the current value, so
+    // this is 2g up to rounding, not bit for bit).
+    net.backward(0, &w, None, true);
+    for (a, b) in net.grads().iter().zip(&g_full) {
+        assert!((a - 2.0 * b).abs() <= 1e-6 * (1.0 + b.abs()), "{a} vs 2 × {b}");
+    }
+
+    // backward_add adds to dx.
+    let mut dxa = vec![1.0f32; 30];
+    net.backward_add(0, &w, &mut dxa, false);
+    for (a, b) in dxa.iter().zip(&dx_full) {
+        assert!((a - (1.0 + b)).abs() <= 1e-6, "{a} vs 1 + {b}");
+    }
+}
+
+#[test]
+fn chain_through_slots_reaches_first_network_and_input() {
+    // c = net1(net2(net1(x))), net1 called twice in two slots.
+    let s1 = MlpSpec::new(4, &[6], 3)
+        .hidden_act(Activation::Tanh)
+        .out_act(OutAct::ScaledTanh(vec![1.0, 2.0, 0.5]));
+    let s2 = MlpSpec::new(3, &[5], 4).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let mut rng = Rng::stream(11, "gradcheck.chain");
+    let mut n1 = Mlp::new(&s1, 5, 2, &mut rng);
+    let mut n2 = Mlp::new(&s2, 5, 1, &mut rng);
+    for v in n2.params_mut().iter_mut() {
+        *v += 0.05; // non-zero biases
+    }
+    let n = 5;
+    let x = randv(&mut rng, n * 4, -1.5, 1.5);
+    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let a = n1.forward(0, &x, n).to_vec();
+    let b = n2.forward(0, &a, n).to_vec();
+    let c = n1.forward(1, &b, n).to_vec();
+
+    n1.zero_grad();
+    n2.zero_grad();
+    let mut db = vec![0.0; n * 4];
+    n1.backward(1, &w, Some(&mut db), true);
+    let mut da = vec![0.0; n * 3];
+    n2.backward(0, &db, Some(&mut da), true);
+    let mut dx = vec![0.0; n * 4];
+    n1.backward(0, &da, Some(&mut dx), true);
+
+    let (p1, p2, x64) = (to64(n1.params()), to64(n2.params()), to64(&x));
+    let chain = |p1: &[f64], p2: &[f64], x: &[f64]| {
+        let a = ref_forward(&s1, p1, x, n);
+        let b = ref_forward(&s2, p2, &a, n);
+        ref_forward(&s1, p1, &b, n)
+    };
+    assert_close("chain output", &c, &chain(&p1, &p2, &x64), 1e-5);
+    let num1 = fd(&mut p1.clone(), |p| dot(&chain(p, &p2, &x64), &w));
+    assert_grad("chain net1 params (two uses)", n1.grads(), &num1);
+    let num2 = fd(&mut p2.clone(), |p| dot(&chain(&p1, p, &x64), &w));
+    assert_grad("chain net2 params", n2.grads(), &num2);
+    let numx = fd(&mut x64.clone(), |xv| dot(&chain(&p1, &p2, xv), &w));
+    assert_grad("chain input", &dx, &numx);
+}
+
+// ---------------------------------------------------------------------------------------
+// Ensemble
+
+#[test]
+fn ensemble_routing_gradients_only_for_routed_members() {
+    let spec = MlpSpec::new(4, &[6, 5], 3).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let mut rng = Rng::stream(5, "gradcheck.ensemble");
+    let e_n = 3;
+    let mut ens = Ensemble::new(&spec, e_n, 16, 2, &mut rng);
+    for v in ens.params_mut().iter_mut() {
+        *v += rng.range_f32(-0.1, 0.1);
+    }
+    let n = 9;
+    let route: Vec<u8> = vec![2, 0, 0, 2, 2, 0, 2, 0, 0]; // member 1 gets nothing
+    let x = randv(&mut rng, n * 4, -1.5, 1.5);
+    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let mut y = vec![0.0; n * 3];
+    ens.forward_routed(1, &x, &route, n, &mut y);
+    assert_eq!([ens.member_rows(1, 0), ens.member_rows(1, 1), ens.member_rows(1, 2)], [5, 0, 4]);
+
+    let np = ens.member_param_count();
+    let p64 = to64(ens.params());
+    let x64 = to64(&x);
+    let routed = |p: &[f64], xv: &[f64]| {
+        let mut out = vec![0.0; n * 3];
+        for r in 0..n {
+            let e = route[r] as usize;
+            let yr = ref_forward(&spec, &p[e * np..(e + 1) * np], &xv[r * 4..(r + 1) * 4], 1);
+            out[r * 3..(r + 1) * 3].copy_from_slice(&yr);
+        }
+        out
+    };
+    assert_close("routed output", &y, &routed(&p64, &x64), 1e-5);
+
+    ens.zero_grad();
+    let mut dx = vec![0.0; n * 4];
+    ens.backward_routed(1, &w, Some(&mut dx), true);
+    assert!(ens.member_grads(1).iter().all(|&g| g == 0.0), "unrouted member got gradients");
+    let num = fd(&mut p64.clone(), |p| dot(&routed(p, &x64), &w));
+    for e in [0, 2] {
+        assert_grad(&format!("member {e} params"), ens.member_grads(e), &num[e * np..(e + 1) * np]);
+    }
+    assert!(num[np..2 * np].iter().all(|&g| g == 0.0));
+    let numx = fd(&mut x64.clone(), |xv| dot(&routed(&p64, xv), &w));
+    assert_grad("routed input", &dx, &numx);
+
+    // Routing changes no bits: each row equals the member's own forward pass of that row.
+    for e in [0usize, 2] {
+        let ye = ens.forward_member(e, 0, &x, n).to_vec();
+        for r in (0..n).filter(|&r| route[r] as usize == e) {
+            assert_eq!(&ye[r * 3..(r + 1) * 3], &y[r * 3..(r + 1) * 3], "row {r}");
+        }
+    }
+    // backward after forward_member: only that member.
+    ens.zero_grad();
+    ens.forward_member(1, 0, &x, n);
+    ens.backward_routed(0, &w, None, true);
+    assert!(ens.member_grads(0).iter().chain(ens.member_grads(2)).all(|&g| g == 0.0));
+    let num1 = fd(&mut p64[np..2 * np].to_vec(), |p| dot(&ref_forward(&spec, p, &x64, n), &w));
+    assert_grad("forward_member backward", ens.member_grads(1), &num1);
+}
+
+#[test]
+fn world_model_loss_per_member_with_layer_decay() {
+    // E members, each with its own minibatch (member = row / rows_per_member), loss
+    // Σ_e NLL_e + Σ_l wd_l‖W_l‖²/2; the decay's gradient is applied by Adam, so the analytic
+    // gradient here is grads + wd_l·W (weights only).
+    let d = 2;
+    let spec = MlpSpec::new(3, &[5, 4], 2 * d).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let mut rng = Rng::stream(9, "gradcheck.wm");
+    let (e_n, per) = (2usize, 3usize);
+    let mut ens = Ensemble::new(&spec, e_n, e_n * per, 1, &mut rng);
+    let wd = [2.5e-2f32, 5e-2, 7.5e-2];
+    for (l, &c) in wd.iter().enumerate() {
+        ens.set_layer_l2(l, c);
+    }
+    let n = e_n * per;
+    let route: Vec<u8> = (0..n).map(|r| (r / per) as u8).collect();
+    let x = randv(&mut rng, n * 3, -1.0, 1.0);
+    let t = randv(&mut rng, n * d, -0.5, 0.5);
+    let (max_lv, min_lv) = (vec![0.5f32; d], vec![-10.0f32; d]);
+    let mut y = vec![0.0; n * 2 * d];
+    ens.forward_routed(0, &x, &route, n, &mut y);
+    let mut g = vec![0.0; n * 2 * d];
+    let mut total = 0.0;
+    for e in 0..e_n {
+        let rows = e * per..(e + 1) * per;
+        let out = &y[rows.start * 2 * d..rows.end * 2 * d];
+        let tg = &t[rows.start * d..rows.end * d];
+        total +=
+            loss::gaussian_nll(out, tg, d, &max_lv, &min_lv, &mut g[rows.start * 2 * d..rows.end * 2 * d]);
+    }
+    total += ens.l2_penalty();
+    ens.zero_grad();
+    ens.backward_routed(0, &g, None, true);
+
+    let np = ens.member_param_count();
+    let params = ens.params().to_vec();
+    let mut analytic = ens.grads().to_vec();
+    let mut off = 0;
+    let mut weight_mask = vec![None; np];
+    for (l, &c) in wd.iter().enumerate() {
+        let (i, o) = spec.layer_dims(l);
+        for m in &mut weight_mask[off..off + i * o] {
+            *m = Some(c);
+        }
+        off += i * o + o;
+    }
+    for e in 0..e_n {
+        for j in 0..np {
+            if let Some(c) = weight_mask[j] {
+                analytic[e * np + j] += c * params[e * np + j];
+            }
+        }
+    }
+    let x64 = to64(&x);
+    let wm_loss = |p: &[f64]| {
+        let mut s = 0.0;
+        for e in 0..e_n {
+            let pe = &p[e * np..(e + 1) * np];
+            let out = ref_forward(&spec, pe, &x64[e * per * 3..(e + 1) * per * 3], per);
+            s += nll64(&out, &to64(&t[e * per * d..(e + 1) * per * d]), d, 0.5, -10.0);
+            for j in 0..np {
+                if let Some(c) = weight_mask[j] {
+                    s += c as f64 * pe[j] * pe[j] / 2.0;
+                }
+            }
+        }
+        s
+    };
+    let p64 = to64(&params);
+    let want = wm_loss(&p64);
+    assert!((total as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()), "loss {total} vs {want}");
+    let num = fd(&mut p64.clone(), wm_loss);
+    assert_grad("world-model loss", &analytic, &num);
+}
+
+// ---------------------------------------------------------------------------------------
+// Losses
+
+fn softplus64(x: f64) -> f64 {
+    if x > 20.0 { x } else { libm::log1p(libm::exp(x)) }
+}
+
+fn nll64(out: &[f64], t: &[f64], d: usize, max_lv: f64, min_lv: f64) -> f64 {
+    let n = t.len() / d;
+    let mut s = 0.0;
+    for r in 0..n {
+        for j in 0..d {
+            let mu = out[r * 2 * d + j];
+            let raw = out[r * 2 * d + d + j];
+            let lv = max_lv - softplus64(max_lv - raw);
+            let lv = min_lv + softplus64(lv - min_lv);
+            s += (mu - t[r * d + j]).powi(2) * libm::exp(-lv) + lv;
+        }
+    }
+    s / (n * d) as f64
+}
+
+fn loss_case(
+    what: &str,
+    pred: &[f32],
+    target: &[f32],
+    f32_loss: impl Fn(&[f32], &[f32], &mut [f32]) -> f32,
+    f64_loss: impl Fn(&[f64], &[f64]) -> f64,
+) {
+    let mut g = vec![0.0; pred.len()];
+    let l = f32_loss(pred, target, &mut g);
+    let (p64, t64) = (to64(pred), to64(target));
+    let want = f64_loss(&p64, &t64);
+    assert!((l as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()), "{what}: loss {l} vs reference {want}");
+    let num = fd(&mut p64.clone(), |p| f64_loss(p, &t64));
+    assert_grad(what, &g, &num);
+}
+
+#[test]
+fn losses_match_finite_differences() {
+    let mut rng = Rng::stream(13, "gradcheck.loss");
+    let n = 40;
+    // Huber: differences on both sides of |d| = 1, away from the kink.
+    let t = randv(&mut rng, n, -1.0, 1.0);
+    let p: Vec<f32> = t
+        .iter()
+        .map(|&t| {
+            let mut d = rng.range_f32(-3.0, 3.0);
+            if (d.abs() - 1.0).abs() < 0.01 {
+                d *= 1.1;
+            }
+            t + d
+        })
+        .collect();
+    loss_case("huber", &p, &t, loss::huber, |p, t| {
+        p.iter()
+            .zip(t)
+            .map(|(p, t)| {
+                let d = p - t;
+                if d.abs() < 1.0 { 0.5 * d * d } else { d.abs() - 0.5 }
+            })
+            .sum::<f64>()
+            / p.len() as f64
+    });
+    loss_case("mse", &p, &t, loss::mse, |p, t| {
+        p.iter().zip(t).map(|(p, t)| (p - t).powi(2)).sum::<f64>() / p.len() as f64
+    });
+    // BCE on logits, including large |x|, soft and hard targets.
+    let x = randv(&mut rng, n, -12.0, 12.0);
+    let y: Vec<f32> = (0..n).map(|i| if i % 3 == 0 { rng.uniform_f32() } else { (i % 2) as f32 }).collect();
+    loss_case("bce_with_logits", &x, &y, loss::bce_with_logits, |x, y| {
+        x.iter()
+            .zip(y)
+            .map(|(&x, &y)| -(y * libm::log(sig(x)) + (1.0 - y) * libm::log(1.0 - sig(x))))
+            .sum::<f64>()
+            / x.len() as f64
+    });
+    let pr = randv(&mut rng, n, 0.05, 0.95);
+    loss_case("bce", &pr, &y, loss::bce, |p, y| {
+        p.iter().zip(y).map(|(&p, &y)| -(y * libm::log(p) + (1.0 - y) * libm::log(1.0 - p))).sum::<f64>()
+            / p.len() as f64
+    });
+    // Gaussian NLL: raw log-variances across both soft bounds (and past softplus's
+    // threshold at raw < max_lv − 20), away from that threshold's step.
+    let d = 4;
+    let rows = 10;
+    let mut out = vec![0.0f32; rows * 2 * d];
+    for r in 0..rows {
+        for j in 0..d {
+            out[r * 2 * d + j] = rng.range_f32(-1.0, 1.0);
+            let raw = loop {
+                let v = rng.range_f32(-25.0, 4.0);
+                if (v + 19.5).abs() > 0.05 {
+                    break v;
+                }
+            };
+            out[r * 2 * d + d + j] = raw;
+        }
+    }
+    let tg = randv(&mut rng, rows * d, -1.0, 1.0);
+    let (mx, mn) = (vec![0.5f32; d], vec![-10.0f32; d]);
+    loss_case(
+        "gaussian_nll",
+        &out,
+        &tg,
+        |o, t, g| loss::gaussian_nll(o, t, d, &mx, &mn, g),
+        |o, t| nll64(o, t, d, 0.5, -10.0),
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// The checker itself
+
+#[test]
+fn checker_rejects_wrong_gradients() {
+    let spec = MlpSpec::new(5, &[7, 6], 3).hidden_act(Activation::Tanh);
+    let mut rng = Rng::stream(17, "gradcheck.negative");
+    let mut net = Mlp::new(&spec, 4, 1, &mut rng);
+    let x = randv(&mut rng, 20, -1.0, 1.0);
+    let w = randv(&mut rng, 12, -1.0, 1.0);
+    net.forward(0, &x, 4);
+    net.backward(0, &w, None, true);
+    let (p64, x64) = (to64(net.params()), to64(&x));
+    let num = fd(&mut p64.clone(), |p| dot(&ref_forward(&spec, p, &x64, 4), &w));
+    let good = net.grads().to_vec();
+    assert!(check(&good, &num).is_ok());
+    // A doubled gradient fails.
+    let doubled: Vec<f32> = good.iter().map(|g| 2.0 * g).collect();
+    assert!(check(&doubled, &num).is_err());
+    // A doubled term (one layer's gradient doubled) fails.
+    let mut one_layer = good.clone();
+    let (i0, o0) = spec.layer_dims(0);
+    for g in &mut one_layer[..i0 * o0] {
+        *g *= 2.0;
+    }
+    assert!(check(&one_layer, &num).is_err());
+    // A dropped term (the last layer's bias gradient) fails.
+    let mut dropped = good.clone();
+    let nlast = dropped.len();
+    for g in &mut dropped[nlast - 3..] {
+        *g = 0.0;
+    }
+    assert!(check(&dropped, &num).is_err());
+    // The NLL gradient without its mean(lv) term fails.
+    let d = 2;
+    let out = randv(&mut rng, 8 * d, -1.0, 1.0);
+    let tg = randv(&mut rng, 4 * d, -1.0, 1.0);
+    let mut g = vec![0.0; out.len()];
+    loss::gaussian_nll(&out, &tg, d, &[0.5; 2], &[-10.0; 2], &mut g);
+    let t64 = to64(&tg);
+    let without_lv = |o: &[f64]| {
+        let mut s = 0.0;
+        for r in 0..4 {
+            for j in 0..d {
+                let raw = o[r * 2 * d + d + j];
+                let lv = 0.5 - softplus64(0.5 - raw);
+                let lv = -10.0 + softplus64(lv + 10.0);
+                s += (o[r * 2 * d + j] - t64[r * d + j]).powi(2) * libm::exp(-lv);
+            }
+        }
+        s / (4 * d) as f64
+    };
+    let num = fd(&mut to64(&out), without_lv);
+    assert!(check(&g, &num).is_err());
+}
+
+// ---------------------------------------------------------------------------------------
+// Adam and Polyak
+
+/// PyTorch's Adam in f64 for one parameter vector.
+struct RefAdam {
+    m: Vec<f64>,
+    v: Vec<f64>,
+    t: i32,
+}
+
+impl RefAdam {
+    fn step(&mut self, cfg: &AdamConfig, p: &mut [f64], g: &[f64]) {
+        self.t += 1;
+        let bc1 = 1.0 - cfg.beta1.powi(self.t);
+        let bc2 = 1.0 - cfg.beta2.powi(self.t);
+        for i in 0..p.len() {
+            let gi = g[i] + cfg.weight_decay * p[i];
+            self.m[i] = cfg.beta1 * self.m[i] + (1.0 - cfg.beta1) * gi;
+            self.v[i] = cfg.beta2 * self.v[i] + (1.0 - cfg.beta2) * gi * gi;
+            let denom = self.v[i].sqrt() / bc2.sqrt() + cfg.eps;
+            p[i] -= cfg.lr / bc1 * self.m[i] / denom;
+        }
+    }
+}
+
+#[test]
+fn adam_matches_pytorch_formula() {
+    let spec = MlpSpec::new(3, &[4], 2);
+    let mut rng = Rng::stream(19, "gradcheck.adam");
+    let mut net = Mlp::new(&spec, 1, 1, &mut rng);
+    let l2 = 0.3f32;
+    net.set_layer_l2(0, l2);
+    let cfg = AdamConfig::new(1e-2).weight_decay(0.05);
+    let np = net.param_count();
+    let (i0, o0) = spec.layer_dims(0);
+    let mut rp = to64(net.params());
+    let mut ra = RefAdam { m: vec![0.0; np], v: vec![0.0; np], t: 0 };
+    for step in 0..4 {
+        let g: Vec<f32> =
+            (0..np).map(|_| rng.range_f32(-1.0, 1.0) * if step == 2 { 1e-3 } else { 1.0 }).collect();
+        net.grads_mut().copy_from_slice(&g);
+        // The reference sees the layer-0 weight decay as part of the gradient.
+        let g64: Vec<f64> =
+            (0..np).map(|j| g[j] as f64 + if j < i0 * o0 { l2 as f64 * rp[j] } else { 0.0 }).collect();
+        let before = net.params().to_vec();
+        let rbefore = rp.clone();
+        net.adam_step(&cfg);
+        ra.step(&cfg, &mut rp, &g64);
+        assert_eq!(net.adam_steps(), step + 1);
+        for j in 0..np {
+            let got = net.params()[j] as f64 - before[j] as f64;
+            let want = rp[j] - rbefore[j];
+            let ulp = (before[j].abs() as f64).max(1e-3) * 2f64.powi(-22);
+            assert!(
+                (got - want).abs() <= 1e-4 * want.abs() + ulp,
+                "step {step} param {j}: Δ {got} vs {want}"
+            );
+            // Keep the reference on the kernel's parameters so errors do not compound.
+            rp[j] = net.params()[j] as f64;
+        }
+        let st = net.state();
+        for j in 0..np {
+            assert!((st[np + j] as f64 - ra.m[j]).abs() <= 1e-5 * ra.m[j].abs() + 1e-9, "m[{j}]");
+            assert!((st[2 * np + j] as f64 - ra.v[j]).abs() <= 1e-5 * ra.v[j].abs() + 1e-12, "v[{j}]");
+        }
+    }
+}
+
+#[test]
+fn layer_l2_is_weights_only_and_equals_gradient_of_penalty() {
+    let spec = MlpSpec::new(3, &[4], 2);
+    let mut rng = Rng::stream(23, "gradcheck.l2");
+    let mut a = Mlp::new(&spec, 1, 1, &mut rng);
+    let mut b = a.clone();
+    a.set_layer_l2(1, 0.7);
+    let g = randv(&mut rng, a.param_count(), -1.0, 1.0);
+    a.grads_mut().copy_from_slice(&g);
+    // b gets the penalty's gradient by hand, on layer 1's weights only.
+    let (i0, o0) = spec.layer_dims(0);
+    let (i1, o1) = spec.layer_dims(1);
+    let w1 = i0 * o0 + o0..i0 * o0 + o0 + i1 * o1;
+    b.grads_mut().copy_from_slice(&g);
+    for j in w1.clone() {
+        let th = b.params()[j];
+        b.grads_mut()[j] += 0.7 * th;
+    }
+    // The penalty value and its finite-difference gradient.
+    let p64 = to64(a.params());
+    let pen = |p: &[f64]| p[w1.clone()].iter().map(|w| 0.7f32 as f64 * w * w / 2.0).sum::<f64>();
+    assert!((a.l2_penalty() as f64 - pen(&p64)).abs() < 1e-6);
+    let num = fd(&mut p64.clone(), pen);
+    let analytic: Vec<f32> =
+        (0..a.param_count()).map(|j| if w1.contains(&j) { 0.7 * a.params()[j] } else { 0.0 }).collect();
+    assert_grad("l2 penalty", &analytic, &num);
+    let cfg = AdamConfig::new(1e-3);
+    a.adam_step(&cfg);
+    b.adam_step(&cfg);
+    assert_eq!(a.params(), b.params());
+}
+
+#[test]
+fn polyak_and_copy() {
+    let spec = MlpSpec::new(3, &[5], 2);
+    let mut rng = Rng::stream(29, "gradcheck.polyak");
+    let online = Mlp::new(&spec, 1, 1, &mut rng);
+    let mut target = Mlp::new(&spec, 1, 1, &mut rng);
+    assert_ne!(online.digest(), target.digest());
+    let before = target.params().to_vec();
+    let tau = 0.005;
+    target.polyak_from(&online, tau);
+    for j in 0..before.len() {
+        let want = tau * online.params()[j] as f64 + (1.0 - tau) * before[j] as f64;
+        let got = target.params()[j] as f64;
+        assert!((got - want).abs() <= 2.5e-7 * want.abs().max(1e-3), "param {j}: {got} vs {want}");
+        assert_ne!(target.params()[j], before[j]);
+    }
+    let t2 = target.params().to_vec();
+    target.polyak_from(&online, 0.0);
+    assert_eq!(target.params(), &t2[..]);
+    target.polyak_from(&online, 1.0);
+    assert_eq!(target.params(), online.params());
+    assert_eq!(target.digest(), online.digest());
+
+    let mut other = Mlp::new(&spec, 1, 1, &mut rng);
+    other.copy_params_from(&online);
+    assert_eq!(other.digest(), online.digest());
+
+    // Ensembles too.
+    let eo = Ensemble::new(&spec, 3, 2, 1, &mut rng);
+    let mut et = Ensemble::new(&spec, 3, 2, 1, &mut rng);
+    let eb = et.params().to_vec();
+    et.polyak_from(&eo, tau);
+    for j in 0..eb.len() {
+        let want = tau * eo.params()[j] as f64 + (1.0 - tau) * eb[j] as f64;
+        assert!((et.params()[j] as f64 - want).abs() <= 2.5e-7 * want.abs().max(1e-3));
+    }
+}
