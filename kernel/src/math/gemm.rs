@@ -16,15 +16,41 @@
 //!
 //! Each chain is one fused multiply-add per term (`f32::mul_add`, correctly rounded), so the
 //! result depends only on the inputs, never on the CPU or the build.
+//!
+//! [`linear_forward`] and friends run on the widest path the CPU supports
+//! ([`best_path`]); the `*_with` variants take an explicit [`Path`] so tests and benchmarks
+//! can compare paths. The SIMD paths vectorise across *independent* chains (outputs, or
+//! `k` for the input gradient) and keep every chain's own order, so they equal the scalar
+//! path bit for bit (NaN payloads aside).
+//!
+//! Implementation: register tiles of `R` rows × 2 vectors of columns (AVX-512: 8 × 32,
+//! AVX2: 6 × 16); the input gradient packs a 32-wide block of `wt` columns, transposed, into a
+//! fixed stack buffer (no heap) and carries the partial chains across blocks of `out` through
+//! `dx` itself (a store and reload of an `f32` is lossless).
+
+pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 
 /// `y = x · wtᵀ… ` i.e. `Y[n×out] = X[n×in] · W[out×in]ᵀ + b`, with `W` stored as `wt`
 /// (`in × out`).
 pub fn linear_forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
-    check(x.len(), n * inp, "x");
-    check(wt.len(), inp * out, "wt");
-    check(b.len(), out, "b");
-    check(y.len(), n * out, "y");
-    scalar::forward(x, wt, b, y, n, inp, out);
+    forward_on(best_path(), x, wt, b, y, n, inp, out);
+}
+
+/// [`linear_forward`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_forward_with(
+    path: Path,
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    forward_on(path, x, wt, b, y, n, inp, out);
+    Ok(())
 }
 
 /// `dX[n×in] = dY[n×out] · W[out×in]` (overwrites `dx`, or adds to it when `accumulate`).
@@ -37,10 +63,24 @@ pub fn linear_backward_input(
     out: usize,
     accumulate: bool,
 ) {
-    check(dy.len(), n * out, "dy");
-    check(wt.len(), inp * out, "wt");
-    check(dx.len(), n * inp, "dx");
-    scalar::backward_input(dy, wt, dx, n, inp, out, accumulate);
+    backward_input_on(best_path(), dy, wt, dx, n, inp, out, accumulate);
+}
+
+/// [`linear_backward_input`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_input_with(
+    path: Path,
+    dy: &[f32],
+    wt: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    backward_input_on(path, dy, wt, dx, n, inp, out, accumulate);
+    Ok(())
 }
 
 /// `dWᵀ += Xᵀ·dY` (i.e. `dW[out×in] += dYᵀ·X`, stored transposed as `dwt`) and
@@ -54,11 +94,93 @@ pub fn linear_backward_params(
     inp: usize,
     out: usize,
 ) {
+    backward_params_on(best_path(), dy, x, dwt, db, n, inp, out);
+}
+
+/// [`linear_backward_params`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_params_with(
+    path: Path,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    backward_params_on(path, dy, x, dwt, db, n, inp, out);
+    Ok(())
+}
+
+/// Dispatch; `path` must be supported.
+#[allow(clippy::too_many_arguments)]
+#[track_caller]
+fn forward_on(path: Path, x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
+    check(x.len(), n * inp, "x");
+    check(wt.len(), inp * out, "wt");
+    check(b.len(), out, "b");
+    check(y.len(), n * out, "y");
+    match path {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { simd::forward_avx512(x, wt, b, y, n, inp, out) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { simd::forward_avx2(x, wt, b, y, n, inp, out) },
+        _ => scalar::forward(x, wt, b, y, n, inp, out),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[track_caller]
+fn backward_input_on(
+    path: Path,
+    dy: &[f32],
+    wt: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+) {
+    check(dy.len(), n * out, "dy");
+    check(wt.len(), inp * out, "wt");
+    check(dx.len(), n * inp, "dx");
+    match path {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { simd::backward_input_avx512(dy, wt, dx, n, inp, out, accumulate) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { simd::backward_input_avx2(dy, wt, dx, n, inp, out, accumulate) },
+        _ => scalar::backward_input(dy, wt, dx, n, inp, out, accumulate),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[track_caller]
+fn backward_params_on(
+    path: Path,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) {
     check(dy.len(), n * out, "dy");
     check(x.len(), n * inp, "x");
     check(dwt.len(), inp * out, "dwt");
     check(db.len(), out, "db");
-    scalar::backward_params(dy, x, dwt, db, n, inp, out);
+    match path {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { simd::backward_params_avx512(dy, x, dwt, db, n, inp, out) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { simd::backward_params_avx2(dy, x, dwt, db, n, inp, out) },
+        _ => scalar::backward_params(dy, x, dwt, db, n, inp, out),
+    }
 }
 
 #[inline]
@@ -69,6 +191,7 @@ fn check(len: usize, want: usize, what: &str) {
 
 /// The portable reference path. It defines the bits every other path must reproduce.
 pub mod scalar {
+    /// Reference [`super::linear_forward`] (no length checks beyond slice indexing).
     pub fn forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
         for r in 0..n {
             let xr = &x[r * inp..(r + 1) * inp];
@@ -83,6 +206,7 @@ pub mod scalar {
         }
     }
 
+    /// Reference [`super::linear_backward_input`].
     pub fn backward_input(
         dy: &[f32],
         wt: &[f32],
@@ -105,6 +229,7 @@ pub mod scalar {
         }
     }
 
+    /// Reference [`super::linear_backward_params`].
     pub fn backward_params(
         dy: &[f32],
         x: &[f32],
@@ -130,5 +255,374 @@ pub mod scalar {
             }
             db[o] = acc;
         }
+    }
+}
+
+/// The SIMD paths: one generic register-tile kernel instantiated for `__m256` and `__m512`.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use crate::math::simd::Lanes;
+    use std::arch::x86_64::{__m256, __m512};
+    use std::mem::MaybeUninit;
+
+    /// How a tile's accumulators start.
+    #[derive(Clone, Copy)]
+    enum Init {
+        /// From zero.
+        Zero,
+        /// From the current contents of `c`.
+        Load,
+        /// From one row vector (the bias), the same for every row of the tile.
+        Row(*const f32),
+    }
+
+    /// One operand pair of a tile: `A(i, t) = a[i·ars + t·ass]`, `B(t, j) = b[t·bs + j]`, and
+    /// the result `C(i, j) = c[i·crs + j]`.
+    #[derive(Clone, Copy)]
+    struct Operands {
+        a: *const f32,
+        ars: usize,
+        ass: usize,
+        b: *const f32,
+        bs: usize,
+        steps: usize,
+        c: *mut f32,
+        crs: usize,
+        init: Init,
+    }
+
+    #[inline(always)]
+    unsafe fn ld<S: Lanes, const MASKED: bool>(p: *const f32, m: S::M) -> S {
+        unsafe { if MASKED { S::load_m(p, m) } else { S::load(p) } }
+    }
+
+    #[inline(always)]
+    unsafe fn st<S: Lanes, const MASKED: bool>(p: *mut f32, m: S::M, v: S) {
+        unsafe { if MASKED { S::store_m(p, m, v) } else { S::store(p, v) } }
+    }
+
+    /// `C(i, j) = fma-chain over t = 0..steps of A(i, t)·B(t, j)` for `i < R` and the columns
+    /// `j < V·N` selected by `m` (all of them unless `MASKED`), starting from `init`.
+    #[inline(always)]
+    unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(op: Operands, m: [S::M; 2]) {
+        unsafe {
+            let mut acc = [[S::zero(); V]; R];
+            for (i, row) in acc.iter_mut().enumerate() {
+                for (v, a) in row.iter_mut().enumerate() {
+                    *a = match op.init {
+                        Init::Zero => S::zero(),
+                        Init::Load => ld::<S, MASKED>(op.c.wrapping_add(i * op.crs + v * S::N), m[v]),
+                        Init::Row(p) => ld::<S, MASKED>(p.wrapping_add(v * S::N), m[v]),
+                    };
+                }
+            }
+            let mut ap = op.a;
+            let mut bp = op.b;
+            for _ in 0..op.steps {
+                let mut bv = [S::zero(); V];
+                for (v, b) in bv.iter_mut().enumerate() {
+                    *b = ld::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
+                }
+                for (i, row) in acc.iter_mut().enumerate() {
+                    let av = S::splat(*ap.add(i * op.ars));
+                    for (v, a) in row.iter_mut().enumerate() {
+                        *a = S::fma(av, bv[v], *a);
+                    }
+                }
+                ap = ap.wrapping_add(op.ass);
+                bp = bp.wrapping_add(op.bs);
+            }
+            for (i, row) in acc.iter().enumerate() {
+                for (v, a) in row.iter().enumerate() {
+                    st::<S, MASKED>(op.c.wrapping_add(i * op.crs + v * S::N), m[v], *a);
+                }
+            }
+        }
+    }
+
+    /// A tile of `rows ≤ 8` rows (run-time) and `V` vectors of columns.
+    #[inline(always)]
+    unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(rows: usize, op: Operands, m: [S::M; 2]) {
+        unsafe {
+            match rows {
+                1 => tile::<S, 1, V, MASKED>(op, m),
+                2 => tile::<S, 2, V, MASKED>(op, m),
+                3 => tile::<S, 3, V, MASKED>(op, m),
+                4 => tile::<S, 4, V, MASKED>(op, m),
+                5 => tile::<S, 5, V, MASKED>(op, m),
+                6 => tile::<S, 6, V, MASKED>(op, m),
+                7 => tile::<S, 7, V, MASKED>(op, m),
+                8 => tile::<S, 8, V, MASKED>(op, m),
+                _ => unreachable!("tile of {rows} rows"),
+            }
+        }
+    }
+
+    /// A tile of `rows ≤ 8` rows and `cols ≤ 2·N` columns.
+    #[inline(always)]
+    unsafe fn block<S: Lanes>(rows: usize, cols: usize, op: Operands) {
+        let n = S::N;
+        unsafe {
+            if cols == 2 * n {
+                by_rows::<S, 2, false>(rows, op, [S::first(n), S::first(n)])
+            } else if cols > n {
+                by_rows::<S, 2, true>(rows, op, [S::first(n), S::first(cols - n)])
+            } else if cols == n {
+                by_rows::<S, 1, false>(rows, op, [S::first(n), S::first(0)])
+            } else {
+                by_rows::<S, 1, true>(rows, op, [S::first(cols), S::first(0)])
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn forward<S: Lanes, const RM: usize>(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        let w = 2 * S::N;
+        let mut o0 = 0;
+        while o0 < out {
+            let cols = w.min(out - o0);
+            let mut r0 = 0;
+            while r0 < n {
+                let rows = RM.min(n - r0);
+                let op = Operands {
+                    a: x[r0 * inp..].as_ptr(),
+                    ars: inp,
+                    ass: 1,
+                    b: wt.as_ptr().wrapping_add(o0),
+                    bs: out,
+                    steps: inp,
+                    c: y[r0 * out + o0..].as_mut_ptr(),
+                    crs: out,
+                    init: Init::Row(b[o0..].as_ptr()),
+                };
+                // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
+                // and steps are clipped to the matrices); lanes past `cols` are masked.
+                unsafe { block::<S>(rows, cols, op) };
+                r0 += rows;
+            }
+            o0 += cols;
+        }
+    }
+
+    /// Width of the packed block of `wt` columns (the widest tile).
+    const PACK_W: usize = 32;
+    /// Number of `out` entries packed at a time.
+    const PACK_O: usize = 256;
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn backward_input<S: Lanes, const RM: usize>(
+        dy: &[f32],
+        wt: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        if n == 0 || inp == 0 {
+            return;
+        }
+        if out == 0 {
+            if !accumulate {
+                dx.fill(0.0);
+            }
+            return;
+        }
+        let w = 2 * S::N;
+        debug_assert!(w <= PACK_W);
+        let mut pack = MaybeUninit::<[f32; PACK_W * PACK_O]>::uninit();
+        let pp = pack.as_mut_ptr() as *mut f32;
+        let mut k0 = 0;
+        while k0 < inp {
+            let cols = w.min(inp - k0);
+            let mut o0 = 0;
+            while o0 < out {
+                let ob = PACK_O.min(out - o0);
+                // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols).
+                for j in 0..w {
+                    if j < cols {
+                        let src = &wt[(k0 + j) * out + o0..(k0 + j) * out + o0 + ob];
+                        for (t, &v) in src.iter().enumerate() {
+                            // SAFETY: t·w + j < ob·w ≤ PACK_W·PACK_O.
+                            unsafe { pp.add(t * w + j).write(v) };
+                        }
+                    } else {
+                        for t in 0..ob {
+                            // SAFETY: as above.
+                            unsafe { pp.add(t * w + j).write(0.0) };
+                        }
+                    }
+                }
+                let init = if o0 == 0 && !accumulate { Init::Zero } else { Init::Load };
+                let mut r0 = 0;
+                while r0 < n {
+                    let rows = RM.min(n - r0);
+                    let op = Operands {
+                        a: dy[r0 * out + o0..].as_ptr(),
+                        ars: out,
+                        ass: 1,
+                        b: pp,
+                        bs: w,
+                        steps: ob,
+                        c: dx[r0 * inp + k0..].as_mut_ptr(),
+                        crs: inp,
+                        init,
+                    };
+                    // SAFETY: A and C are in bounds (clipped), B reads the initialised
+                    // `ob × w` packed block.
+                    unsafe { block::<S>(rows, cols, op) };
+                    r0 += rows;
+                }
+                o0 += ob;
+            }
+            k0 += cols;
+        }
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn backward_params<S: Lanes, const RM: usize>(
+        dy: &[f32],
+        x: &[f32],
+        dwt: &mut [f32],
+        db: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        let w = 2 * S::N;
+        let mut o0 = 0;
+        while o0 < out {
+            let cols = w.min(out - o0);
+            let mut k0 = 0;
+            while k0 < inp {
+                let rows = RM.min(inp - k0);
+                let op = Operands {
+                    a: x.as_ptr().wrapping_add(k0),
+                    ars: 1,
+                    ass: inp,
+                    b: dy.as_ptr().wrapping_add(o0),
+                    bs: out,
+                    steps: n,
+                    c: dwt[k0 * out + o0..].as_mut_ptr(),
+                    crs: out,
+                    init: Init::Load,
+                };
+                // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for t < n,
+                // i < rows, j < cols (masked), all in bounds; C is dwt's block.
+                unsafe { block::<S>(rows, cols, op) };
+                k0 += rows;
+            }
+            o0 += cols;
+        }
+        // db[o] += dy[0][o] + dy[1][o] + … (plain additions in row order).
+        let mut o0 = 0;
+        while o0 < out {
+            let cols = S::N.min(out - o0);
+            let m = S::first(cols);
+            // SAFETY: the lanes selected by `m` are db[o0..o0+cols] and dy[r][o0..o0+cols].
+            unsafe {
+                let mut acc = S::load_m(db.as_ptr().add(o0), m);
+                for r in 0..n {
+                    acc = S::add(acc, S::load_m(dy.as_ptr().add(r * out + o0), m));
+                }
+                S::store_m(db.as_mut_ptr().add(o0), m, acc);
+            }
+            o0 += cols;
+        }
+    }
+
+    // Register tiles: AVX-512 8 rows × 32 columns (16 accumulators of 32 registers), AVX2
+    // 6 rows × 16 columns (12 of 16).
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn forward_avx512(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { forward::<__m512, 8>(x, wt, b, y, n, inp, out) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn forward_avx2(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { forward::<__m256, 6>(x, wt, b, y, n, inp, out) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_input_avx512(
+        dy: &[f32],
+        wt: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        unsafe { backward_input::<__m512, 8>(dy, wt, dx, n, inp, out, accumulate) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_input_avx2(
+        dy: &[f32],
+        wt: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        unsafe { backward_input::<__m256, 6>(dy, wt, dx, n, inp, out, accumulate) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_params_avx512(
+        dy: &[f32],
+        x: &[f32],
+        dwt: &mut [f32],
+        db: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { backward_params::<__m512, 8>(dy, x, dwt, db, n, inp, out) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_params_avx2(
+        dy: &[f32],
+        x: &[f32],
+        dwt: &mut [f32],
+        db: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { backward_params::<__m256, 6>(dy, x, dwt, db, n, inp, out) }
     }
 }

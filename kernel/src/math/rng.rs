@@ -46,12 +46,7 @@ impl Rng {
     /// A generator whose state is expanded from `seed` with splitmix64.
     pub fn from_seed(seed: u64) -> Rng {
         let mut x = seed;
-        let s = [
-            splitmix64(&mut x),
-            splitmix64(&mut x),
-            splitmix64(&mut x),
-            splitmix64(&mut x),
-        ];
+        let s = [splitmix64(&mut x), splitmix64(&mut x), splitmix64(&mut x), splitmix64(&mut x)];
         Rng { s, spare: None }
     }
 

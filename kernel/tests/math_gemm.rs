@@ -1,0 +1,245 @@
+//! The matrix kernels: every SIMD path equals the scalar path bit for bit, and the scalar path
+//! is a correct matrix product.
+
+use ites::math::gemm::{self, Path};
+use ites::math::{Rng, available_paths, best_path};
+
+/// Random values in [-1, 1) with some exact ±0 and tiny (subnormal) entries mixed in, so sign
+/// of zero and subnormal handling are compared too.
+fn random(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| match rng.below(40) {
+            0 => 0.0,
+            1 => -0.0,
+            2 => rng.range_f32(-1.0, 1.0) * 1e-39,
+            _ => rng.range_f32(-1.0, 1.0),
+        })
+        .collect()
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// The three kernels on `path` from the same inputs; returns (y, dx, dx_acc, dwt, db).
+fn run_all(
+    path: Path,
+    seed: u64,
+    n: usize,
+    inp: usize,
+    out: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut rng = Rng::stream_indexed(seed, "gemm.case", (n * 1_000_000 + inp * 1000 + out) as u64);
+    let x = random(&mut rng, n * inp);
+    let wt = random(&mut rng, inp * out);
+    let b = random(&mut rng, out);
+    let dy = random(&mut rng, n * out);
+    let dx0 = random(&mut rng, n * inp);
+    let dwt0 = random(&mut rng, inp * out);
+    let db0 = random(&mut rng, out);
+
+    let mut y = vec![f32::NAN; n * out];
+    gemm::linear_forward_with(path, &x, &wt, &b, &mut y, n, inp, out).unwrap();
+    let mut dx = vec![f32::NAN; n * inp];
+    gemm::linear_backward_input_with(path, &dy, &wt, &mut dx, n, inp, out, false).unwrap();
+    let mut dx_acc = dx0.clone();
+    gemm::linear_backward_input_with(path, &dy, &wt, &mut dx_acc, n, inp, out, true).unwrap();
+    let mut dwt = dwt0.clone();
+    let mut db = db0.clone();
+    gemm::linear_backward_params_with(path, &dy, &x, &mut dwt, &mut db, n, inp, out).unwrap();
+    (y, dx, dx_acc, dwt, db)
+}
+
+fn compare_paths(n: usize, inp: usize, out: usize) {
+    let reference = run_all(Path::Scalar, 1, n, inp, out);
+    for &path in available_paths() {
+        let got = run_all(path, 1, n, inp, out);
+        let what = ["forward", "backward_input", "backward_input(accumulate)", "dwt", "db"];
+        let pairs = [
+            (&reference.0, &got.0),
+            (&reference.1, &got.1),
+            (&reference.2, &got.2),
+            (&reference.3, &got.3),
+            (&reference.4, &got.4),
+        ];
+        for (w, (r, g)) in what.iter().zip(pairs) {
+            assert!(bits(r) == bits(g), "{w} differs on {path:?} at n={n} in={inp} out={out}");
+        }
+    }
+}
+
+#[test]
+fn every_path_matches_scalar_bits_on_odd_shapes() {
+    let sizes = [1, 2, 15, 16, 17, 31, 32, 33, 47, 300];
+    let rows = [0, 1, 3, 8, 9, 13];
+    for &inp in &sizes {
+        for &out in &sizes {
+            for &n in &rows {
+                compare_paths(n, inp, out);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_path_matches_scalar_bits_on_benchmark_shapes() {
+    for (n, inp, out) in [(128, 300, 300), (128, 40, 300), (256, 38, 200), (37, 200, 600), (5, 600, 7)] {
+        compare_paths(n, inp, out);
+    }
+}
+
+#[test]
+fn random_shapes_match_scalar_bits() {
+    let mut rng = Rng::stream(3, "gemm.shapes");
+    for _ in 0..60 {
+        let n = rng.index(40);
+        let inp = 1 + rng.index(80);
+        let out = 1 + rng.index(80);
+        compare_paths(n, inp, out);
+    }
+}
+
+#[test]
+fn empty_dimensions() {
+    for &path in available_paths() {
+        // in = 0: y = b, dx is empty, dwt empty, db += Σ dy.
+        let b = [1.5f32, -2.0, 0.25];
+        let mut y = [0.0f32; 6];
+        gemm::linear_forward_with(path, &[], &[], &b, &mut y, 2, 0, 3).unwrap();
+        assert_eq!(y, [1.5, -2.0, 0.25, 1.5, -2.0, 0.25], "{path:?}");
+        let mut db = [1.0f32, 2.0, 3.0];
+        gemm::linear_backward_params_with(
+            path,
+            &[1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
+            &[],
+            &mut [],
+            &mut db,
+            2,
+            0,
+            3,
+        )
+        .unwrap();
+        assert_eq!(db, [4.0, 5.0, 6.0], "{path:?}");
+        // out = 0: dx = 0 (overwrite) or unchanged (accumulate).
+        let mut dx = [7.0f32; 4];
+        gemm::linear_backward_input_with(path, &[], &[], &mut dx, 2, 2, 0, true).unwrap();
+        assert_eq!(dx, [7.0; 4], "{path:?}");
+        gemm::linear_backward_input_with(path, &[], &[], &mut dx, 2, 2, 0, false).unwrap();
+        assert_eq!(dx, [0.0; 4], "{path:?}");
+        // n = 0: dwt and db unchanged.
+        let mut dwt = [3.0f32; 6];
+        let mut db = [1.0f32; 3];
+        gemm::linear_backward_params_with(path, &[], &[], &mut dwt, &mut db, 0, 2, 3).unwrap();
+        assert_eq!((dwt, db), ([3.0; 6], [1.0; 3]), "{path:?}");
+    }
+}
+
+/// The scalar path against a naive f64 product: each entry within a tolerance relative to the
+/// sum of absolute terms (a dropped, doubled or misplaced term fails by far).
+#[test]
+fn scalar_path_is_a_correct_matrix_product() {
+    let (n, inp, out) = (9, 37, 21);
+    let mut rng = Rng::stream(11, "gemm.reference");
+    let x = random(&mut rng, n * inp);
+    let wt = random(&mut rng, inp * out);
+    let b = random(&mut rng, out);
+    let dy = random(&mut rng, n * out);
+    let close = |got: f32, want: f64, mag: f64, what: &str| {
+        assert!((got as f64 - want).abs() <= 1e-6 * mag + 1e-30, "{what}: {got} vs {want}");
+    };
+
+    let mut y = vec![0.0; n * out];
+    gemm::linear_forward_with(Path::Scalar, &x, &wt, &b, &mut y, n, inp, out).unwrap();
+    for r in 0..n {
+        for o in 0..out {
+            let mut s = b[o] as f64;
+            let mut mag = (b[o] as f64).abs();
+            for k in 0..inp {
+                let t = x[r * inp + k] as f64 * wt[k * out + o] as f64;
+                s += t;
+                mag += t.abs();
+            }
+            close(y[r * out + o], s, mag, "forward");
+        }
+    }
+
+    let dx0 = random(&mut rng, n * inp);
+    let mut dx = dx0.clone();
+    gemm::linear_backward_input_with(Path::Scalar, &dy, &wt, &mut dx, n, inp, out, true).unwrap();
+    for r in 0..n {
+        for k in 0..inp {
+            let mut s = dx0[r * inp + k] as f64;
+            let mut mag = s.abs();
+            for o in 0..out {
+                let t = dy[r * out + o] as f64 * wt[k * out + o] as f64;
+                s += t;
+                mag += t.abs();
+            }
+            close(dx[r * inp + k], s, mag, "backward_input");
+        }
+    }
+
+    let dwt0 = random(&mut rng, inp * out);
+    let db0 = random(&mut rng, out);
+    let (mut dwt, mut db) = (dwt0.clone(), db0.clone());
+    gemm::linear_backward_params_with(Path::Scalar, &dy, &x, &mut dwt, &mut db, n, inp, out).unwrap();
+    for k in 0..inp {
+        for o in 0..out {
+            let mut s = dwt0[k * out + o] as f64;
+            let mut mag = s.abs();
+            for r in 0..n {
+                let t = x[r * inp + k] as f64 * dy[r * out + o] as f64;
+                s += t;
+                mag += t.abs();
+            }
+            close(dwt[k * out + o], s, mag, "dwt");
+        }
+    }
+    for o in 0..out {
+        let mut s = db0[o] as f64;
+        let mut mag = s.abs();
+        for r in 0..n {
+            s += dy[r * out + o] as f64;
+            mag += (dy[r * out + o] as f64).abs();
+        }
+        close(db[o], s, mag, "db");
+    }
+}
+
+/// The default entry points use the best path and so equal the scalar bits as well.
+#[test]
+fn default_entry_points_equal_scalar() {
+    let (n, inp, out) = (7, 45, 33);
+    let mut rng = Rng::stream(5, "gemm.default");
+    let x = random(&mut rng, n * inp);
+    let wt = random(&mut rng, inp * out);
+    let b = random(&mut rng, out);
+    let mut y0 = vec![0.0; n * out];
+    let mut y1 = vec![0.0; n * out];
+    gemm::linear_forward(&x, &wt, &b, &mut y0, n, inp, out);
+    gemm::scalar::forward(&x, &wt, &b, &mut y1, n, inp, out);
+    assert_eq!(bits(&y0), bits(&y1));
+}
+
+#[test]
+fn path_availability_is_reported() {
+    let avail = available_paths();
+    assert_eq!(avail[0], Path::Scalar);
+    assert!(avail.contains(&best_path()));
+    for p in Path::ALL {
+        let mut y = [0.0f32; 1];
+        let r = gemm::linear_forward_with(p, &[1.0], &[2.0], &[0.5], &mut y, 1, 1, 1);
+        assert_eq!(r.is_ok(), p.is_supported(), "{p:?}");
+        assert_eq!(avail.contains(&p), p.is_supported(), "{p:?}");
+        if r.is_ok() {
+            assert_eq!(y[0], 2.5);
+        }
+    }
+}
+
+#[test]
+#[should_panic(expected = "gemm: wt has 5 entries, expected 6")]
+fn wrong_lengths_are_rejected() {
+    let mut y = [0.0f32; 3];
+    gemm::linear_forward(&[1.0, 2.0], &[0.0; 5], &[0.0; 3], &mut y, 1, 2, 3);
+}
