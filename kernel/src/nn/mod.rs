@@ -33,3 +33,6 @@ pub use ensemble::Ensemble;
 pub use mlp::Mlp;
 pub use optim::AdamConfig;
 pub use spec::{Init, MlpSpec, SpecError};
+
+#[cfg(test)]
+mod tests;
