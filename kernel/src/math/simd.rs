@@ -165,7 +165,7 @@ pub(crate) unsafe trait Lanes: Copy {
     fn neg(a: Self) -> Self;
     /// `mag` with the sign bit of `s` or-ed in.
     fn or_sign(mag: Self, s: Self) -> Self;
-    /// For `t = MAGIC + n` (`MAGIC = 1.5·2²³`, integer `n` in [-150, 128]), returns
+    /// For `t = MAGIC + n` (`MAGIC = 1.5·2²³`, integer `n` in [−252, 128]), returns
     /// `(2^⌊n/2⌋, 2^(n-⌊n/2⌋))` built from the bits of `t` with exact integer arithmetic.
     fn pow2_split(t: Self) -> (Self, Self);
 }

@@ -8,14 +8,14 @@
 //!
 //! Op order, per element (`fma(a, b, c) = a·b + c` rounded once):
 //!
-//! - `exp(x)`: `xc = min(max(x, -104), 89)`; `t = fma(xc, log2 e, 1.5·2²³)`, `n = t − 1.5·2²³`
+//! - `exp(x)`: `xc = min(max(x, −170), 89)`; `t = fma(xc, log2 e, 1.5·2²³)`, `n = t − 1.5·2²³`
 //!   (round to nearest); `r = fma(n, −ln2_hi, xc)`, `r = fma(n, −ln2_lo, r)`; Horner
 //!   `p = c6; p = fma(p, r, c5) … fma(p, r, c2)` (Cephes `expf` coefficients), then
 //!   `p = fma(p, r·r, r) + 1`; result `(p · 2^⌊n/2⌋) · 2^(n−⌊n/2⌋)` (two exact powers of two, so
 //!   subnormal results are rounded once). Max error ≈ 1 ulp.
 //! - `sigmoid(x)`: `a = −|x|`, `e = exp(a)` as its parts `(p, s1, s2)`, `q = 1/(1 + e)`;
 //!   `x ≥ 0`: `q`; `x < 0`: `((q·p)·s1)·s2` (= `e·q` without rounding `e`).
-//! - `swish(x) = x·sigmoid(x)`: `x ≥ 0`: `x·q`; `x < 0`: `(((x·q)·p)·s1)·s2`.
+//! - `swish(x) = x·sigmoid(x)`: `x ≥ 0`: `x·q`; `x < 0`: `((((max(x, −170)·q)·p)·s1)·s2`.
 //! - `tanh(x)`: `a = |x|`; `a < 0.625`: `z = a·a`, odd Cephes polynomial
 //!   `fma(P(z)·z, a, a)`; otherwise `1 − 2/(exp(2a) + 1)`; the sign of `x` is or-ed in.
 //! - `softplus(x) = max(x, 0) + log1p(exp(−|x|))` with `log1p(u) = 2·atanh(s)`,
@@ -29,11 +29,17 @@
 //!   `+` for `sum`, in index order, chains start at `+0`), then the fixed tree
 //!   `c[j] + c[j+8]` (j < 8), `+ [j+4]` (j < 4), `+ [j+2]` (j < 2), `c[0] + c[1]`.
 //!
-//! Accuracy against a correctly rounded reference (checked by `tests/math_vecops.rs`-style
-//! sweeps in `tests/math_gemm.rs`): exp ≤ 2 ulp, tanh/sigmoid/softplus ≤ 4 ulp, swish ≤ 5 ulp.
+//! Accuracy against an f64 `libm` reference over a dense sweep of the f32 line
+//! (`tests/math_vecops.rs`): max error exp 1 ulp, tanh 1, softplus 2, sigmoid 3, swish 3
+//! (the test allows 2, 2, 3, 4, 4). Limits: `exp(±∞) = ∞, +0`, `tanh(±∞) = ±1`,
+//! `sigmoid(−∞) = 0`, `swish(−∞) = −0`, `softplus(−∞) = 0`; `±0` keep their sign where the
+//! function is odd.
 
 use super::simd::{Lanes, Path, PathUnavailable, best_path};
 
+/// Lower clamp of the exponent argument: `n ≥ −246`, so both halves `2^⌊n/2⌋`, `2^(n−⌊n/2⌋)`
+/// stay normal, and `e^x` (and `x·e^x`) underflow to zero below it.
+const EXP_LO: f32 = -170.0;
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const MAGIC: f32 = 12_582_912.0; // 1.5·2²³
 const LN2_HI: f32 = f32::from_bits(0x3F31_7200); // 0.693145751953125
@@ -55,7 +61,7 @@ const T0: f32 = f32::from_bits(0xBEAA_AA99); // -0.3333328
 /// `exp(x) = (p·s1)·s2`, returned as its parts (for `x` not NaN).
 #[inline(always)]
 fn exp_parts<S: Lanes>(x: S) -> (S, S, S) {
-    let xc = S::min(S::max(x, S::splat(-104.0)), S::splat(89.0));
+    let xc = S::min(S::max(x, S::splat(EXP_LO)), S::splat(89.0));
     let t = S::fma(xc, S::splat(LOG2E), S::splat(MAGIC));
     let n = S::sub(t, S::splat(MAGIC));
     let r = S::fma(n, S::splat(-LN2_HI), xc);
@@ -99,7 +105,8 @@ fn sigmoid_v<S: Lanes>(x: S) -> S {
 fn swish_v<S: Lanes>(x: S) -> S {
     let (q, p, s1, s2) = sigmoid_parts(x);
     let xq = S::mul(x, q);
-    let neg = S::mul(S::mul(S::mul(xq, p), s1), s2);
+    let xc = S::max(x, S::splat(EXP_LO));
+    let neg = S::mul(S::mul(S::mul(S::mul(xc, q), p), s1), s2);
     let r = S::select(S::lt(x, S::zero()), neg, xq);
     S::select(S::is_nan(x), x, r)
 }
