@@ -13,6 +13,41 @@
 //!   weights; [`Mlp::polyak_from`] for target networks.
 //! - [`loss`]: Huber, MSE, BCE (logits and probabilities), the world model's Gaussian NLL.
 //!
+//! A TD3-style actor loss `−mean Q(s, π(s))`, differentiated through the critic into the
+//! actor only:
+//!
+//! ```
+//! use ites::math::Rng;
+//! use ites::nn::{AdamConfig, Mlp, MlpSpec, OutAct};
+//!
+//! let (s_dim, a_dim, batch) = (3, 2, 4);
+//! let mut rng = Rng::stream(1, "doc");
+//! let actor_spec = MlpSpec::new(s_dim, &[16, 16], a_dim).out_act(OutAct::ScaledTanh(vec![1.0; a_dim]));
+//! let mut actor = Mlp::new(&actor_spec, batch, 1, &mut rng);
+//! let mut critic = Mlp::new(&MlpSpec::new(s_dim + a_dim, &[16, 16], 1), batch, 1, &mut rng);
+//! let s = vec![0.5f32; batch * s_dim];
+//!
+//! let a = actor.forward(0, &s, batch).to_vec();
+//! // Critic input [s, a], written straight into the slot.
+//! let input = critic.input_mut(0, batch);
+//! for r in 0..batch {
+//!     input[r * (s_dim + a_dim)..][..s_dim].copy_from_slice(&s[r * s_dim..][..s_dim]);
+//!     input[r * (s_dim + a_dim) + s_dim..][..a_dim].copy_from_slice(&a[r * a_dim..][..a_dim]);
+//! }
+//! critic.forward_staged(0, batch);
+//! let dq = vec![-1.0 / batch as f32; batch]; // d(−mean Q)/dQ
+//! let mut dsa = vec![0.0; batch * (s_dim + a_dim)];
+//! critic.backward(0, &dq, Some(&mut dsa), false); // no critic parameter gradients
+//! let mut da = vec![0.0; batch * a_dim];
+//! for r in 0..batch {
+//!     da[r * a_dim..][..a_dim].copy_from_slice(&dsa[r * (s_dim + a_dim) + s_dim..][..a_dim]);
+//! }
+//! actor.zero_grad();
+//! actor.backward(0, &da, None, true);
+//! actor.adam_step(&AdamConfig::new(1e-4));
+//! assert_eq!(actor.adam_steps(), 1);
+//! ```
+//!
 //! Layout conventions: batches are row-major `rows × width`; weights are stored transposed
 //! (`wt[k·out + o] = W[o][k]`), as [`crate::math::gemm`] wants. Matrix products use the
 //! fixed-order kernels of [`crate::math::gemm`], activations the `libm` functions of
