@@ -167,11 +167,12 @@ impl Rng {
     #[inline]
     pub fn int_inclusive(&mut self, lo: i64, hi: i64) -> i64 {
         assert!(hi >= lo, "Rng::int_inclusive: empty range");
-        let span = (hi - lo) as u64;
+        // Two's-complement span: exact even when `hi - lo` overflows i64.
+        let span = hi.wrapping_sub(lo) as u64;
         if span == u64::MAX {
             return self.next_u64() as i64;
         }
-        lo + self.below(span + 1) as i64
+        lo.wrapping_add(self.below(span + 1) as i64)
     }
 
     /// A standard normal draw (Box–Muller; the second value of each pair is kept for the
