@@ -21,14 +21,8 @@ fn bits(v: &[f32]) -> Vec<u32> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-/// The three kernels on `path` from the same inputs; returns (y, dx, dx_acc, dwt, db).
-fn run_all(
-    path: Path,
-    seed: u64,
-    n: usize,
-    inp: usize,
-    out: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+/// The three kernels on `path` from the same inputs: `[y, dx, dx (accumulated), dwt, db]`.
+fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>; 5] {
     let mut rng = Rng::stream_indexed(seed, "gemm.case", (n * 1_000_000 + inp * 1000 + out) as u64);
     let x = random(&mut rng, n * inp);
     let wt = random(&mut rng, inp * out);
@@ -47,22 +41,15 @@ fn run_all(
     let mut dwt = dwt0.clone();
     let mut db = db0.clone();
     gemm::linear_backward_params_with(path, &dy, &x, &mut dwt, &mut db, n, inp, out).unwrap();
-    (y, dx, dx_acc, dwt, db)
+    [y, dx, dx_acc, dwt, db]
 }
 
 fn compare_paths(n: usize, inp: usize, out: usize) {
     let reference = run_all(Path::Scalar, 1, n, inp, out);
+    let what = ["forward", "backward_input", "backward_input(accumulate)", "dwt", "db"];
     for &path in available_paths() {
         let got = run_all(path, 1, n, inp, out);
-        let what = ["forward", "backward_input", "backward_input(accumulate)", "dwt", "db"];
-        let pairs = [
-            (&reference.0, &got.0),
-            (&reference.1, &got.1),
-            (&reference.2, &got.2),
-            (&reference.3, &got.3),
-            (&reference.4, &got.4),
-        ];
-        for (w, (r, g)) in what.iter().zip(pairs) {
+        for ((w, r), g) in what.iter().zip(&reference).zip(&got) {
             assert!(bits(r) == bits(g), "{w} differs on {path:?} at n={n} in={inp} out={out}");
         }
     }
