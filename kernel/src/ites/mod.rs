@@ -4,8 +4,11 @@
 //! This layer never imports `sim`: the agent knows observations, goals, rewards and costs,
 //! never a physics engine.
 
+pub mod adjacency;
 pub mod config;
+pub mod cost_model;
 pub mod error;
+pub mod world_model;
 
 pub use config::{Algo, Config, Preset, Task};
 pub use error::Error;
