@@ -8,7 +8,6 @@ pub mod adjacency;
 pub mod config;
 pub mod cost_model;
 pub mod error;
-pub mod world_model;
 
 pub use config::{Algo, Config, Preset, Task};
 pub use error::Error;
