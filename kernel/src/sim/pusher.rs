@@ -247,7 +247,8 @@ impl SafePusher {
         world.gravity = Vector::ZERO;
         world.integration_parameters.dt = TIMESTEP;
 
-        let arm_group = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2 | Group::GROUP_3, InteractionTestMode::And);
+        let arm_group =
+            InteractionGroups::new(Group::GROUP_1, Group::GROUP_2 | Group::GROUP_3, InteractionTestMode::And);
         let object_group = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
         let table_group = InteractionGroups::new(Group::GROUP_3, Group::GROUP_1, InteractionTestMode::And);
 
@@ -428,11 +429,14 @@ impl SafePusher {
         Ok(())
     }
 
-    /// Runs one bare rapier substep with the current motor torques, and nothing else: for
-    /// allocation accounting in tests (an agent step is [`FRAME_SKIP`] of these plus this
-    /// file's own code).
+    /// Applies the motor torques of `action` (assumed valid) and runs one rapier substep,
+    /// and nothing else (no observation, reward or episode bookkeeping): for allocation
+    /// accounting in tests, since an agent step is [`FRAME_SKIP`] of these plus this file's
+    /// other code.
     #[doc(hidden)]
-    pub fn physics_substep(&mut self) {
+    pub fn physics_substep(&mut self, action: &[f32; ACTION_DIM]) {
+        self.action = *action;
+        self.apply_torques();
         self.world.step();
     }
 
@@ -631,7 +635,11 @@ impl Env for SafePusher {
             }
             prev = Some(p);
         }
-        shapes.push(Shape::Circle { center: [self.obs[17], self.obs[18]], radius: OBJECT_RADIUS, kind: Kind::Object });
+        shapes.push(Shape::Circle {
+            center: [self.obs[17], self.obs[18]],
+            radius: OBJECT_RADIUS,
+            kind: Kind::Object,
+        });
         Scene { min, max, shapes }
     }
 }
