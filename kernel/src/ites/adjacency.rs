@@ -301,7 +301,11 @@ impl Adjacency {
 
     fn check(&self, ag: &[f32]) -> Result<(), Error> {
         if ag.len() != self.goal_dim {
-            return Err(Error::WrongLength { what: "adjacency achieved goal", expected: self.goal_dim, got: ag.len() });
+            return Err(Error::WrongLength {
+                what: "adjacency achieved goal",
+                expected: self.goal_dim,
+                got: ag.len(),
+            });
         }
         Ok(())
     }
@@ -490,9 +494,24 @@ impl Adjacency {
     pub fn manager_loss(&mut self, ag: &[f32], u: &[f32], n: usize, du: &mut [f32]) -> f32 {
         let gd = self.goal_dim;
         assert!(n <= self.query_rows, "Adjacency::manager_loss: {n} rows exceed {}", self.query_rows);
-        assert_eq!(ag.len(), n * gd, "Adjacency::manager_loss: ag has {} entries, expected {n} × {gd}", ag.len());
-        assert_eq!(u.len(), n * gd, "Adjacency::manager_loss: u has {} entries, expected {n} × {gd}", u.len());
-        assert_eq!(du.len(), n * gd, "Adjacency::manager_loss: du has {} entries, expected {n} × {gd}", du.len());
+        assert_eq!(
+            ag.len(),
+            n * gd,
+            "Adjacency::manager_loss: ag has {} entries, expected {n} × {gd}",
+            ag.len()
+        );
+        assert_eq!(
+            u.len(),
+            n * gd,
+            "Adjacency::manager_loss: u has {} entries, expected {n} × {gd}",
+            u.len()
+        );
+        assert_eq!(
+            du.len(),
+            n * gd,
+            "Adjacency::manager_loss: du has {} entries, expected {n} × {gd}",
+            du.len()
+        );
         if n == 0 {
             return 0.0;
         }
@@ -535,7 +554,10 @@ impl Adjacency {
     /// cells and the adjacency matrix rows of the explored cells.
     pub fn digest(&self) -> u64 {
         let mut h = digest_continue(0xCBF2_9CE4_8422_2325, self.net.state());
-        h = digest_continue(h, &[f32::from_bits(self.net.adam_steps() as u32), f32::from_bits(self.n_cells as u32)]);
+        h = digest_continue(
+            h,
+            &[f32::from_bits(self.net.adam_steps() as u32), f32::from_bits(self.n_cells as u32)],
+        );
         for &c in &self.coords[..self.n_cells * self.goal_dim] {
             h = digest_continue(h, &[f32::from_bits(c as u32)]);
         }

@@ -238,10 +238,18 @@ impl CostModel {
     /// checked for finiteness here; the agent checks its inputs.
     pub fn push_step(&mut self, g: &[f32], s: &[f32], cost: f32) -> Result<(), Error> {
         if g.len() != self.goal_dim {
-            return Err(Error::WrongLength { what: "cost model goal", expected: self.goal_dim, got: g.len() });
+            return Err(Error::WrongLength {
+                what: "cost model goal",
+                expected: self.goal_dim,
+                got: g.len(),
+            });
         }
         if s.len() != self.obs_dim {
-            return Err(Error::WrongLength { what: "cost model state", expected: self.obs_dim, got: s.len() });
+            return Err(Error::WrongLength {
+                what: "cost model state",
+                expected: self.obs_dim,
+                got: s.len(),
+            });
         }
         if self.traj_len == self.t_max {
             self.traj_dropped += 1;
@@ -261,7 +269,8 @@ impl CostModel {
         let t = self.traj_len;
         let unsafe_steps = self.traj_label[..t].iter().filter(|&&l| l == 1).count();
         let safe_steps = t - unsafe_steps;
-        let mut report = PairReport { steps: t, unsafe_steps, per_class: 0, dropped_steps: self.traj_dropped };
+        let mut report =
+            PairReport { steps: t, unsafe_steps, per_class: 0, dropped_steps: self.traj_dropped };
         if unsafe_steps > 0 && safe_steps > 0 {
             // #unsafe pairs = t·unsafe_steps, #safe pairs = t·safe_steps.
             let n = t.min(t * unsafe_steps.min(safe_steps)) / 2;
@@ -363,7 +372,12 @@ impl CostModel {
         assert!(slot < self.query_slots, "CostModel: query slot {slot} out of range ({})", self.query_slots);
         let n = self.net.rows(slot).expect("CostModel::backward_input: no forward pass in this slot");
         let (gd, od) = (self.goal_dim, self.obs_dim);
-        assert_eq!(dg.len(), n * gd, "CostModel::backward_input: dg has {} entries, expected {n} × {gd}", dg.len());
+        assert_eq!(
+            dg.len(),
+            n * gd,
+            "CostModel::backward_input: dg has {} entries, expected {n} × {gd}",
+            dg.len()
+        );
         assert!(
             ds.is_empty() || ds.len() == n * od,
             "CostModel::backward_input: ds has {} entries, expected 0 or {n} × {od}",
@@ -400,7 +414,10 @@ impl CostModel {
     /// held samples (in insertion order).
     pub fn digest(&self) -> u64 {
         let mut h = digest_continue(0xCBF2_9CE4_8422_2325, self.net.state());
-        h = digest_continue(h, &[f32::from_bits(self.net.adam_steps() as u32), f32::from_bits(self.ring.len() as u32)]);
+        h = digest_continue(
+            h,
+            &[f32::from_bits(self.net.adam_steps() as u32), f32::from_bits(self.ring.len() as u32)],
+        );
         for i in 0..self.ring.len() {
             h = digest_continue(h, self.ring.get(i));
         }
