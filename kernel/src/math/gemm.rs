@@ -441,24 +441,33 @@ mod simd {
         debug_assert!(w <= PACK_W);
         let mut pack = MaybeUninit::<[f32; PACK_W * PACK_O]>::uninit();
         let pp = pack.as_mut_ptr() as *mut f32;
+        // Gather indices are i32 lane offsets `l·out`.
+        let gather = out.checked_mul(S::N).is_some_and(|m| m <= i32::MAX as usize);
         let mut k0 = 0;
         while k0 < inp {
             let cols = w.min(inp - k0);
             let mut o0 = 0;
             while o0 < out {
                 let ob = PACK_O.min(out - o0);
-                // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols).
-                for j in 0..w {
-                    if j < cols {
-                        let src = &wt[(k0 + j) * out + o0..(k0 + j) * out + o0 + ob];
-                        for (t, &v) in src.iter().enumerate() {
+                // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols), gathered one vector of
+                // j at a time.
+                if gather {
+                    for v in 0..2 {
+                        let j0 = v * S::N;
+                        let m = S::first(cols.saturating_sub(j0));
+                        let src = wt.as_ptr().wrapping_add((k0 + j0) * out + o0);
+                        for t in 0..ob {
+                            // SAFETY: lanes l < cols - j0 read wt[k0 + j0 + l][o0 + t], in
+                            // bounds; the store is inside the `ob × w` pack.
+                            unsafe { S::store(pp.add(t * w + j0), S::gather_m(src.wrapping_add(t), out, m)) };
+                        }
+                    }
+                } else {
+                    for j in 0..w {
+                        for t in 0..ob {
+                            let v = if j < cols { wt[(k0 + j) * out + o0 + t] } else { 0.0 };
                             // SAFETY: t·w + j < ob·w ≤ PACK_W·PACK_O.
                             unsafe { pp.add(t * w + j).write(v) };
-                        }
-                    } else {
-                        for t in 0..ob {
-                            // SAFETY: as above.
-                            unsafe { pp.add(t * w + j).write(0.0) };
                         }
                     }
                 }

@@ -138,6 +138,9 @@ pub(crate) unsafe trait Lanes: Copy {
     unsafe fn store_m(p: *mut f32, m: Self::M, v: Self);
     /// The condition "lane index < n".
     fn first(n: usize) -> Self::M;
+    /// Lane `l` set in `m` loads `p[l·stride]` (others are 0); only those must be readable.
+    /// `stride·N` must fit in an `i32`.
+    unsafe fn gather_m(p: *const f32, stride: usize, m: Self::M) -> Self;
 
     fn splat(x: f32) -> Self;
     fn zero() -> Self;
@@ -199,6 +202,10 @@ unsafe impl Lanes for f32 {
     #[inline(always)]
     fn first(n: usize) -> bool {
         n > 0
+    }
+    #[inline(always)]
+    unsafe fn gather_m(p: *const f32, _stride: usize, m: bool) -> Self {
+        if m { unsafe { *p } } else { 0.0 }
     }
     #[inline(always)]
     fn splat(x: f32) -> Self {
@@ -316,6 +323,16 @@ mod x86 {
             }
         }
         #[inline(always)]
+        unsafe fn gather_m(p: *const f32, stride: usize, m: __m256) -> Self {
+            unsafe {
+                let idx = _mm256_mullo_epi32(
+                    _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+                    _mm256_set1_epi32(stride as i32),
+                );
+                _mm256_mask_i32gather_ps::<4>(_mm256_setzero_ps(), p, idx, m)
+            }
+        }
+        #[inline(always)]
         fn splat(x: f32) -> Self {
             unsafe { _mm256_set1_ps(x) }
         }
@@ -426,6 +443,16 @@ mod x86 {
         #[inline(always)]
         fn first(n: usize) -> __mmask16 {
             if n >= 16 { 0xFFFF } else { (1u16 << n) - 1 }
+        }
+        #[inline(always)]
+        unsafe fn gather_m(p: *const f32, stride: usize, m: __mmask16) -> Self {
+            unsafe {
+                let idx = _mm512_mullo_epi32(
+                    _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                    _mm512_set1_epi32(stride as i32),
+                );
+                _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m, idx, p)
+            }
         }
         #[inline(always)]
         fn splat(x: f32) -> Self {
