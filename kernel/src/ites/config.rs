@@ -449,6 +449,46 @@ impl Config {
         c
     }
 
+    /// Heap bytes an agent created from this configuration allocates (computed without
+    /// allocating; the configuration should be valid).
+    pub fn memory_bytes(&self) -> usize {
+        use super::{
+            adjacency::Adjacency, controller::Controller, cost_model::CostModel, manager::Manager,
+            world_model::WorldModel,
+        };
+        let sw = self.switches();
+        let t = &self.task;
+        let query_rows = self.manager.td3.batch.max(self.controller.td3.batch);
+        let mut b = Controller::memory_bytes(self);
+        if sw.hierarchical {
+            b += Manager::memory_bytes(self);
+        }
+        if sw.cost_model {
+            b += CostModel::memory_bytes(
+                &self.cost_model,
+                t.goal_dim,
+                t.obs_dim,
+                t.episode_len,
+                query_rows,
+                1,
+            );
+        }
+        if sw.world_model {
+            b += WorldModel::memory_bytes(
+                &self.world_model,
+                t.obs_dim,
+                t.action_dim,
+                self.controller.td3.batch,
+                self.controller.img_horizon,
+            );
+        }
+        if sw.adjacency {
+            b += Adjacency::memory_bytes(&self.adjacency, t.goal_dim, self.manager.td3.batch);
+        }
+        // The agent's own per-step vectors.
+        b + 4 * (3 * t.obs_dim + 6 * t.goal_dim + t.action_dim + t.obs_dim + 3 * t.goal_dim)
+    }
+
     /// The parts of the agent this configuration uses.
     pub fn switches(&self) -> Switches {
         self.algo.switches()

@@ -5,9 +5,15 @@
 //! never a physics engine.
 
 pub mod adjacency;
+pub mod agent;
 pub mod config;
+pub mod controller;
 pub mod cost_model;
 pub mod error;
+pub mod imagination;
+pub mod manager;
+pub mod world_model;
 
+pub use agent::{ActInfo, Agent, Mode, Transition, UpdateReport};
 pub use config::{Algo, Config, Preset, Task};
 pub use error::Error;

@@ -1,0 +1,644 @@
+//! The agent's face: `Agent::new`, `begin_episode`, `act`, `step`, `update`, `safety`.
+//!
+//! The agent is the state machine of the reference's training loop (`ites-reference.md` §5,
+//! `docs/agent-design.md`): the host owns the physics and calls, per episode,
+//! `begin_episode` → (`act` → physics → `step`)* → `update`. Everything is allocated in
+//! [`Agent::new`]; `begin_episode`, `act`, `step`, `update` and `safety` allocate nothing.
+//! Every input is checked (length, finiteness) before anything changes: an error leaves the
+//! agent exactly as it was.
+
+use super::adjacency::Adjacency;
+use super::config::{Config, IntrinsicReward, Switches};
+use super::controller::Controller;
+use super::cost_model::CostModel;
+use super::error::{Error, check_input};
+use super::manager::Manager;
+use super::world_model::WorldModel;
+use crate::math::Rng;
+use crate::rl::CostWindow;
+
+/// What an episode is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Training: exploration noise, transitions stored, counters advance.
+    Train,
+    /// Evaluation: deterministic policies, nothing stored, no training counters.
+    Eval,
+}
+
+/// The outcome of the host's physics step, handed to [`Agent::step`].
+#[derive(Clone, Copy, Debug)]
+pub struct Transition<'a> {
+    pub reward: f32,
+    pub cost: f32,
+    pub next_obs: &'a [f32],
+    pub next_achieved_goal: &'a [f32],
+    /// The episode ended (terminated or truncated: both are terminal for the learner, §11).
+    pub done: bool,
+}
+
+/// What [`Agent::act`] did besides writing the action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ActInfo {
+    /// The current subgoal ([`Agent::subgoal`]) was proposed at this step.
+    pub new_subgoal: bool,
+    /// The action is a uniformly random warm-up action.
+    pub warm_up: bool,
+}
+
+/// What [`Agent::update`] trained.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateReport {
+    /// Still in the random warm-up phase.
+    pub warm_up: bool,
+    /// Pretraining rounds run at the end of the warm-up.
+    pub pretrain_rounds: u32,
+    pub cost_model_iterations: u32,
+    pub cost_model_loss: f32,
+    pub world_model_trained: bool,
+    pub world_model_epochs: u32,
+    pub world_model_holdout_mse: f32,
+    pub controller_iterations: u32,
+    pub controller_critic_loss: f32,
+    pub controller_actor_loss: f32,
+    /// Mean imagined-safety score S over the controller's iterations.
+    pub imagined_safety: f32,
+    pub manager_iterations: u32,
+    pub manager_critic_loss: f32,
+    pub manager_actor_loss: f32,
+    pub adjacency_trained: bool,
+    pub adjacency_loss: f32,
+    /// λ of the manager's (or flat controller's) PID Lagrangian.
+    pub lambda: f64,
+    /// The host should run an evaluation now (every `schedule.eval_every_steps`).
+    pub eval_due: bool,
+    /// Training steps so far.
+    pub total_steps: u64,
+    /// Learning episodes so far.
+    pub episodes: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    WarmUp,
+    Learning,
+}
+
+/// Named random streams of the agent (one consumer each).
+#[derive(Clone, Debug)]
+pub(crate) struct Streams {
+    pub explore_random: Rng,
+    pub explore_manager: Rng,
+    pub explore_controller: Rng,
+    pub manager: Rng,
+    pub controller: Rng,
+    pub cost_model: Rng,
+    pub world_split: Rng,
+    pub world_shuffle: Rng,
+    pub adjacency: Rng,
+}
+
+impl Streams {
+    fn new(seed: u64) -> Streams {
+        Streams {
+            explore_random: Rng::stream(seed, "explore.random"),
+            explore_manager: Rng::stream(seed, "explore.manager"),
+            explore_controller: Rng::stream(seed, "explore.controller"),
+            manager: Rng::stream(seed, "manager"),
+            controller: Rng::stream(seed, "controller"),
+            cost_model: Rng::stream(seed, "cost_model"),
+            world_split: Rng::stream(seed, "world_model.split"),
+            world_shuffle: Rng::stream(seed, "world_model.shuffle"),
+            adjacency: Rng::stream(seed, "adjacency"),
+        }
+    }
+}
+
+/// The ITES agent (or one of its variants, as configured).
+pub struct Agent {
+    cfg: Config,
+    sw: Switches,
+    seed: u64,
+    manager: Option<Manager>,
+    controller: Controller,
+    cost_model: Option<CostModel>,
+    world_model: Option<WorldModel>,
+    adjacency: Option<Adjacency>,
+    rng: Streams,
+    cost_window: CostWindow,
+
+    phase: Phase,
+    mode: Mode,
+    in_episode: bool,
+    awaiting_step: bool,
+    /// An episode ended and its update has not run yet.
+    update_pending: bool,
+    new_subgoal: bool,
+
+    // Current step: state, achieved goal, goal, relative subgoal, action.
+    s: Vec<f32>,
+    ag: Vec<f32>,
+    g: Vec<f32>,
+    sg: Vec<f32>,
+    a: Vec<f32>,
+    /// The controller's view of the state (xy zeroed unless the task says otherwise).
+    s_clean: Vec<f32>,
+    sg_next: Vec<f32>,
+
+    // The open manager segment.
+    seg_s: Vec<f32>,
+    seg_ag: Vec<f32>,
+    seg_g: Vec<f32>,
+    seg_sg: Vec<f32>,
+    seg_reward: f32,
+    seg_cost: f32,
+    seg_steps: usize,
+
+    total_steps: u64,
+    episodes: u64,
+    episode_steps: usize,
+    episode_cost: f64,
+    steps_since_manager: usize,
+    steps_since_eval: usize,
+    steps_since_subgoal: usize,
+}
+
+impl Agent {
+    /// Creates the agent: validates the configuration and allocates everything.
+    pub fn new(cfg: &Config, seed: u64) -> Result<Agent, Error> {
+        cfg.validate()?;
+        let sw = cfg.switches();
+        let t = &cfg.task;
+        let mut init = Rng::stream(seed, "init");
+        let query_rows = cfg.manager.td3.batch.max(cfg.controller.td3.batch);
+        let cost_model = sw.cost_model.then(|| {
+            CostModel::new(
+                &cfg.cost_model,
+                t.goal_dim,
+                t.obs_dim,
+                t.episode_len,
+                query_rows,
+                1,
+                &mut init.fork("cost_model"),
+            )
+        });
+        let world_model = sw.world_model.then(|| {
+            WorldModel::new(
+                &cfg.world_model,
+                t.obs_dim,
+                t.action_dim,
+                cfg.controller.td3.batch,
+                cfg.controller.img_horizon,
+                &mut init.fork("world_model"),
+            )
+        });
+        let adjacency = sw.adjacency.then(|| {
+            Adjacency::new(&cfg.adjacency, t.goal_dim, cfg.manager.td3.batch, &mut init.fork("adjacency"))
+        });
+        let manager = sw.hierarchical.then(|| Manager::new(cfg, &mut init.fork("manager")));
+        let controller = Controller::new(cfg, &mut init.fork("controller"));
+        let phase = if sw.world_model || sw.cost_model { Phase::WarmUp } else { Phase::Learning };
+        let phase = if cfg.schedule.exploration_steps == 0 { Phase::Learning } else { phase };
+        Ok(Agent {
+            sw,
+            seed,
+            manager,
+            controller,
+            cost_model,
+            world_model,
+            adjacency,
+            rng: Streams::new(seed),
+            cost_window: CostWindow::new(cfg.cost_window),
+            phase,
+            mode: Mode::Train,
+            in_episode: false,
+            awaiting_step: false,
+            update_pending: false,
+            new_subgoal: false,
+            s: vec![0.0; t.obs_dim],
+            ag: vec![0.0; t.goal_dim],
+            g: vec![0.0; t.goal_dim],
+            sg: vec![0.0; t.goal_dim],
+            a: vec![0.0; t.action_dim],
+            s_clean: vec![0.0; t.obs_dim],
+            sg_next: vec![0.0; t.goal_dim],
+            seg_s: vec![0.0; t.obs_dim],
+            seg_ag: vec![0.0; t.goal_dim],
+            seg_g: vec![0.0; t.goal_dim],
+            seg_sg: vec![0.0; t.goal_dim],
+            seg_reward: 0.0,
+            seg_cost: 0.0,
+            seg_steps: 0,
+            total_steps: 0,
+            episodes: 0,
+            episode_steps: 0,
+            episode_cost: 0.0,
+            steps_since_manager: 0,
+            steps_since_eval: 0,
+            steps_since_subgoal: 0,
+            cfg: cfg.clone(),
+        })
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// The current relative subgoal (goal space; absolute = achieved goal + subgoal).
+    pub fn subgoal(&self) -> &[f32] {
+        &self.sg
+    }
+    /// Training steps so far.
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+    /// Whether the random warm-up is still running.
+    pub fn in_warm_up(&self) -> bool {
+        self.phase == Phase::WarmUp
+    }
+    /// λ of the PID Lagrangian (manager's, or the flat controller's), 0 when unused.
+    pub fn lambda(&self) -> f64 {
+        match &self.manager {
+            Some(m) => m.lambda(),
+            None => self.controller.lambda(),
+        }
+    }
+
+    fn check_step_inputs(&self, obs: &[f32], ag: &[f32], g: &[f32]) -> Result<(), Error> {
+        let t = &self.cfg.task;
+        check_input("obs", obs, t.obs_dim)?;
+        check_input("achieved_goal", ag, t.goal_dim)?;
+        check_input("goal", g, t.goal_dim)
+    }
+
+    /// Starts an episode from the host's first observation.
+    ///
+    /// A training episode (`Mode::Train`) explores and learns; an evaluation episode
+    /// (`Mode::Eval`) runs the deterministic policies and stores nothing. Starting an
+    /// episode while another is running abandons the running one (what it stored stays).
+    pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
+        self.check_step_inputs(obs, ag, g)?;
+        self.mode = mode;
+        self.in_episode = true;
+        self.awaiting_step = false;
+        self.episode_steps = 0;
+        self.episode_cost = 0.0;
+        self.steps_since_subgoal = 0;
+        self.s.copy_from_slice(obs);
+        self.ag.copy_from_slice(ag);
+        self.g.copy_from_slice(g);
+        if mode == Mode::Train {
+            if let Some(cm) = &mut self.cost_model {
+                cm.begin_trajectory();
+            }
+            if self.phase == Phase::Learning {
+                if let Some(adj) = &mut self.adjacency {
+                    // Lengths were checked above; a full buffer is counted inside.
+                    let _ = adj.begin_trajectory(ag);
+                }
+            }
+        }
+        self.propose_subgoal();
+        self.open_segment();
+        Ok(())
+    }
+
+    /// Draws the subgoal for the current state (noisy in training episodes); flat variants
+    /// use `g − ag`.
+    fn propose_subgoal(&mut self) {
+        match &mut self.manager {
+            Some(m) => {
+                let explore = self.mode == Mode::Train;
+                m.propose(&self.s, &self.g, explore, &mut self.rng.explore_manager, &mut self.sg);
+            }
+            None => {
+                for i in 0..self.sg.len() {
+                    self.sg[i] = self.g[i] - self.ag[i];
+                }
+            }
+        }
+        self.new_subgoal = true;
+    }
+
+    fn open_segment(&mut self) {
+        self.seg_s.copy_from_slice(&self.s);
+        self.seg_ag.copy_from_slice(&self.ag);
+        self.seg_g.copy_from_slice(&self.g);
+        self.seg_sg.copy_from_slice(&self.sg);
+        self.seg_reward = 0.0;
+        self.seg_cost = 0.0;
+        self.seg_steps = 0;
+    }
+
+    fn close_segment(&mut self, done: bool) {
+        if let Some(m) = &mut self.manager {
+            if self.seg_steps > 0 {
+                m.store(
+                    &self.seg_s,
+                    &self.s,
+                    &self.seg_ag,
+                    &self.ag,
+                    &self.seg_g,
+                    &self.seg_sg,
+                    self.seg_reward,
+                    done,
+                    self.seg_cost,
+                );
+            }
+        }
+    }
+
+    fn clean_state(&mut self) {
+        self.s_clean.copy_from_slice(&self.s);
+        if !self.cfg.task.controller_sees_xy {
+            self.s_clean[0] = 0.0;
+            self.s_clean[1] = 0.0;
+        }
+    }
+
+    /// Chooses the action for the current state into `action` (length `action_dim`).
+    pub fn act(&mut self, obs: &[f32], ag: &[f32], g: &[f32], action: &mut [f32]) -> Result<ActInfo, Error> {
+        if !self.in_episode {
+            return Err(Error::State("act: no episode is running (call begin_episode)"));
+        }
+        self.check_step_inputs(obs, ag, g)?;
+        let t = &self.cfg.task;
+        if action.len() != t.action_dim {
+            return Err(Error::WrongLength { what: "action", expected: t.action_dim, got: action.len() });
+        }
+        self.s.copy_from_slice(obs);
+        self.ag.copy_from_slice(ag);
+        self.g.copy_from_slice(g);
+        let warm_up = self.phase == Phase::WarmUp && self.mode == Mode::Train;
+        if warm_up {
+            for (i, a) in self.a.iter_mut().enumerate() {
+                let m = self.cfg.task.action_scale[i];
+                *a = self.rng.explore_random.range_f32(-m, m);
+            }
+        } else {
+            self.clean_state();
+            let explore = self.mode == Mode::Train;
+            self.controller.act(
+                &self.s_clean,
+                &self.sg,
+                explore,
+                &mut self.rng.explore_controller,
+                &mut self.a,
+            );
+        }
+        action.copy_from_slice(&self.a);
+        self.awaiting_step = true;
+        let info = ActInfo { new_subgoal: self.new_subgoal, warm_up };
+        self.new_subgoal = false;
+        Ok(info)
+    }
+
+    fn intrinsic_reward(&self, next_ag: &[f32], env_reward: f32) -> f32 {
+        let c = &self.cfg.controller;
+        if !self.sw.hierarchical {
+            return env_reward * c.reward_scale;
+        }
+        let mut d2 = 0.0f32;
+        for i in 0..self.ag.len() {
+            let d = self.ag[i] + self.sg[i] - next_ag[i];
+            d2 += d * d;
+        }
+        let r = match c.reward {
+            IntrinsicReward::Distance => -libm::sqrtf(d2),
+            IntrinsicReward::SquaredDistanceActionPenalty => {
+                let a2: f32 = self.a.iter().map(|a| a * a).sum();
+                -d2 - 1e-4 * a2
+            }
+        };
+        r * c.reward_scale
+    }
+
+    /// Hands the outcome of the host's physics step to the agent.
+    pub fn step(&mut self, tr: &Transition<'_>) -> Result<(), Error> {
+        if !self.awaiting_step {
+            return Err(Error::State("step: call act before step"));
+        }
+        let t = &self.cfg.task;
+        check_input("next_obs", tr.next_obs, t.obs_dim)?;
+        check_input("next_achieved_goal", tr.next_achieved_goal, t.goal_dim)?;
+        if !tr.reward.is_finite() {
+            return Err(Error::NonFinite { what: "reward", index: 0 });
+        }
+        if !tr.cost.is_finite() {
+            return Err(Error::NonFinite { what: "cost", index: 0 });
+        }
+        self.awaiting_step = false;
+        let (s2, ag2) = (tr.next_obs, tr.next_achieved_goal);
+        let train = self.mode == Mode::Train;
+
+        // The subgoal transition sg' = ag + sg − ag' (flat: g − ag').
+        let r_l = self.intrinsic_reward(ag2, tr.reward);
+        for i in 0..self.sg.len() {
+            self.sg_next[i] =
+                if self.sw.hierarchical { self.ag[i] + self.sg[i] - ag2[i] } else { self.g[i] - ag2[i] };
+        }
+
+        if train {
+            if let Some(wm) = &mut self.world_model {
+                let _ = wm.add(&self.s, &self.a, s2);
+            }
+            if let Some(cm) = &mut self.cost_model {
+                // Post-step goal, also during the warm-up (DECISIONS 2).
+                // A step past episode_len is refused and counted by the cost model.
+                let _ = cm.push_step(ag2, s2, tr.cost);
+            }
+            if self.phase == Phase::Learning {
+                self.seg_reward += tr.reward * self.cfg.manager.reward_scale;
+                self.seg_cost += tr.cost;
+                self.seg_steps += 1;
+                if let Some(adj) = &mut self.adjacency {
+                    let _ = adj.push(ag2);
+                }
+                self.controller.store(
+                    &self.s,
+                    s2,
+                    &self.ag,
+                    ag2,
+                    &self.sg_next,
+                    &self.a,
+                    r_l,
+                    tr.done,
+                    tr.cost,
+                );
+                self.steps_since_manager += 1;
+                self.steps_since_eval += 1;
+            }
+            self.total_steps += 1;
+            self.episode_cost += tr.cost as f64;
+        }
+        self.episode_steps += 1;
+        self.steps_since_subgoal += 1;
+
+        self.s.copy_from_slice(s2);
+        self.ag.copy_from_slice(ag2);
+        self.sg.copy_from_slice(&self.sg_next);
+
+        let learning = train && self.phase == Phase::Learning;
+        if tr.done {
+            if learning {
+                self.close_segment(true);
+                self.cost_window.push(self.episode_cost);
+            }
+            self.in_episode = false;
+            if train {
+                self.update_pending = true;
+            }
+        } else if self.sw.hierarchical && self.steps_since_subgoal % self.cfg.manager.period == 0 {
+            if learning {
+                self.close_segment(false);
+            }
+            self.propose_subgoal();
+            self.open_segment();
+        }
+        Ok(())
+    }
+
+    /// Runs the training due at the end of a training episode (reference §5). Called at any
+    /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
+    pub fn update(&mut self) -> Result<UpdateReport, Error> {
+        let mut rep =
+            UpdateReport { total_steps: self.total_steps, episodes: self.episodes, ..Default::default() };
+        if !self.update_pending {
+            rep.warm_up = self.phase == Phase::WarmUp;
+            rep.lambda = self.lambda();
+            return Ok(rep);
+        }
+        self.update_pending = false;
+        let ep_steps = self.episode_steps;
+
+        if self.phase == Phase::WarmUp {
+            rep.warm_up = true;
+            if let Some(cm) = &mut self.cost_model {
+                cm.end_trajectory(&mut self.rng.cost_model);
+            }
+            if self.total_steps >= self.cfg.schedule.exploration_steps as u64 {
+                for _ in 0..self.cfg.schedule.pretrain_rounds {
+                    if let Some(wm) = &mut self.world_model {
+                        let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
+                        rep.world_model_trained = true;
+                        rep.world_model_epochs += r.epochs as u32;
+                        rep.world_model_holdout_mse = mean_elite_mse(&r);
+                    }
+                    if let Some(cm) = &mut self.cost_model {
+                        let it = self.cfg.schedule.cm_pretrain_iterations;
+                        rep.cost_model_loss = cm.train(it, &mut self.rng.cost_model);
+                        rep.cost_model_iterations += it as u32;
+                    }
+                    rep.pretrain_rounds += 1;
+                }
+                self.phase = Phase::Learning;
+            }
+            rep.lambda = self.lambda();
+            return Ok(rep);
+        }
+
+        self.episodes += 1;
+        let j_c = self.cost_window.mean();
+        if let Some(cm) = &mut self.cost_model {
+            rep.cost_model_loss = cm.train(ep_steps, &mut self.rng.cost_model);
+            rep.cost_model_iterations = ep_steps as u32;
+        }
+        if let Some(wm) = &mut self.world_model {
+            let every = self.cfg.world_model.train_every_episodes as u64;
+            if self.episodes == 1 || self.episodes % every == 0 {
+                let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
+                rep.world_model_trained = true;
+                rep.world_model_epochs = r.epochs as u32;
+                rep.world_model_holdout_mse = mean_elite_mse(&r);
+            }
+        }
+        let c = self.controller.train(
+            ep_steps,
+            &mut self.rng.controller,
+            self.world_model.as_mut(),
+            self.cost_model.as_mut(),
+            j_c,
+        );
+        rep.controller_iterations = ep_steps as u32;
+        rep.controller_critic_loss = c.critic_loss;
+        rep.controller_actor_loss = c.actor_loss;
+        rep.imagined_safety = c.imagined_safety;
+        if let Some(m) = &mut self.manager {
+            let freq = self.cfg.manager.train_freq;
+            if self.steps_since_manager >= freq {
+                let iters = ep_steps.div_ceil(freq);
+                let r = m.train(
+                    iters,
+                    &mut self.rng.manager,
+                    self.cost_model.as_mut(),
+                    self.adjacency.as_mut(),
+                    j_c,
+                );
+                rep.manager_iterations = iters as u32;
+                rep.manager_critic_loss = r.critic_loss;
+                rep.manager_actor_loss = r.actor_loss;
+                self.steps_since_manager = 0;
+            }
+        }
+        if self.steps_since_eval >= self.cfg.schedule.eval_every_steps {
+            rep.eval_due = true;
+            if let Some(adj) = &mut self.adjacency {
+                let r = adj.update_and_train(self.cfg.manager.period, &mut self.rng.adjacency);
+                rep.adjacency_trained = true;
+                rep.adjacency_loss = r.last_epoch_loss;
+            }
+            self.steps_since_eval = 0;
+        }
+        if let Some(cm) = &mut self.cost_model {
+            cm.end_trajectory(&mut self.rng.cost_model);
+        }
+        rep.lambda = self.lambda();
+        rep.episodes = self.episodes;
+        Ok(rep)
+    }
+
+    /// The probability that heading for `subgoal` (relative, goal space) from `obs` is
+    /// unsafe: the larger of the cost model's verdict on the absolute subgoal and, when the
+    /// world model is trained, the cost model on the states of an imagined rollout of the
+    /// controller toward the subgoal (H_max steps). Non-finite input is an error.
+    pub fn safety(&mut self, obs: &[f32], subgoal: &[f32]) -> Result<f32, Error> {
+        let t = &self.cfg.task;
+        check_input("obs", obs, t.obs_dim)?;
+        check_input("subgoal", subgoal, t.goal_dim)?;
+        let Some(cm) = &mut self.cost_model else {
+            return Err(Error::State("safety: this configuration has no cost model"));
+        };
+        let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut(), &self.cfg);
+        if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: 0 }) }
+    }
+
+    /// A digest of every weight and optimiser state (for replay checks).
+    pub fn digest(&self) -> u64 {
+        let mut parts = [0u64; 5];
+        parts[0] = self.controller.digest();
+        parts[1] = self.manager.as_ref().map_or(0, |m| m.digest());
+        parts[2] = self.cost_model.as_ref().map_or(0, |c| c.digest());
+        parts[3] = self.world_model.as_ref().map_or(0, |w| w.digest());
+        parts[4] = self.adjacency.as_ref().map_or(0, |a| a.digest());
+        // FNV-1a over the parts' bytes.
+        let mut h: u64 = 0xCBF2_9CE4_8422_2325;
+        for p in parts {
+            for b in p.to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01B3);
+            }
+        }
+        h
+    }
+}
+
+/// Mean holdout MSE of the elites of a world-model refit.
+fn mean_elite_mse(r: &super::world_model::WmReport) -> f32 {
+    let e = r.elites();
+    if e.is_empty() {
+        return 0.0;
+    }
+    e.iter().map(|&i| r.holdout_mse()[i as usize]).sum::<f32>() / e.len() as f32
+}
