@@ -23,10 +23,12 @@
 //! `k` for the input gradient) and keep every chain's own order, so they equal the scalar
 //! path bit for bit (NaN payloads aside).
 //!
-//! Implementation: register tiles of `R` rows × 2 vectors of columns (AVX-512: 8 × 32,
-//! AVX2: 6 × 16); the input gradient packs a 32-wide block of `wt` columns, transposed, into a
-//! fixed stack buffer (no heap) and carries the partial chains across blocks of `out` through
-//! `dx` itself (a store and reload of an `f32` is lossless).
+//! Implementation: register tiles of `R` rows × `V` vectors of columns (AVX-512: 8 × 48, 24
+//! accumulators; AVX2: 6 × 16, 12 accumulators), one broadcast and `V` fmas per row and step;
+//! column tails use masked loads/stores. The input gradient gathers a 48-wide block of `wt`
+//! columns, transposed, into a fixed 48 KiB stack buffer (no heap) and carries the partial
+//! chains across 256-wide blocks of `out` through `dx` itself (a store and reload of an `f32`
+//! is lossless).
 
 pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 
@@ -304,7 +306,7 @@ mod simd {
     /// `C(i, j) = fma-chain over t = 0..steps of A(i, t)·B(t, j)` for `i < R` and the columns
     /// `j < V·N` selected by `m` (all of them unless `MASKED`), starting from `init`.
     #[inline(always)]
-    unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(op: Operands, m: [S::M; 2]) {
+    unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(op: Operands, m: [S::M; 4]) {
         unsafe {
             let mut acc = [[S::zero(); V]; R];
             for (i, row) in acc.iter_mut().enumerate() {
@@ -342,7 +344,7 @@ mod simd {
 
     /// A tile of `rows ≤ 8` rows (run-time) and `V` vectors of columns.
     #[inline(always)]
-    unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(rows: usize, op: Operands, m: [S::M; 2]) {
+    unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(rows: usize, op: Operands, m: [S::M; 4]) {
         unsafe {
             match rows {
                 1 => tile::<S, 1, V, MASKED>(op, m),
@@ -358,25 +360,31 @@ mod simd {
         }
     }
 
-    /// A tile of `rows ≤ 8` rows and `cols ≤ 2·N` columns.
+    /// A tile of `rows ≤ 8` rows and `cols ≤ VM·N` columns (`VM ≤ 4`).
     #[inline(always)]
-    unsafe fn block<S: Lanes>(rows: usize, cols: usize, op: Operands) {
+    unsafe fn block<S: Lanes, const VM: usize>(rows: usize, cols: usize, op: Operands) {
         let n = S::N;
+        let nv = cols.div_ceil(n);
+        let mut m = [S::first(n); 4];
+        m[nv - 1] = S::first(cols - (nv - 1) * n);
+        let masked = cols % n != 0;
         unsafe {
-            if cols == 2 * n {
-                by_rows::<S, 2, false>(rows, op, [S::first(n), S::first(n)])
-            } else if cols > n {
-                by_rows::<S, 2, true>(rows, op, [S::first(n), S::first(cols - n)])
-            } else if cols == n {
-                by_rows::<S, 1, false>(rows, op, [S::first(n), S::first(0)])
-            } else {
-                by_rows::<S, 1, true>(rows, op, [S::first(cols), S::first(0)])
+            match (nv, masked) {
+                (1, false) => by_rows::<S, 1, false>(rows, op, m),
+                (1, true) => by_rows::<S, 1, true>(rows, op, m),
+                (2, false) if VM >= 2 => by_rows::<S, 2, false>(rows, op, m),
+                (2, true) if VM >= 2 => by_rows::<S, 2, true>(rows, op, m),
+                (3, false) if VM >= 3 => by_rows::<S, 3, false>(rows, op, m),
+                (3, true) if VM >= 3 => by_rows::<S, 3, true>(rows, op, m),
+                (4, false) if VM >= 4 => by_rows::<S, 4, false>(rows, op, m),
+                (4, true) if VM >= 4 => by_rows::<S, 4, true>(rows, op, m),
+                _ => unreachable!("tile of {cols} columns"),
             }
         }
     }
 
     #[inline(always)]
-    unsafe fn forward<S: Lanes, const RM: usize>(
+    unsafe fn forward<S: Lanes, const RM: usize, const VM: usize>(
         x: &[f32],
         wt: &[f32],
         b: &[f32],
@@ -385,7 +393,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        let w = 2 * S::N;
+        let w = VM * S::N;
         let mut o0 = 0;
         while o0 < out {
             let cols = w.min(out - o0);
@@ -405,21 +413,21 @@ mod simd {
                 };
                 // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
                 // and steps are clipped to the matrices); lanes past `cols` are masked.
-                unsafe { block::<S>(rows, cols, op) };
+                unsafe { block::<S, VM>(rows, cols, op) };
                 r0 += rows;
             }
             o0 += cols;
         }
     }
 
-    /// Width of the packed block of `wt` columns (the widest tile).
-    const PACK_W: usize = 32;
+    /// Width of the packed block of `wt` columns (at least the widest tile).
+    const PACK_W: usize = 48;
     /// Number of `out` entries packed at a time.
     const PACK_O: usize = 256;
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn backward_input<S: Lanes, const RM: usize>(
+    unsafe fn backward_input<S: Lanes, const RM: usize, const VM: usize>(
         dy: &[f32],
         wt: &[f32],
         dx: &mut [f32],
@@ -437,7 +445,7 @@ mod simd {
             }
             return;
         }
-        let w = 2 * S::N;
+        let w = VM * S::N;
         debug_assert!(w <= PACK_W);
         let mut pack = MaybeUninit::<[f32; PACK_W * PACK_O]>::uninit();
         let pp = pack.as_mut_ptr() as *mut f32;
@@ -452,7 +460,7 @@ mod simd {
                 // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols), gathered one vector of
                 // j at a time.
                 if gather {
-                    for v in 0..2 {
+                    for v in 0..VM {
                         let j0 = v * S::N;
                         let m = S::first(cols.saturating_sub(j0));
                         let src = wt.as_ptr().wrapping_add((k0 + j0) * out + o0);
@@ -488,7 +496,7 @@ mod simd {
                     };
                     // SAFETY: A and C are in bounds (clipped), B reads the initialised
                     // `ob × w` packed block.
-                    unsafe { block::<S>(rows, cols, op) };
+                    unsafe { block::<S, VM>(rows, cols, op) };
                     r0 += rows;
                 }
                 o0 += ob;
@@ -499,7 +507,7 @@ mod simd {
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn backward_params<S: Lanes, const RM: usize>(
+    unsafe fn backward_params<S: Lanes, const RM: usize, const VM: usize>(
         dy: &[f32],
         x: &[f32],
         dwt: &mut [f32],
@@ -508,7 +516,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        let w = 2 * S::N;
+        let w = VM * S::N;
         let mut o0 = 0;
         while o0 < out {
             let cols = w.min(out - o0);
@@ -528,7 +536,7 @@ mod simd {
                 };
                 // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for t < n,
                 // i < rows, j < cols (masked), all in bounds; C is dwt's block.
-                unsafe { block::<S>(rows, cols, op) };
+                unsafe { block::<S, VM>(rows, cols, op) };
                 k0 += rows;
             }
             o0 += cols;
@@ -550,7 +558,7 @@ mod simd {
         }
     }
 
-    // Register tiles: AVX-512 8 rows × 32 columns (16 accumulators of 32 registers), AVX2
+    // Register tiles: AVX-512 8 rows × 48 columns (24 accumulators of 32 registers), AVX2
     // 6 rows × 16 columns (12 of 16).
 
     #[target_feature(enable = "avx512f")]
@@ -563,7 +571,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { forward::<__m512, 8>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m512, 8, 3>(x, wt, b, y, n, inp, out) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -576,7 +584,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { forward::<__m256, 6>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m256, 6, 2>(x, wt, b, y, n, inp, out) }
     }
 
     #[target_feature(enable = "avx512f")]
@@ -590,7 +598,7 @@ mod simd {
         out: usize,
         accumulate: bool,
     ) {
-        unsafe { backward_input::<__m512, 8>(dy, wt, dx, n, inp, out, accumulate) }
+        unsafe { backward_input::<__m512, 8, 3>(dy, wt, dx, n, inp, out, accumulate) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -604,7 +612,7 @@ mod simd {
         out: usize,
         accumulate: bool,
     ) {
-        unsafe { backward_input::<__m256, 6>(dy, wt, dx, n, inp, out, accumulate) }
+        unsafe { backward_input::<__m256, 6, 2>(dy, wt, dx, n, inp, out, accumulate) }
     }
 
     #[target_feature(enable = "avx512f")]
@@ -618,7 +626,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { backward_params::<__m512, 8>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m512, 8, 3>(dy, x, dwt, db, n, inp, out) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -632,6 +640,6 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { backward_params::<__m256, 6>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m256, 6, 2>(dy, x, dwt, db, n, inp, out) }
     }
 }
