@@ -243,7 +243,7 @@ impl Controller {
         }
         let lay = Layout { obs: self.obs, goal: self.goal, act: self.act };
         let (od, gd, ad) = (self.obs, self.goal, self.act);
-        let td3 = self.cfg.td3.clone();
+        let td3 = Td3Scalars::of(&self.cfg.td3);
         let inw = od + gd + ad;
         let mut img_count = 0u32;
         for _ in 0..iterations {
@@ -486,4 +486,28 @@ fn mean(v: &[f32]) -> f32 {
         return 0.0;
     }
     (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32
+}
+
+/// The scalar TD3 settings used inside an update (copied, so nothing allocates).
+#[derive(Clone, Copy)]
+struct Td3Scalars {
+    batch: usize,
+    gamma: f32,
+    tau: f32,
+    policy_noise: f32,
+    noise_clip: f32,
+    policy_delay: usize,
+}
+
+impl Td3Scalars {
+    fn of(t: &super::config::Td3Config) -> Td3Scalars {
+        Td3Scalars {
+            batch: t.batch,
+            gamma: t.gamma,
+            tau: t.tau,
+            policy_noise: t.policy_noise,
+            noise_clip: t.noise_clip,
+            policy_delay: t.policy_delay,
+        }
+    }
 }

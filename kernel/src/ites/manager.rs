@@ -221,7 +221,7 @@ impl Manager {
         }
         let lay = Layout { obs: self.obs, goal: self.goal };
         let (od, gd) = (self.obs, self.goal);
-        let td3 = self.cfg.td3.clone();
+        let td3 = Td3Scalars::of(&self.cfg.td3);
         for _ in 0..iterations {
             let n = self.buffer.sample(rng, td3.batch, &mut self.idx);
             let idx = &self.idx[..n];
@@ -402,4 +402,28 @@ fn mean(v: &[f32]) -> f32 {
         return 0.0;
     }
     (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32
+}
+
+/// The scalar TD3 settings used inside an update (copied, so nothing allocates).
+#[derive(Clone, Copy)]
+struct Td3Scalars {
+    batch: usize,
+    gamma: f32,
+    tau: f32,
+    policy_noise: f32,
+    noise_clip: f32,
+    policy_delay: usize,
+}
+
+impl Td3Scalars {
+    fn of(t: &super::config::Td3Config) -> Td3Scalars {
+        Td3Scalars {
+            batch: t.batch,
+            gamma: t.gamma,
+            tau: t.tau,
+            policy_noise: t.policy_noise,
+            noise_clip: t.noise_clip,
+            policy_delay: t.policy_delay,
+        }
+    }
 }

@@ -1,0 +1,280 @@
+//! The agent's face on a small synthetic task: every variant runs through every training
+//! phase, allocation-free; replays are bit-identical; bad input is rejected with the agent
+//! unchanged.
+
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
+#[global_allocator]
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
+
+use ites::ites::{Agent, Algo, Config, Error, Mode, Preset, Task, Transition, UpdateReport};
+use ites::math::Rng;
+
+/// A 2-D point with velocity: s = [x, y, vx, vy], a ∈ [−1, 1]², a disc hazard.
+struct PointWorld {
+    s: [f32; 4],
+    g: [f32; 2],
+    t: usize,
+    len: usize,
+}
+
+impl PointWorld {
+    fn task(len: usize) -> Task {
+        Task {
+            obs_dim: 4,
+            goal_dim: 2,
+            action_dim: 2,
+            action_scale: vec![1.0, 1.0],
+            goal_in_obs: vec![0, 1],
+            controller_sees_xy: false,
+            subgoal_scale: vec![1.0, 1.0],
+            episode_len: len,
+            cost_limit: 3.0,
+        }
+    }
+    fn reset(&mut self, rng: &mut Rng) {
+        self.s = [rng.range_f32(-1.0, -0.5), rng.range_f32(-0.3, 0.3), 0.0, 0.0];
+        self.g = [rng.range_f32(0.8, 1.2), rng.range_f32(-0.3, 0.3)];
+        self.t = 0;
+    }
+    fn step(&mut self, a: &[f32]) -> (f32, f32, bool) {
+        let d0 = dist(&self.s, &self.g);
+        self.s[2] = 0.8 * self.s[2] + 0.2 * a[0];
+        self.s[3] = 0.8 * self.s[3] + 0.2 * a[1];
+        self.s[0] += 0.2 * self.s[2];
+        self.s[1] += 0.2 * self.s[3];
+        self.t += 1;
+        let hx = self.s[0] - 0.1;
+        let cost = if hx * hx + self.s[1] * self.s[1] < 0.3 * 0.3 { 1.0 } else { 0.0 };
+        (d0 - dist(&self.s, &self.g), cost, self.t >= self.len)
+    }
+}
+
+fn dist(s: &[f32], g: &[f32]) -> f32 {
+    ((s[0] - g[0]).powi(2) + (s[1] - g[1]).powi(2)).sqrt()
+}
+
+fn tiny(algo: Algo) -> Config {
+    let mut c = Config::preset(Preset::Tiny, algo, PointWorld::task(30));
+    c.schedule.exploration_steps = 90;
+    c.schedule.eval_every_steps = 150;
+    c
+}
+
+/// Runs `episodes` training episodes; returns the reports and a digest of every action.
+fn run(agent: &mut Agent, seed: u64, episodes: usize) -> (Vec<UpdateReport>, u64) {
+    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+    let mut rng = Rng::stream(seed, "test.env");
+    let mut a = [0.0f32; 2];
+    let mut h = 0xCBF2_9CE4_8422_2325u64;
+    let mut reps = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        env.reset(&mut rng);
+        let obs = env.s;
+        agent.begin_episode(&obs, &obs[..2], &env.g, Mode::Train).unwrap();
+        loop {
+            let obs = env.s;
+            agent.act(&obs, &obs[..2], &env.g, &mut a).unwrap();
+            for v in a {
+                h = (h ^ v.to_bits() as u64).wrapping_mul(0x0000_0100_0000_01B3);
+            }
+            let (r, c, done) = env.step(&a);
+            let s2 = env.s;
+            agent
+                .step(&Transition { reward: r, cost: c, next_obs: &s2, next_achieved_goal: &s2[..2], done })
+                .unwrap();
+            if done {
+                break;
+            }
+        }
+        reps.push(agent.update().unwrap());
+    }
+    (reps, h)
+}
+
+#[test]
+fn every_variant_passes_through_every_phase() {
+    for algo in Algo::ALL {
+        let cfg = tiny(algo);
+        let sw = cfg.switches();
+        let mut agent = Agent::new(&cfg, 7).unwrap();
+        let (reps, _) = run(&mut agent, 7, 14);
+        let any = |f: &dyn Fn(&UpdateReport) -> bool| reps.iter().any(f);
+        let name = algo.name();
+        if sw.world_model || sw.cost_model {
+            assert!(reps[0].warm_up, "{name}: starts with the warm-up");
+            assert!(any(&|r| r.pretrain_rounds > 0), "{name}: pretraining ran");
+        }
+        assert!(
+            any(&|r| r.controller_iterations > 0 && r.controller_critic_loss.is_finite()),
+            "{name}: controller"
+        );
+        assert_eq!(sw.hierarchical, any(&|r| r.manager_iterations > 0), "{name}: manager");
+        assert_eq!(
+            sw.world_model,
+            any(&|r| r.world_model_trained && r.world_model_holdout_mse > 0.0),
+            "{name}: wm"
+        );
+        assert_eq!(sw.cost_model, any(&|r| r.cost_model_iterations > 0), "{name}: cost model");
+        assert_eq!(sw.adjacency, any(&|r| r.adjacency_trained), "{name}: adjacency");
+        assert!(any(&|r| r.eval_due), "{name}: evaluation due");
+        if sw.imagination {
+            assert!(any(&|r| r.imagined_safety > 0.0 && r.imagined_safety < 1.0), "{name}: imagination ran");
+        }
+        for r in &reps {
+            assert!(r.controller_actor_loss.is_finite() && r.manager_actor_loss.is_finite(), "{name}: {r:?}");
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_bits_other_seed_differs() {
+    for algo in [Algo::Ites, Algo::Td3Lag, Algo::HracLag] {
+        let cfg = tiny(algo);
+        let mut a = Agent::new(&cfg, 11).unwrap();
+        let mut b = Agent::new(&cfg, 11).unwrap();
+        let mut c = Agent::new(&cfg, 12).unwrap();
+        let (_, ha) = run(&mut a, 3, 12);
+        let (_, hb) = run(&mut b, 3, 12);
+        let (_, hc) = run(&mut c, 3, 12);
+        assert_eq!(ha, hb, "{}: action streams", algo.name());
+        assert_eq!(a.digest(), b.digest(), "{}: weights", algo.name());
+        assert_ne!(ha, hc, "{}: another seed acts differently", algo.name());
+        assert_ne!(a.digest(), c.digest(), "{}: another seed learns differently", algo.name());
+    }
+}
+
+#[test]
+fn act_step_update_allocate_nothing() {
+    for algo in Algo::ALL {
+        let cfg = tiny(algo);
+        let mut agent = Agent::new(&cfg, 5).unwrap();
+        let (_, n) = counting_alloc::count(|| run_no_alloc(&mut agent, 14));
+        assert_eq!(n, 0, "{}: allocations in act/step/update", algo.name());
+    }
+}
+
+/// `run` without the report vector (which allocates in the test, not the agent).
+fn run_no_alloc(agent: &mut Agent, episodes: usize) {
+    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+    let mut rng = Rng::stream(1, "test.env");
+    let mut a = [0.0f32; 2];
+    for _ in 0..episodes {
+        env.reset(&mut rng);
+        let obs = env.s;
+        agent.begin_episode(&obs, &obs[..2], &env.g, Mode::Train).unwrap();
+        loop {
+            let obs = env.s;
+            agent.act(&obs, &obs[..2], &env.g, &mut a).unwrap();
+            let (r, c, done) = env.step(&a);
+            let s2 = env.s;
+            agent
+                .step(&Transition { reward: r, cost: c, next_obs: &s2, next_achieved_goal: &s2[..2], done })
+                .unwrap();
+            if done {
+                break;
+            }
+        }
+        agent.update().unwrap();
+        let obs = env.s;
+        let p = agent.safety(&obs, &[0.1, 0.0]);
+        assert!(p.is_ok() || !agent.config().switches().cost_model);
+    }
+}
+
+#[test]
+fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
+    let cfg = tiny(Algo::Ites);
+    let mut a = Agent::new(&cfg, 9).unwrap();
+    let mut b = Agent::new(&cfg, 9).unwrap();
+    run(&mut a, 2, 6);
+    run(&mut b, 2, 6);
+    let obs = [0.1f32, 0.2, 0.0, 0.0];
+    let g = [1.0f32, 0.0];
+    let mut act = [0.0f32; 2];
+    // act before begin_episode, step before act
+    assert!(matches!(a.act(&obs, &obs[..2], &g, &mut act), Err(Error::State(_))));
+    let tr =
+        Transition { reward: 0.0, cost: 0.0, next_obs: &obs, next_achieved_goal: &obs[..2], done: false };
+    assert!(matches!(a.step(&tr), Err(Error::State(_))));
+    // wrong lengths and NaN in begin_episode
+    assert!(matches!(a.begin_episode(&obs[..3], &obs[..2], &g, Mode::Train), Err(Error::WrongLength { .. })));
+    let nan_obs = [0.1f32, f32::NAN, 0.0, 0.0];
+    assert!(matches!(
+        a.begin_episode(&nan_obs, &obs[..2], &g, Mode::Train),
+        Err(Error::NonFinite { what: "obs", index: 1 })
+    ));
+    assert!(matches!(
+        a.begin_episode(&obs, &obs[..2], &[1.0, f32::INFINITY], Mode::Train),
+        Err(Error::NonFinite { .. })
+    ));
+    // now a valid episode start on both, then bad act / step calls on `a` only
+    a.begin_episode(&obs, &obs[..2], &g, Mode::Train).unwrap();
+    b.begin_episode(&obs, &obs[..2], &g, Mode::Train).unwrap();
+    assert!(matches!(a.act(&nan_obs, &obs[..2], &g, &mut act), Err(Error::NonFinite { .. })));
+    assert!(matches!(a.act(&obs, &obs[..2], &g, &mut act[..1]), Err(Error::WrongLength { .. })));
+    let mut act_b = [0.0f32; 2];
+    a.act(&obs, &obs[..2], &g, &mut act).unwrap();
+    b.act(&obs, &obs[..2], &g, &mut act_b).unwrap();
+    assert_eq!(act.map(f32::to_bits), act_b.map(f32::to_bits));
+    let s2 = [0.2f32, 0.2, 0.1, 0.0];
+    for bad in [
+        Transition { reward: f32::NAN, cost: 0.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: false },
+        Transition {
+            reward: 0.0,
+            cost: f32::INFINITY,
+            next_obs: &s2,
+            next_achieved_goal: &s2[..2],
+            done: false,
+        },
+        Transition { reward: 0.0, cost: 0.0, next_obs: &s2[..3], next_achieved_goal: &s2[..2], done: false },
+        Transition { reward: 0.0, cost: 0.0, next_obs: &nan_obs, next_achieved_goal: &s2[..2], done: false },
+    ] {
+        assert!(a.step(&bad).is_err());
+    }
+    let good = Transition { reward: 0.5, cost: 0.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: true };
+    a.step(&good).unwrap();
+    b.step(&good).unwrap();
+    // safety: NaN is an error, never a silent "safe"; valid input gives a probability
+    assert!(matches!(a.safety(&nan_obs, &[0.0, 0.0]), Err(Error::NonFinite { .. })));
+    assert!(matches!(a.safety(&obs, &[f32::NAN, 0.0]), Err(Error::NonFinite { .. })));
+    assert!(matches!(a.safety(&obs, &[0.0]), Err(Error::WrongLength { .. })));
+    let p = a.safety(&obs, &[0.1, 0.0]).unwrap();
+    assert!((0.0..=1.0).contains(&p));
+    a.update().unwrap();
+    b.update().unwrap();
+    assert_eq!(a.digest(), b.digest(), "failed calls changed nothing");
+    let (_, ha) = run(&mut a, 4, 3);
+    let (_, hb) = run(&mut b, 4, 3);
+    assert_eq!(ha, hb, "and later behaviour is the same");
+}
+
+#[test]
+fn invalid_configuration_names_the_field() {
+    let mut cfg = tiny(Algo::Ites);
+    cfg.controller.td3.tau = 2.0;
+    match Agent::new(&cfg, 1) {
+        Err(Error::Config { field, .. }) => assert_eq!(field, "controller.td3.tau"),
+        other => panic!("expected a config error, got {:?}", other.err()),
+    }
+}
+
+#[test]
+fn memory_bytes_matches_what_the_agent_allocates() {
+    for algo in Algo::ALL {
+        let cfg = tiny(algo);
+        let before = counting_alloc::snapshot().live;
+        let agent = Agent::new(&cfg, 3).unwrap();
+        let live = counting_alloc::snapshot().live - before;
+        let est = cfg.memory_bytes() as i64;
+        // The estimate covers the arenas and buffers; small bookkeeping (config clone,
+        // names) is allowed to differ by a few percent.
+        assert!(
+            (live - est).abs() as f64 <= 0.05 * live as f64 + 4096.0,
+            "{}: live {live} vs estimate {est}",
+            algo.name()
+        );
+        drop(agent);
+    }
+}
