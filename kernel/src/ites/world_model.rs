@@ -1,0 +1,790 @@
+//! The world model: an MBPO-style Gaussian ensemble over `[s, a] → Δs` (ites-reference §9,
+//! DECISIONS 5, 6, 12).
+//!
+//! - `cfg.members` MLPs `[s, a]` (standardised) `→ [μ(Δs), raw log-variance]` (`2·obs`
+//!   outputs), hidden layers `cfg.hidden` with Swish, MBPO's truncated-normal init, frozen
+//!   log-variance bounds `max_lv = 0.5`, `min_lv = −10` per dimension;
+//! - loss per minibatch `Σ_e [mean((μ − y)²·e^{−lv}) + mean(lv)] + Σ_k wd_k·‖W_k‖²/2` (the
+//!   frozen-bound terms `0.01·Σ max_lv − 0.01·Σ min_lv` are constants and have no gradient),
+//!   one Adam step (lr `cfg.lr`, no Adam weight decay) per minibatch for all members at once;
+//! - a FIFO buffer of `cfg.capacity` transitions `(s, a, s')`.
+//!
+//! [`WorldModel::train`] follows §9: take the data set (the whole buffer, or under
+//! [`WmSchedule::Budget`] a uniform random subset of at most `samples` transitions), permute
+//! it, hold out `holdout_ratio` of it, refit the input scaler on the rest, then run epochs in
+//! which every member sees the training split in its own random order (no bootstrap), in
+//! `ceil(N / batch)` minibatches (the last one partial, as `range(0, N, batch)` gives). After
+//! each epoch the holdout MSE of every member's mean (batches of 512) picks the elites and
+//! drives early stopping. Best snapshots are not restored.
+//!
+//! Imagination (DECISIONS 5): [`WorldModel::imagine_forward`] evaluates, for every row, only
+//! the member drawn for it (`ŝ' = s + μ_e(norm([s, a]))`, the deterministic mean), keeping the
+//! activations in one of `imagine_slots` slots; [`WorldModel::imagine_backward`] returns the
+//! gradients with respect to `s` and `a` only, through the standardisation, and forms no
+//! parameter gradient.
+//!
+//! Everything is allocated in [`WorldModel::new`]; [`WorldModel::memory_bytes`] announces it.
+//! Nothing in `add`, `train`, `draw_elites`, `imagine_*` or `predict_member` allocates.
+//!
+//! Small-data rule (not in the reference, which would produce NaN): a refit needs at least two
+//! transitions; the holdout then has at least one and the training split at least one.
+
+use super::config::{WmSchedule, WorldModelConfig};
+use super::error::{Error, check_input};
+use crate::math::Rng;
+use crate::math::bench::median_secs;
+use crate::nn::optim::digest_continue;
+use crate::nn::{Activation, AdamConfig, Ensemble, Init, MlpSpec};
+use crate::rl::ReplayRing;
+
+/// The most members a world model may have (the configuration allows 1 ..= 64).
+pub const MAX_MEMBERS: usize = 64;
+/// Rows per holdout evaluation batch (§9).
+pub const HOLDOUT_BATCH: usize = 512;
+/// The frozen upper log-variance bound (per dimension).
+pub const MAX_LOGVAR: f32 = 0.5;
+/// The frozen lower log-variance bound (per dimension).
+pub const MIN_LOGVAR: f32 = -10.0;
+/// MBPO's initial "best" holdout loss of every member in a refit.
+const INITIAL_BEST: f64 = 1e10;
+/// A member improves when `(best − current)/best` exceeds this.
+const IMPROVEMENT: f64 = 0.01;
+
+/// What one [`WorldModel::train`] call did.
+#[derive(Clone, Copy, PartialEq)]
+pub struct WmReport {
+    /// Epochs run (0 when the buffer held fewer than two transitions).
+    pub epochs: usize,
+    /// Transitions in the training split.
+    pub train_samples: usize,
+    /// Transitions in the holdout split.
+    pub holdout_samples: usize,
+    /// Mean over the last epoch's minibatches of `Σ_e` Gaussian NLL (without the L2 and the
+    /// constant log-variance-bound terms).
+    pub train_loss: f32,
+    /// The L2 term `Σ_e Σ_k wd_k·‖W_{e,k}‖²/2` after the last step.
+    pub l2: f32,
+    /// The last epoch (0-based) in which some member improved by more than 1 %.
+    pub last_improved_epoch: Option<usize>,
+    /// Whether training ended by early stopping (rather than by an epoch cap).
+    pub early_stopped: bool,
+    members: usize,
+    n_elites: usize,
+    holdout_mse: [f32; MAX_MEMBERS],
+    elites: [u8; MAX_MEMBERS],
+}
+
+impl WmReport {
+    /// Holdout MSE (mean only) of every member after the last epoch.
+    pub fn holdout_mse(&self) -> &[f32] {
+        &self.holdout_mse[..self.members]
+    }
+
+    /// The elites after the last epoch, lowest holdout MSE first.
+    pub fn elites(&self) -> &[u8] {
+        &self.elites[..self.n_elites]
+    }
+}
+
+impl core::fmt::Debug for WmReport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("WmReport")
+            .field("epochs", &self.epochs)
+            .field("train_samples", &self.train_samples)
+            .field("holdout_samples", &self.holdout_samples)
+            .field("train_loss", &self.train_loss)
+            .field("l2", &self.l2)
+            .field("last_improved_epoch", &self.last_improved_epoch)
+            .field("early_stopped", &self.early_stopped)
+            .field("holdout_mse", &self.holdout_mse())
+            .field("elites", &self.elites())
+            .finish()
+    }
+}
+
+/// The refit schedule and sizes kept from the configuration.
+#[derive(Clone, Copy, Debug)]
+struct Sizes {
+    obs: usize,
+    act: usize,
+    members: usize,
+    n_elites: usize,
+    batch: usize,
+    holdout_ratio: f32,
+    max_epochs_since_update: usize,
+    schedule: WmSchedule,
+    /// Most transitions a refit can use, and the largest training split.
+    data_max: usize,
+    train_max: usize,
+    /// Rows of the training / evaluation slot.
+    rows0: usize,
+    imagine_rows: usize,
+    imagine_slots: usize,
+}
+
+impl Sizes {
+    fn new(
+        cfg: &WorldModelConfig,
+        obs: usize,
+        act: usize,
+        imagine_rows: usize,
+        imagine_slots: usize,
+    ) -> Sizes {
+        let data_max = match cfg.schedule {
+            WmSchedule::Reference { .. } => cfg.capacity,
+            WmSchedule::Budget { samples, .. } => samples.min(cfg.capacity),
+        };
+        let train_max = data_max - holdout_count(data_max, cfg.holdout_ratio);
+        Sizes {
+            obs,
+            act,
+            members: cfg.members,
+            n_elites: cfg.elites,
+            batch: cfg.batch,
+            holdout_ratio: cfg.holdout_ratio,
+            max_epochs_since_update: cfg.max_epochs_since_update,
+            schedule: cfg.schedule,
+            data_max,
+            train_max,
+            rows0: (cfg.members * cfg.batch).max(HOLDOUT_BATCH),
+            imagine_rows,
+            imagine_slots,
+        }
+    }
+
+    fn inputs(&self) -> usize {
+        self.obs + self.act
+    }
+
+    fn spec(&self, hidden: &[usize]) -> MlpSpec {
+        MlpSpec::new(self.inputs(), hidden, 2 * self.obs)
+            .hidden_act(Activation::Swish)
+            .init(Init::TruncatedNormal)
+    }
+
+    fn slot_rows(&self) -> Vec<usize> {
+        let mut rows = Vec::with_capacity(1 + self.imagine_slots);
+        rows.push(self.rows0);
+        rows.extend(std::iter::repeat_n(self.imagine_rows, self.imagine_slots));
+        rows
+    }
+}
+
+/// Holdout size of a data set of `n` transitions: `int(n · ratio)` as the reference, kept
+/// within `1 ..= n − 1` (for `n ≥ 2`).
+fn holdout_count(n: usize, ratio: f32) -> usize {
+    if n < 2 {
+        return 0;
+    }
+    let h = (n as f64 * ratio as f64) as usize;
+    h.clamp(1, n - 1)
+}
+
+/// The Gaussian dynamics ensemble with its buffer, scaler, elites and scratch.
+#[derive(Clone, Debug)]
+pub struct WorldModel {
+    z: Sizes,
+    adam: AdamConfig,
+    ens: Ensemble,
+    /// Records `[s, a, s']`.
+    ring: ReplayRing,
+    /// Input scaler: per-dimension mean and standard deviation of `[s, a]`.
+    mu: Vec<f32>,
+    sd: Vec<f32>,
+    max_lv: Vec<f32>,
+    min_lv: Vec<f32>,
+    // Training scratch.
+    x: Vec<f32>,
+    y: Vec<f32>,
+    out: Vec<f32>,
+    grad: Vec<f32>,
+    route: Vec<u8>,
+    /// Ring indices of the last refit's data set: holdout first, then the training split.
+    data: Vec<u32>,
+    n_data: usize,
+    n_hold: usize,
+    /// Per-member permutations of the training split (`members × n_train`).
+    perms: Vec<u32>,
+    // Imagination scratch.
+    ix: Vec<f32>,
+    iout: Vec<f32>,
+    idy: Vec<f32>,
+    idx: Vec<f32>,
+    elites: [u8; MAX_MEMBERS],
+    holdout_mse: [f32; MAX_MEMBERS],
+    trained: bool,
+}
+
+impl WorldModel {
+    /// A world model for `obs_dim`-dimensional states and `action_dim`-dimensional actions,
+    /// with `imagine_slots` imagination slots of `imagine_rows` rows each; weights from `rng`.
+    ///
+    /// Panics on a configuration [`crate::ites::Config::validate`] rejects (more than
+    /// [`MAX_MEMBERS`] members, `layer_decay` of the wrong length, zero sizes) and on a
+    /// capacity above `u32::MAX`.
+    pub fn new(
+        cfg: &WorldModelConfig,
+        obs_dim: usize,
+        action_dim: usize,
+        imagine_rows: usize,
+        imagine_slots: usize,
+        rng: &mut Rng,
+    ) -> WorldModel {
+        assert!(obs_dim > 0 && action_dim > 0, "WorldModel: zero state or action dimension");
+        assert!(
+            (1..=MAX_MEMBERS).contains(&cfg.members) && (1..=cfg.members).contains(&cfg.elites),
+            "WorldModel: {} members / {} elites",
+            cfg.members,
+            cfg.elites
+        );
+        assert_eq!(cfg.layer_decay.len(), cfg.hidden.len() + 1, "WorldModel: one layer decay per layer");
+        assert!(cfg.batch > 0 && cfg.capacity >= 2, "WorldModel: zero batch or capacity below 2");
+        assert!(cfg.capacity <= u32::MAX as usize, "WorldModel: capacity above u32::MAX");
+        let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
+        let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
+        let spec = z.spec(&cfg.hidden);
+        let mut ens = Ensemble::with_slot_rows(&spec, cfg.members, &z.slot_rows(), rng);
+        for (l, &wd) in cfg.layer_decay.iter().enumerate() {
+            ens.set_layer_l2(l, wd);
+        }
+        let mut elites = [0u8; MAX_MEMBERS];
+        for (i, e) in elites.iter_mut().enumerate().take(cfg.members) {
+            *e = i as u8;
+        }
+        WorldModel {
+            z,
+            adam: AdamConfig::new(cfg.lr as f64),
+            ens,
+            ring: ReplayRing::new(2 * obs_dim + action_dim, cfg.capacity),
+            mu: vec![0.0; inp],
+            sd: vec![1.0; inp],
+            max_lv: vec![MAX_LOGVAR; d],
+            min_lv: vec![MIN_LOGVAR; d],
+            x: vec![0.0; z.rows0 * inp],
+            y: vec![0.0; z.rows0 * d],
+            out: vec![0.0; mb * 2 * d],
+            grad: vec![0.0; mb * 2 * d],
+            route: vec![0; mb],
+            data: vec![0; z.data_max],
+            n_data: 0,
+            n_hold: 0,
+            perms: vec![0; cfg.members * z.train_max],
+            ix: vec![0.0; imagine_rows * inp],
+            iout: vec![0.0; imagine_rows * 2 * d],
+            idy: vec![0.0; imagine_rows * 2 * d],
+            idx: vec![0.0; imagine_rows * inp],
+            elites,
+            holdout_mse: [f32::NAN; MAX_MEMBERS],
+            trained: false,
+        }
+    }
+
+    /// Heap bytes [`WorldModel::new`] allocates for these arguments, computed without
+    /// allocating the model (only a small spec and slot list are formed and dropped).
+    pub fn memory_bytes(
+        cfg: &WorldModelConfig,
+        obs_dim: usize,
+        action_dim: usize,
+        imagine_rows: usize,
+        imagine_slots: usize,
+    ) -> usize {
+        let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
+        let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
+        let f = size_of::<f32>();
+        let ens = Ensemble::memory_bytes_slot_rows(&z.spec(&cfg.hidden), cfg.members, &z.slot_rows());
+        let ring = ReplayRing::memory_bytes(2 * obs_dim + action_dim, cfg.capacity);
+        let scaler = 2 * inp * f + 2 * d * f;
+        let train = (z.rows0 * inp + z.rows0 * d + 2 * mb * 2 * d) * f
+            + mb
+            + (z.data_max + cfg.members * z.train_max) * size_of::<u32>();
+        let imagine = (2 * imagine_rows * inp + 2 * imagine_rows * 2 * d) * f;
+        ens + ring + scaler + train + imagine
+    }
+
+    /// State dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.z.obs
+    }
+
+    /// Action dimension.
+    pub fn action_dim(&self) -> usize {
+        self.z.act
+    }
+
+    /// Number of members.
+    pub fn members(&self) -> usize {
+        self.z.members
+    }
+
+    /// Number of imagination slots.
+    pub fn imagine_slots(&self) -> usize {
+        self.z.imagine_slots
+    }
+
+    /// Rows per imagination slot.
+    pub fn imagine_rows(&self) -> usize {
+        self.z.imagine_rows
+    }
+
+    /// Rows [`WorldModel::predict_member`] accepts at once.
+    pub fn predict_rows(&self) -> usize {
+        self.z.rows0
+    }
+
+    /// Stores the transition `(s, a, s')`, overwriting the oldest when the buffer is full.
+    /// Wrong lengths or non-finite values are an error and leave the model unchanged.
+    pub fn add(&mut self, s: &[f32], a: &[f32], s_next: &[f32]) -> Result<(), Error> {
+        let (d, k) = (self.z.obs, self.z.act);
+        check_input("world_model.s", s, d)?;
+        check_input("world_model.a", a, k)?;
+        check_input("world_model.s_next", s_next, d)?;
+        self.ring.push_with(|r| {
+            r[..d].copy_from_slice(s);
+            r[d..d + k].copy_from_slice(a);
+            r[d + k..].copy_from_slice(s_next);
+        });
+        Ok(())
+    }
+
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.ring.len()
+    }
+
+    /// Whether the buffer is empty.
+    pub fn is_empty(&self) -> bool {
+        self.ring.is_empty()
+    }
+
+    /// The `i`-th transition held (0 = oldest) as `(s, a, s')`.
+    pub fn transition(&self, i: usize) -> (&[f32], &[f32], &[f32]) {
+        let (d, k) = (self.z.obs, self.z.act);
+        let r = self.ring.get(i);
+        (&r[..d], &r[d..d + k], &r[d + k..])
+    }
+
+    /// The last refit's data set as buffer indices (see [`WorldModel::transition`]):
+    /// `(holdout, training split)`. Both empty before the first refit.
+    pub fn last_split(&self) -> (&[u32], &[u32]) {
+        self.data[..self.n_data].split_at(self.n_hold)
+    }
+
+    /// Whether a refit has run.
+    pub fn is_trained(&self) -> bool {
+        self.trained
+    }
+
+    /// The elites (lowest holdout MSE first); members `0 .. elites` before the first refit.
+    pub fn elites(&self) -> &[u8] {
+        &self.elites[..self.z.n_elites]
+    }
+
+    /// Every member's holdout MSE after the last epoch (NaN before the first refit).
+    pub fn holdout_mse(&self) -> &[f32] {
+        &self.holdout_mse[..self.z.members]
+    }
+
+    /// The input scaler `(mean, std)` over `[s, a]` (0 and 1 before the first refit).
+    pub fn scaler(&self) -> (&[f32], &[f32]) {
+        (&self.mu, &self.sd)
+    }
+
+    /// The ensemble (read only).
+    pub fn ensemble(&self) -> &Ensemble {
+        &self.ens
+    }
+
+    /// FNV-1a digest of the weights, Adam moments and step count, the scaler and the elites.
+    pub fn digest(&self) -> u64 {
+        let steps = self.ens.adam_steps();
+        let mut h = digest_continue(0xCBF2_9CE4_8422_2325, self.ens.state());
+        h = digest_continue(h, &[f32::from_bits(steps as u32), f32::from_bits((steps >> 32) as u32)]);
+        h = digest_continue(h, &self.mu);
+        h = digest_continue(h, &self.sd);
+        for &e in self.elites() {
+            h = digest_continue(h, &[f32::from_bits(e as u32)]);
+        }
+        h
+    }
+
+    /// Refits the ensemble on the buffer as ites-reference §9 says (see the module docs).
+    /// `rng_split` draws the data set, its permutation and so the holdout split;
+    /// `rng_shuffle` the per-member epoch permutations. With fewer than two transitions
+    /// nothing happens (`epochs == 0`).
+    pub fn train(&mut self, rng_split: &mut Rng, rng_shuffle: &mut Rng) -> WmReport {
+        let mut rep = WmReport {
+            epochs: 0,
+            train_samples: 0,
+            holdout_samples: 0,
+            train_loss: 0.0,
+            l2: self.ens.l2_penalty(),
+            last_improved_epoch: None,
+            early_stopped: false,
+            members: self.z.members,
+            n_elites: self.z.n_elites,
+            holdout_mse: self.holdout_mse,
+            elites: self.elites,
+        };
+        if self.ring.len() < 2 {
+            return rep;
+        }
+        let max_epochs = self.select_data(rng_split);
+        let n_train = self.n_data - self.n_hold;
+        self.fit_scaler();
+        rep.train_samples = n_train;
+        rep.holdout_samples = self.n_hold;
+
+        let e_n = self.z.members;
+        let mut best = [INITIAL_BEST; MAX_MEMBERS];
+        let mut since = 0usize;
+        for epoch in 0.. {
+            for e in 0..e_n {
+                let p = &mut self.perms[e * n_train..(e + 1) * n_train];
+                for (i, v) in p.iter_mut().enumerate() {
+                    *v = i as u32;
+                }
+                rng_shuffle.shuffle(p);
+            }
+            let mut loss = 0.0f64;
+            let mut batches = 0usize;
+            let mut start = 0;
+            while start < n_train {
+                let cnt = self.z.batch.min(n_train - start);
+                loss += self.minibatch(start, cnt, n_train);
+                batches += 1;
+                start += cnt;
+            }
+            rep.train_loss = (loss / batches as f64) as f32;
+            self.evaluate_holdout();
+            self.pick_elites();
+
+            let mut updated = false;
+            for (b, &cur) in best.iter_mut().zip(&self.holdout_mse[..e_n]) {
+                let cur = cur as f64;
+                if (*b - cur) / *b > IMPROVEMENT {
+                    *b = cur;
+                    updated = true;
+                }
+            }
+            if updated {
+                since = 0;
+                rep.last_improved_epoch = Some(epoch);
+            } else {
+                since += 1;
+            }
+            rep.epochs = epoch + 1;
+            if since > self.z.max_epochs_since_update {
+                rep.early_stopped = true;
+                break;
+            }
+            if max_epochs.is_some_and(|m| rep.epochs >= m) {
+                break;
+            }
+        }
+        self.trained = true;
+        rep.l2 = self.ens.l2_penalty();
+        rep.holdout_mse = self.holdout_mse;
+        rep.elites = self.elites;
+        rep
+    }
+
+    /// Draws the refit's data set into `data[..n_data]` (holdout first) and returns the
+    /// epoch cap.
+    fn select_data(&mut self, rng: &mut Rng) -> Option<usize> {
+        let len = self.ring.len();
+        let (n, cap) = match self.z.schedule {
+            WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
+            WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
+        };
+        let data = &mut self.data[..n];
+        if n == len {
+            for (i, v) in data.iter_mut().enumerate() {
+                *v = i as u32;
+            }
+        } else {
+            // Selection sampling (Knuth's algorithm S): a uniform n-subset in one pass.
+            let mut chosen = 0;
+            for i in 0..len {
+                if rng.index(len - i) < n - chosen {
+                    data[chosen] = i as u32;
+                    chosen += 1;
+                    if chosen == n {
+                        break;
+                    }
+                }
+            }
+        }
+        rng.shuffle(data);
+        self.n_data = n;
+        self.n_hold = holdout_count(n, self.z.holdout_ratio);
+        cap
+    }
+
+    /// Refits the scaler on the training split (mean and population std per input, in `f64`;
+    /// std below 1e-12 becomes 1).
+    fn fit_scaler(&mut self) {
+        let inp = self.z.inputs();
+        let train = &self.data[self.n_hold..self.n_data];
+        let n = train.len() as f64;
+        for j in 0..inp {
+            let mut sum = 0.0f64;
+            for &i in train {
+                sum += self.ring.get(i as usize)[j] as f64;
+            }
+            let mean = sum / n;
+            let mut sq = 0.0f64;
+            for &i in train {
+                let dv = self.ring.get(i as usize)[j] as f64 - mean;
+                sq += dv * dv;
+            }
+            let std = libm::sqrt(sq / n);
+            self.mu[j] = mean as f32;
+            self.sd[j] = if std < 1e-12 { 1.0 } else { std as f32 };
+        }
+    }
+
+    /// Writes `norm([s, a])` of buffer record `rec` into `x` and `s' − s` into `y`.
+    #[inline]
+    fn stage(&self, rec: usize, x: &mut [f32], y: &mut [f32]) {
+        let (d, inp) = (self.z.obs, self.z.inputs());
+        let r = self.ring.get(rec);
+        for j in 0..inp {
+            x[j] = (r[j] - self.mu[j]) / self.sd[j];
+        }
+        for j in 0..d {
+            y[j] = r[inp + j] - r[j];
+        }
+    }
+
+    /// One minibatch: rows `start .. start + cnt` of every member's permutation, one routed
+    /// forward/backward for all members, one Adam step. Returns `Σ_e NLL_e`.
+    fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
+        let (d, inp, e_n) = (self.z.obs, self.z.inputs(), self.z.members);
+        let rows = e_n * cnt;
+        let mut x = core::mem::take(&mut self.x);
+        let mut y = core::mem::take(&mut self.y);
+        for e in 0..e_n {
+            let perm = &self.perms[e * n_train + start..e * n_train + start + cnt];
+            for (i, &k) in perm.iter().enumerate() {
+                let r = e * cnt + i;
+                let rec = self.data[self.n_hold + k as usize] as usize;
+                self.stage(rec, &mut x[r * inp..(r + 1) * inp], &mut y[r * d..(r + 1) * d]);
+                self.route[r] = e as u8;
+            }
+        }
+        let out = &mut self.out[..rows * 2 * d];
+        self.ens.forward_routed(0, &x[..rows * inp], &self.route[..rows], rows, out);
+        let mut loss = 0.0f64;
+        let w = cnt * 2 * d;
+        for e in 0..e_n {
+            loss += crate::nn::loss::gaussian_nll(
+                &out[e * w..(e + 1) * w],
+                &y[e * cnt * d..(e + 1) * cnt * d],
+                d,
+                &self.max_lv,
+                &self.min_lv,
+                &mut self.grad[e * w..(e + 1) * w],
+            ) as f64;
+        }
+        self.ens.zero_grad();
+        self.ens.backward_routed(0, &self.grad[..rows * 2 * d], None, true);
+        self.ens.adam_step(&self.adam);
+        self.x = x;
+        self.y = y;
+        loss
+    }
+
+    /// Holdout MSE of every member's mean, in batches of [`HOLDOUT_BATCH`] (`f64` sums).
+    fn evaluate_holdout(&mut self) {
+        let (d, inp, e_n) = (self.z.obs, self.z.inputs(), self.z.members);
+        let mut acc = [0.0f64; MAX_MEMBERS];
+        let mut x = core::mem::take(&mut self.x);
+        let mut y = core::mem::take(&mut self.y);
+        let mut start = 0;
+        while start < self.n_hold {
+            let cnt = HOLDOUT_BATCH.min(self.n_hold - start);
+            for i in 0..cnt {
+                let rec = self.data[start + i] as usize;
+                self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
+            }
+            for (e, a) in acc.iter_mut().enumerate().take(e_n) {
+                let o = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
+                for (orow, yrow) in o.chunks_exact(2 * d).zip(y[..cnt * d].chunks_exact(d)) {
+                    for (&m, &t) in orow[..d].iter().zip(yrow) {
+                        let diff = m - t;
+                        *a += (diff * diff) as f64;
+                    }
+                }
+            }
+            start += cnt;
+        }
+        self.x = x;
+        self.y = y;
+        let n = (self.n_hold * d) as f64;
+        for (m, &a) in self.holdout_mse.iter_mut().zip(&acc).take(e_n) {
+            *m = (a / n) as f32;
+        }
+    }
+
+    /// Elites = the `n_elites` members with the lowest holdout MSE (ties by index).
+    fn pick_elites(&mut self) {
+        let e_n = self.z.members;
+        let mut order = [0u8; MAX_MEMBERS];
+        for (i, o) in order.iter_mut().enumerate().take(e_n) {
+            *o = i as u8;
+        }
+        let mse = &self.holdout_mse;
+        order[..e_n].sort_unstable_by(|&a, &b| mse[a as usize].total_cmp(&mse[b as usize]).then(a.cmp(&b)));
+        self.elites = order;
+    }
+
+    /// Fills `out` with one elite per row, uniformly over the elite set.
+    pub fn draw_elites(&self, rng: &mut Rng, out: &mut [u8]) {
+        let el = self.elites();
+        for o in out.iter_mut() {
+            *o = el[rng.index(el.len())];
+        }
+    }
+
+    /// Stages `norm([s, a])` for `n` rows into `x`.
+    fn normalise_rows(mu: &[f32], sd: &[f32], d: usize, s: &[f32], a: &[f32], n: usize, x: &mut [f32]) {
+        let inp = mu.len();
+        let k = inp - d;
+        for r in 0..n {
+            let xr = &mut x[r * inp..(r + 1) * inp];
+            for j in 0..d {
+                xr[j] = (s[r * d + j] - mu[j]) / sd[j];
+            }
+            for j in 0..k {
+                xr[d + j] = (a[r * k + j] - mu[d + j]) / sd[d + j];
+            }
+        }
+    }
+
+    /// One imagined step for `n` rows: `s_next = s + μ_e(norm([s, a]))` with `e =
+    /// member_of_row[r]`, only that member evaluated for each row. The activations stay in
+    /// imagination slot `slot` for [`WorldModel::imagine_backward`].
+    ///
+    /// Panics (programming errors) if `slot ≥ imagine_slots`, `n > imagine_rows`, a member is
+    /// out of range or a slice length is not `n × width`.
+    pub fn imagine_forward(
+        &mut self,
+        slot: usize,
+        s: &[f32],
+        a: &[f32],
+        member_of_row: &[u8],
+        n: usize,
+        s_next: &mut [f32],
+    ) {
+        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
+        assert!(
+            slot < self.z.imagine_slots,
+            "WorldModel: imagination slot {slot} of {}",
+            self.z.imagine_slots
+        );
+        assert!(n <= self.z.imagine_rows, "WorldModel: {n} rows exceed {}", self.z.imagine_rows);
+        assert!(
+            s.len() == n * d && a.len() == n * k && s_next.len() == n * d,
+            "WorldModel::imagine_forward: slice lengths for {n} rows"
+        );
+        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.ix);
+        let out = &mut self.iout[..n * 2 * d];
+        self.ens.forward_routed(1 + slot, &self.ix[..n * inp], member_of_row, n, out);
+        for r in 0..n {
+            for j in 0..d {
+                s_next[r * d + j] = s[r * d + j] + out[r * 2 * d + j];
+            }
+        }
+    }
+
+    /// Back-propagates `d_s_next` = dL/dŝ' through the step in imagination slot `slot`:
+    /// **adds** dL/ds (the identity path plus the path through the network and the scaler)
+    /// to `d_s` and **writes** dL/da to `d_a`. No parameter gradient is formed (D 5).
+    pub fn imagine_backward(&mut self, slot: usize, d_s_next: &[f32], d_s: &mut [f32], d_a: &mut [f32]) {
+        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
+        assert!(
+            slot < self.z.imagine_slots,
+            "WorldModel: imagination slot {slot} of {}",
+            self.z.imagine_slots
+        );
+        let n = d_s_next.len() / d;
+        assert!(
+            d_s_next.len() == n * d && d_s.len() == n * d && d_a.len() == n * k && n <= self.z.imagine_rows,
+            "WorldModel::imagine_backward: slice lengths"
+        );
+        let dy = &mut self.idy[..n * 2 * d];
+        for (row, g) in dy.chunks_exact_mut(2 * d).zip(d_s_next.chunks_exact(d)) {
+            row[..d].copy_from_slice(g);
+            row[d..].fill(0.0);
+        }
+        let dx = &mut self.idx[..n * inp];
+        self.ens.backward_routed(1 + slot, dy, Some(dx), false);
+        for r in 0..n {
+            for j in 0..d {
+                d_s[r * d + j] += d_s_next[r * d + j] + dx[r * inp + j] / self.sd[j];
+            }
+            for j in 0..k {
+                d_a[r * k + j] = dx[r * inp + d + j] / self.sd[d + j];
+            }
+        }
+    }
+
+    /// `s_next = s + μ_member(norm([s, a]))` for `n ≤` [`WorldModel::predict_rows`] rows,
+    /// through member `member` alone (evaluation; uses the training slot).
+    pub fn predict_member(&mut self, member: usize, s: &[f32], a: &[f32], n: usize, s_next: &mut [f32]) {
+        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
+        assert!(n <= self.z.rows0, "WorldModel::predict_member: {n} rows exceed {}", self.z.rows0);
+        assert!(
+            s.len() == n * d && a.len() == n * k && s_next.len() == n * d,
+            "WorldModel::predict_member: slice lengths for {n} rows"
+        );
+        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.x);
+        let out = self.ens.forward_member(member, 0, &self.x[..n * inp], n);
+        for r in 0..n {
+            for j in 0..d {
+                s_next[r * d + j] = s[r * d + j] + out[r * 2 * d + j];
+            }
+        }
+    }
+}
+
+/// Median milliseconds of one training minibatch (staging from the buffer, the routed
+/// forward of `members × batch` rows, the Gaussian NLL, the backward pass and the Adam step),
+/// single thread, for a model of `cfg` over `obs_dim` states and `action_dim` actions.
+pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize) -> f64 {
+    let mut c = cfg.clone();
+    c.capacity = 4 * c.batch + 4;
+    c.schedule = WmSchedule::Budget { epochs: 1, samples: c.capacity };
+    let mut rng = Rng::stream(11, "bench.world_model");
+    let mut wm = WorldModel::new(&c, obs_dim, action_dim, 0, 0, &mut rng);
+    let mut s = vec![0.0f32; obs_dim];
+    let mut a = vec![0.0f32; action_dim];
+    let mut s2 = vec![0.0f32; obs_dim];
+    for _ in 0..c.capacity {
+        s.iter_mut().for_each(|v| *v = rng.range_f32(-1.0, 1.0));
+        a.iter_mut().for_each(|v| *v = rng.range_f32(-1.0, 1.0));
+        for (j, v) in s2.iter_mut().enumerate() {
+            *v = s[j] + 0.1 * a[j % action_dim] + 0.01 * rng.range_f32(-1.0, 1.0);
+        }
+        let _ = wm.add(&s, &a, &s2);
+    }
+    wm.select_data(&mut rng);
+    wm.fit_scaler();
+    let n_train = wm.n_data - wm.n_hold;
+    for e in 0..wm.z.members {
+        let p = &mut wm.perms[e * n_train..(e + 1) * n_train];
+        for (i, v) in p.iter_mut().enumerate() {
+            *v = i as u32;
+        }
+        rng.shuffle(p);
+    }
+    let batch = c.batch.min(n_train);
+    let secs = median_secs(
+        || {
+            std::hint::black_box(wm.minibatch(0, batch, n_train));
+        },
+        9,
+        0.1,
+    );
+    secs * 1e3
+}
