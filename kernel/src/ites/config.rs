@@ -372,7 +372,7 @@ impl Config {
                 discretization: 1.0,
                 margin_pos: 1.0,
                 margin_neg: 1.2,
-                trajectory_capacity: 30_000,
+                trajectory_capacity: 50_000,
             },
             pid: PidConfig { cost_limit: task.cost_limit as f64, ..PidConfig::default() },
             cost_window: 10,

@@ -54,13 +54,10 @@ pub struct Manager {
     q_next: Vec<f32>,
     y: Vec<f32>,
     a_next: Vec<f32>,
-    u: Vec<f32>,
-    du: Vec<f32>,
-    dq: Vec<f32>,
-    g_abs: Vec<f32>,
-    dg: Vec<f32>,
-    dp: Vec<f32>,
     s_batch: Vec<f32>,
+    g_batch: Vec<f32>,
+    ag_batch: Vec<f32>,
+    scratch: ActorLossScratch,
 }
 
 // Record layout: s, s', ag, ag', g, sg, R, d, C.
@@ -131,13 +128,10 @@ impl Manager {
             q_next: vec![0.0; b],
             y: vec![0.0; b],
             a_next: vec![0.0; b * goal],
-            u: vec![0.0; b * goal],
-            du: vec![0.0; b * goal],
-            dq: vec![0.0; b * (obs + 2 * goal)],
-            g_abs: vec![0.0; b * goal],
-            dg: vec![0.0; b * goal],
-            dp: vec![0.0; b],
             s_batch: vec![0.0; b * obs],
+            g_batch: vec![0.0; b * goal],
+            ag_batch: vec![0.0; b * goal],
+            scratch: ActorLossScratch::new(b, obs, goal),
         }
     }
 
@@ -152,7 +146,8 @@ impl Manager {
             + critics * TwinCritic::memory_bytes(obs + 2 * goal, &m.td3.hidden, b)
             + ReplayRing::memory_bytes(lay.width(), m.td3.buffer_capacity)
             + b * core::mem::size_of::<usize>()
-            + 4 * (lay.width() + obs + goal + 2 * b + 5 * b * goal + b * (obs + 2 * goal) + b + b * obs)
+            + 4 * (lay.width() + obs + goal + 2 * b + 3 * b * goal + b * obs)
+            + ActorLossScratch::memory_bytes(b, obs, goal)
             + 3 * goal * 4
             + goal * core::mem::size_of::<usize>()
     }
@@ -269,76 +264,35 @@ impl Manager {
                 continue;
             }
 
-            // u = π(s, g)
-            let x = self.actor.input_mut(0, n);
+            // u = π(s, g) and the actor loss, with gradients into the actor only.
             for (k, &i) in idx.iter().enumerate() {
                 let rec = self.buffer.get(i);
-                let row = &mut x[k * (od + gd)..(k + 1) * (od + gd)];
-                row[..od].copy_from_slice(&rec[lay.s()..lay.s() + od]);
-                row[od..].copy_from_slice(&rec[lay.g()..lay.g() + gd]);
+                self.s_batch[k * od..(k + 1) * od].copy_from_slice(&rec[lay.s()..lay.s() + od]);
+                self.g_batch[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.g()..lay.g() + gd]);
+                self.ag_batch[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.ag()..lay.ag() + gd]);
             }
-            let u = self.actor.forward_staged(0, n);
-            self.u[..n * gd].copy_from_slice(u);
-            let lambda = self.lambda() as f32;
-            let norm = 1.0 / (1.0 + lambda);
-            self.du[..n * gd].fill(0.0);
-            let inw = od + 2 * gd;
-
-            // (−mean Q1(s, g, u)) / (1 + λ)
-            stage(self.critic.input_mut(n), &self.buffer, idx, &lay, lay.s(), &self.u[..n * gd]);
-            let q = self.critic.q1_input_grad_staged(n, -norm / n as f32, &mut self.dq[..n * inw]);
-            let q_mean = mean(q);
-            add_action_grad(&mut self.du[..n * gd], &self.dq[..n * inw], inw, od + gd, 1.0);
-            let mut loss = -q_mean * norm;
-
-            // k·L_adj(ag, u) / (1 + λ)
-            if let Some(a) = adj.as_deref_mut() {
-                let ag = &mut self.g_abs[..n * gd];
-                for (k, &i) in idx.iter().enumerate() {
-                    ag[k * gd..(k + 1) * gd].copy_from_slice(&self.buffer.get(i)[lay.ag()..lay.ag() + gd]);
-                }
-                let l = a.manager_loss(&self.g_abs[..n * gd], &self.u[..n * gd], n, &mut self.dg[..n * gd]);
-                let w = self.cfg.goal_loss_coeff * norm;
-                for (d, &g) in self.du[..n * gd].iter_mut().zip(&self.dg[..n * gd]) {
-                    *d += w * g;
-                }
-                rep.adjacency_loss += l;
-                loss += w * l;
-            }
-
-            // λ·mean Qc1(s, g, u) / (1 + λ)
-            if let Some(qc) = &mut self.cost_critic {
-                stage(qc.input_mut(n), &self.buffer, idx, &lay, lay.s(), &self.u[..n * gd]);
-                let qcv = qc.q1_input_grad_staged(n, lambda * norm / n as f32, &mut self.dq[..n * inw]);
-                loss += lambda * norm * mean(qcv);
-                add_action_grad(&mut self.du[..n * gd], &self.dq[..n * inw], inw, od + gd, 1.0);
-            }
-
-            // β_h·mean CM(u + φ(s), s)
-            if self.sw.manager_cost_model {
-                if let Some(cm) = cm.as_deref_mut() {
-                    for (k, &i) in idx.iter().enumerate() {
-                        let rec = self.buffer.get(i);
-                        let s = &rec[lay.s()..lay.s() + od];
-                        self.s_batch[k * od..(k + 1) * od].copy_from_slice(s);
-                        for (j, &p) in self.phi.iter().enumerate() {
-                            self.g_abs[k * gd + j] = self.u[k * gd + j] + s[p];
-                        }
-                    }
-                    let p = cm.forward(0, &self.g_abs[..n * gd], &self.s_batch[..n * od], n);
-                    let beta = self.cfg.beta_cost_model;
-                    let term = beta * mean(p);
-                    self.dp[..n].fill(beta / n as f32);
-                    cm.backward_input(0, &self.dp[..n], &mut self.dg[..n * gd], &mut []);
-                    for (d, &g) in self.du[..n * gd].iter_mut().zip(&self.dg[..n * gd]) {
-                        *d += g;
-                    }
-                    rep.cost_model_term += term;
-                    loss += term;
-                }
-            }
-
-            self.actor.backward(0, &self.du[..n * gd], None);
+            let w = LossWeights {
+                lambda: self.lambda() as f32,
+                goal_loss_coeff: self.cfg.goal_loss_coeff,
+                beta_cost_model: if self.sw.manager_cost_model { self.cfg.beta_cost_model } else { 0.0 },
+            };
+            let l = actor_loss(
+                &mut self.scratch,
+                &mut self.actor,
+                &mut self.critic,
+                self.cost_critic.as_mut(),
+                adj.as_deref_mut(),
+                if self.sw.manager_cost_model { cm.as_deref_mut() } else { None },
+                &self.s_batch[..n * od],
+                &self.g_batch[..n * gd],
+                &self.ag_batch[..n * gd],
+                n,
+                &self.phi,
+                w,
+            );
+            rep.adjacency_loss += l.adjacency;
+            rep.cost_model_term += l.cost_model;
+            let loss = l.loss;
             self.actor.step();
             rep.actor_loss += loss;
 
@@ -385,6 +339,149 @@ fn stage(x: &mut [f32], buf: &ReplayRing, idx: &[usize], lay: &Layout, s_col: us
             row[od + gd..].copy_from_slice(&actions[k * gd..(k + 1) * gd]);
         }
     }
+}
+
+/// Scratch of [`actor_loss`] for batches of up to `n` rows.
+#[derive(Clone, Debug)]
+pub struct ActorLossScratch {
+    u: Vec<f32>,
+    du: Vec<f32>,
+    dq: Vec<f32>,
+    g_abs: Vec<f32>,
+    dg: Vec<f32>,
+    dp: Vec<f32>,
+}
+
+impl ActorLossScratch {
+    pub fn new(n: usize, obs: usize, goal: usize) -> ActorLossScratch {
+        ActorLossScratch {
+            u: vec![0.0; n * goal],
+            du: vec![0.0; n * goal],
+            dq: vec![0.0; n * (obs + 2 * goal)],
+            g_abs: vec![0.0; n * goal],
+            dg: vec![0.0; n * goal],
+            dp: vec![0.0; n],
+        }
+    }
+    pub fn memory_bytes(n: usize, obs: usize, goal: usize) -> usize {
+        4 * (5 * n * goal + n * (obs + 2 * goal) + n)
+    }
+}
+
+/// The weights of the manager's actor loss terms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossWeights {
+    /// λ of the PID Lagrangian (used with a cost critic).
+    pub lambda: f32,
+    /// k: weight of the adjacency loss.
+    pub goal_loss_coeff: f32,
+    /// β_h: weight of the cost-model term.
+    pub beta_cost_model: f32,
+}
+
+/// The value of the manager's actor loss and its parts.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActorLoss {
+    pub loss: f32,
+    pub q: f32,
+    pub adjacency: f32,
+    pub cost_critic: f32,
+    pub cost_model: f32,
+}
+
+/// The manager's actor loss on `n` rows of states `s`, goals `g`, achieved goals `ag`:
+///
+/// ```text
+/// u = π(s, g)
+/// L = (−mean Q1(s, g, u) + k·mean relu(‖A(ag) − A(ag + u)‖ − m) + λ·mean Qc1(s, g, u)) / (1 + λ)
+///     + β_h·mean CM(u + φ(s), s)
+/// ```
+///
+/// Terms whose network is `None` are left out. The gradient of `L` is **added** to the
+/// actor's parameter gradients; the critics, the A-net and the cost model get none
+/// (DECISIONS 5). The actor is not stepped.
+#[allow(clippy::too_many_arguments)]
+pub fn actor_loss(
+    sc: &mut ActorLossScratch,
+    actor: &mut Actor,
+    critic: &mut TwinCritic,
+    cost_critic: Option<&mut TwinCritic>,
+    adj: Option<&mut Adjacency>,
+    cm: Option<&mut CostModel>,
+    s: &[f32],
+    g: &[f32],
+    ag: &[f32],
+    n: usize,
+    phi: &[usize],
+    w: LossWeights,
+) -> ActorLoss {
+    let gd = phi.len();
+    let od = s.len() / n.max(1);
+    let inw = od + 2 * gd;
+    let mut out = ActorLoss::default();
+    let x = actor.input_mut(0, n);
+    for r in 0..n {
+        x[r * (od + gd)..r * (od + gd) + od].copy_from_slice(&s[r * od..(r + 1) * od]);
+        x[r * (od + gd) + od..(r + 1) * (od + gd)].copy_from_slice(&g[r * gd..(r + 1) * gd]);
+    }
+    let u = actor.forward_staged(0, n);
+    sc.u[..n * gd].copy_from_slice(u);
+    let norm = 1.0 / (1.0 + w.lambda);
+    sc.du[..n * gd].fill(0.0);
+    let stage_q = |x: &mut [f32], u: &[f32]| {
+        for r in 0..n {
+            let row = &mut x[r * inw..(r + 1) * inw];
+            row[..od].copy_from_slice(&s[r * od..(r + 1) * od]);
+            row[od..od + gd].copy_from_slice(&g[r * gd..(r + 1) * gd]);
+            row[od + gd..].copy_from_slice(&u[r * gd..(r + 1) * gd]);
+        }
+    };
+
+    // (−mean Q1(s, g, u)) / (1 + λ)
+    stage_q(critic.input_mut(n), &sc.u[..n * gd]);
+    let q = critic.q1_input_grad_staged(n, -norm / n as f32, &mut sc.dq[..n * inw]);
+    out.q = mean(q);
+    add_action_grad(&mut sc.du[..n * gd], &sc.dq[..n * inw], inw, od + gd, 1.0);
+    out.loss = -out.q * norm;
+
+    // k·L_adj(ag, u) / (1 + λ)
+    if let Some(a) = adj {
+        let l = a.manager_loss(ag, &sc.u[..n * gd], n, &mut sc.dg[..n * gd]);
+        let k = w.goal_loss_coeff * norm;
+        for (d, &v) in sc.du[..n * gd].iter_mut().zip(&sc.dg[..n * gd]) {
+            *d += k * v;
+        }
+        out.adjacency = l;
+        out.loss += k * l;
+    }
+
+    // λ·mean Qc1(s, g, u) / (1 + λ)
+    if let Some(qc) = cost_critic {
+        stage_q(qc.input_mut(n), &sc.u[..n * gd]);
+        let v = qc.q1_input_grad_staged(n, w.lambda * norm / n as f32, &mut sc.dq[..n * inw]);
+        out.cost_critic = mean(v);
+        out.loss += w.lambda * norm * out.cost_critic;
+        add_action_grad(&mut sc.du[..n * gd], &sc.dq[..n * inw], inw, od + gd, 1.0);
+    }
+
+    // β_h·mean CM(u + φ(s), s)
+    if let Some(cm) = cm {
+        for r in 0..n {
+            for (j, &p) in phi.iter().enumerate() {
+                sc.g_abs[r * gd + j] = sc.u[r * gd + j] + s[r * od + p];
+            }
+        }
+        let p = cm.forward(0, &sc.g_abs[..n * gd], s, n);
+        out.cost_model = w.beta_cost_model * mean(p);
+        sc.dp[..n].fill(w.beta_cost_model / n as f32);
+        cm.backward_input(0, &sc.dp[..n], &mut sc.dg[..n * gd], &mut []);
+        for (d, &v) in sc.du[..n * gd].iter_mut().zip(&sc.dg[..n * gd]) {
+            *d += v;
+        }
+        out.loss += out.cost_model;
+    }
+    actor.backward(0, &sc.du[..n * gd], None);
+    out
 }
 
 /// `du += w·dq[:, from..]` over rows of width `inw`.
