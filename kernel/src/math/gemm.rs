@@ -306,7 +306,10 @@ mod simd {
     /// `C(i, j) = fma-chain over t = 0..steps of A(i, t)·B(t, j)` for `i < R` and the columns
     /// `j < V·N` selected by `m` (all of them unless `MASKED`), starting from `init`.
     #[inline(always)]
-    unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(op: Operands, m: [S::M; 4]) {
+    unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
+        op: Operands,
+        m: [S::M; 24],
+    ) {
         unsafe {
             let mut acc = [[S::zero(); V]; R];
             for (i, row) in acc.iter_mut().enumerate() {
@@ -344,7 +347,11 @@ mod simd {
 
     /// A tile of `rows ≤ 8` rows (run-time) and `V` vectors of columns.
     #[inline(always)]
-    unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(rows: usize, op: Operands, m: [S::M; 4]) {
+    unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(
+        rows: usize,
+        op: Operands,
+        m: [S::M; 24],
+    ) {
         unsafe {
             match rows {
                 1 => tile::<S, 1, V, MASKED>(op, m),
@@ -365,7 +372,7 @@ mod simd {
     unsafe fn block<S: Lanes, const VM: usize>(rows: usize, cols: usize, op: Operands) {
         let n = S::N;
         let nv = cols.div_ceil(n);
-        let mut m = [S::first(n); 4];
+        let mut m = [S::first(n); 24];
         m[nv - 1] = S::first(cols - (nv - 1) * n);
         let masked = cols % n != 0;
         unsafe {
@@ -384,7 +391,7 @@ mod simd {
     }
 
     #[inline(always)]
-    unsafe fn forward<S: Lanes, const RM: usize, const VM: usize>(
+    unsafe fn forward<S: Lanes, const RM: usize, const VM: usize, const WIDE: usize>(
         x: &[f32],
         wt: &[f32],
         b: &[f32],
@@ -395,6 +402,28 @@ mod simd {
     ) {
         let w = VM * S::N;
         let mut o0 = 0;
+        // A single row (one action): tiles `WIDE` vectors wide stream each `wt` row in one
+        // long run, which is what limits this case (the weights come from L2).
+        if n == 1 && WIDE > VM {
+            let ww = WIDE * S::N;
+            while out - o0 >= ww {
+                let op = Operands {
+                    a: x.as_ptr(),
+                    ars: inp,
+                    ass: 1,
+                    b: wt.as_ptr().wrapping_add(o0),
+                    bs: out,
+                    steps: inp,
+                    c: y[o0..].as_mut_ptr(),
+                    crs: out,
+                    init: Init::Row(b[o0..].as_ptr()),
+                };
+                let m = [S::first(S::N); 24];
+                // SAFETY: one row and `ww` full columns, all in bounds.
+                unsafe { tile::<S, 1, WIDE, false>(op, m) };
+                o0 += ww;
+            }
+        }
         while o0 < out {
             let cols = w.min(out - o0);
             let mut r0 = 0;
@@ -571,7 +600,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { forward::<__m512, 8, 3>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -584,7 +613,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { forward::<__m256, 6, 2>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out) }
     }
 
     #[target_feature(enable = "avx512f")]
