@@ -5,14 +5,34 @@
 
 use super::td3::{Actor, Td3, Td3Config};
 use crate::math::Rng;
-use crate::math::bench::median_secs;
 use crate::nn::AdamConfig;
 use std::fmt::Write;
 use std::hint::black_box;
+use std::time::Instant;
 
-/// Median seconds of one [`Actor::act`] of an actor `inputs → 300 → 300 → actions`.
-fn act_latency(actor: &mut Actor, obs: &[f32], out: &mut [f32]) -> f64 {
-    median_secs(
+/// `(median, best)` seconds per call of `f` over `reps` timed repeats, each long enough to
+/// take about `target` seconds (after one warm-up call). On a shared machine the best
+/// repeat estimates the code's own speed, the median what a loaded machine delivers.
+pub fn time_per_call(mut f: impl FnMut(), reps: usize, target: f64) -> (f64, f64) {
+    let t0 = Instant::now();
+    f();
+    let once = t0.elapsed().as_secs_f64().max(1e-8);
+    let iters = ((target / once) as usize).clamp(1, 10_000_000);
+    let mut times = Vec::with_capacity(reps.max(1));
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        for _ in 0..iters {
+            f();
+        }
+        times.push(t.elapsed().as_secs_f64() / iters as f64);
+    }
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], times[0])
+}
+
+/// `(median, best)` seconds of one [`Actor::act`].
+fn act_latency(actor: &mut Actor, obs: &[f32], out: &mut [f32]) -> (f64, f64) {
+    time_per_call(
         || {
             actor.act(black_box(obs), out);
             black_box(&out);
@@ -50,9 +70,9 @@ pub fn td3_update_flops(obs: usize, act: usize, hidden: &[usize], batch: usize) 
     2.0 * (batch * (target + critic + actor)) as f64
 }
 
-/// Median seconds of one [`Td3::update`] (critic and actor, policy delay 1) at `batch` rows
+/// `(median, best)` seconds of one [`Td3::update`] (critic and actor, policy delay 1) at `batch` rows
 /// with `hidden` networks, `obs` inputs and `act` actions, on a ring of random transitions.
-pub fn td3_update_secs(obs: usize, act: usize, hidden: &[usize], batch: usize) -> f64 {
+pub fn td3_update_secs(obs: usize, act: usize, hidden: &[usize], batch: usize) -> (f64, f64) {
     let cfg = Td3Config { hidden: hidden.to_vec(), batch, buffer_capacity: 20_000, ..Td3Config::default() };
     let scale = vec![1.0f32; act];
     let mut init = Rng::stream(11, "bench.td3.init");
@@ -74,7 +94,7 @@ pub fn td3_update_secs(obs: usize, act: usize, hidden: &[usize], batch: usize) -
         }
     }
     let mut rng = Rng::stream(11, "bench.td3.batch");
-    median_secs(
+    time_per_call(
         || {
             black_box(td3.update(&mut rng));
         },
@@ -94,7 +114,7 @@ pub fn run_rl_bench() -> String {
     let mut out8 = [0.0f32; 8];
     let tm = act_latency(&mut manager, &obs, &mut out2);
     let tc = act_latency(&mut controller, &obs, &mut out8);
-    let both = median_secs(
+    let both = time_per_call(
         || {
             manager.act(black_box(&obs), &mut out2);
             controller.act(black_box(&obs), &mut out8);
@@ -103,28 +123,30 @@ pub fn run_rl_bench() -> String {
         51,
         0.01,
     );
-    let _ = writeln!(s, "### Batch-1 action latency (`Actor::act`), single thread, median of 51 repeats\n");
-    let _ = writeln!(s, "| network | µs |\n|---|---:|");
-    let _ = writeln!(s, "| manager 32→300→300→2 | {:.2} |", tm * 1e6);
-    let _ = writeln!(s, "| controller 32→300→300→8 | {:.2} |", tc * 1e6);
-    let _ = writeln!(s, "| sum of the two | {:.2} |", (tm + tc) * 1e6);
-    let _ = writeln!(s, "| both, back to back | {:.2} |", both * 1e6);
+    let _ = writeln!(s, "### Batch-1 action latency (`Actor::act`), single thread, 51 repeats\n");
+    let _ = writeln!(s, "| network | median µs | best µs |\n|---|---:|---:|");
+    let _ = writeln!(s, "| manager 32→300→300→2 | {:.2} | {:.2} |", tm.0 * 1e6, tm.1 * 1e6);
+    let _ = writeln!(s, "| controller 32→300→300→8 | {:.2} | {:.2} |", tc.0 * 1e6, tc.1 * 1e6);
+    let _ = writeln!(s, "| sum of the two | {:.2} | {:.2} |", (tm.0 + tc.0) * 1e6, (tm.1 + tc.1) * 1e6);
+    let _ = writeln!(s, "| both, back to back | {:.2} | {:.2} |", both.0 * 1e6, both.1 * 1e6);
 
     let (obs, act, hidden, batch) = (40, 8, [300, 300], 128);
-    let secs = td3_update_secs(obs, act, &hidden, batch);
+    let (med, best) = td3_update_secs(obs, act, &hidden, batch);
     let flops = td3_update_flops(obs, act, &hidden, batch);
-    let _ =
-        writeln!(s, "\n### One TD3 update (critic + actor + targets), single thread, median of 15 repeats\n");
+    let _ = writeln!(s, "\n### One TD3 update (critic + actor + targets), single thread, 15 repeats\n");
     let _ = writeln!(
         s,
-        "| batch | obs | act | hidden | ms | GFLOP | GFLOP/s |\n|---:|---:|---:|---|---:|---:|---:|"
+        "| batch | obs | act | hidden | GFLOP | median ms | GFLOP/s | best ms | GFLOP/s |\n\
+         |---:|---:|---:|---|---:|---:|---:|---:|---:|"
     );
     let _ = writeln!(
         s,
-        "| {batch} | {obs} | {act} | 300-300 | {:.3} | {:.3} | {:.1} |",
-        secs * 1e3,
+        "| {batch} | {obs} | {act} | 300-300 | {:.3} | {:.3} | {:.1} | {:.3} | {:.1} |",
         flops / 1e9,
-        flops / secs / 1e9
+        med * 1e3,
+        flops / med / 1e9,
+        best * 1e3,
+        flops / best / 1e9
     );
     s
 }
