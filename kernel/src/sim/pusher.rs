@@ -81,6 +81,8 @@ struct JointDef {
     damping: f32,
 }
 
+// The ranges are the XML's literals (−0.5236 is its value, not a rounded π/6 to replace).
+#[allow(clippy::approx_constant)]
 const JOINTS: [JointDef; ACTION_DIM] = [
     // r_shoulder_pan_joint (body at 0, −0.6, 0 in the world)
     JointDef { offset: [0.0, -0.6, 0.0], axis: [0.0, 0.0, 1.0], range: [-2.2854, 1.714602], damping: 1.0 },
@@ -510,10 +512,10 @@ impl SafePusher {
             if let Some(rb) = self.world.bodies.get_mut(child) {
                 rb.add_torque(torque, false);
             }
-            if j > 0 {
-                if let Some(rb) = self.world.bodies.get_mut(self.arm[j]) {
-                    rb.add_torque(-torque, false);
-                }
+            if j > 0
+                && let Some(rb) = self.world.bodies.get_mut(self.arm[j])
+            {
+                rb.add_torque(-torque, false);
             }
         }
     }
