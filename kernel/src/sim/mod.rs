@@ -16,6 +16,7 @@ use crate::math::Rng;
 
 pub mod ant_maze;
 pub mod pusher;
+pub mod registry;
 pub mod render;
 pub mod safety_gym;
 
