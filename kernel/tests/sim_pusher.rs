@@ -345,21 +345,10 @@ fn out_of_range_actions_are_clipped_and_flagged() {
         let s2 = twin.step(&tame).unwrap();
         assert!(s1.action_clipped);
         assert!(!s2.action_clipped, "actions at the bounds are not clipped");
-        // The reward's action penalty uses the clipped action, like the physics.
-        assert_eq!(s1, Step { action_clipped: false, ..s1 }.with_clip(true));
-        assert_eq!(s1.reward, s2.reward);
+        // Everything but the flag equals the in-range twin: the reward's action penalty
+        // uses the clipped action, like the physics.
+        assert_eq!(Step { action_clipped: false, ..s1 }, s2);
         assert_eq!(env.observation(), twin.observation());
-    }
-}
-
-trait WithClip {
-    fn with_clip(self, c: bool) -> Self;
-}
-
-impl WithClip for Step {
-    fn with_clip(mut self, c: bool) -> Self {
-        self.action_clipped = c;
-        self
     }
 }
 
