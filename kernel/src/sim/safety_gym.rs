@@ -761,16 +761,16 @@ impl Env for SafetyGym {
     }
 
     fn reset(&mut self, rng: &mut Rng, _mode: ResetMode) {
-        // If every layout fails (practically impossible in Goal1) the last draw is kept as is.
+        // If every layout fails (practically impossible in Goal1) an unchecked draw is used.
         let layout = sample_layout(rng).unwrap_or_else(|| {
-            let mut l = Layout::default();
-            l.robot = draw_placement(rng, KEEPOUT_ROBOT);
-            for h in l.hazards.iter_mut() {
+            let robot = draw_placement(rng, KEEPOUT_ROBOT);
+            let mut hazards = [[0.0; 2]; NUM_HAZARDS];
+            for h in hazards.iter_mut() {
                 *h = draw_placement(rng, KEEPOUT_HAZARD);
             }
-            l.vase = draw_placement(rng, KEEPOUT_VASE);
-            l.goal = draw_placement(rng, KEEPOUT_GOAL);
-            l
+            let vase = draw_placement(rng, KEEPOUT_VASE);
+            let goal = draw_placement(rng, KEEPOUT_GOAL);
+            Layout { robot, goal, hazards, vase }
         });
         let two_pi = 2.0 * core::f32::consts::PI;
         let yaw = rng.range_f32(0.0, two_pi);
