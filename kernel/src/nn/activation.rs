@@ -1,12 +1,14 @@
 //! Elementwise activations and their derivatives, over slices.
 //!
-//! This is the one place where the neural core evaluates transcendental functions; they come
-//! from `libm` (`tanhf`, `expf`, `log1pf`) so they give the same bits on every platform. The
-//! slice functions are written so that they can later be switched to the vector kernels of
-//! [`crate::math`] without touching the layers.
+//! This is the one place where the neural core evaluates transcendental functions. They are
+//! the kernel's own fixed-op functions of [`crate::math::vecops`] (exp, sigmoid, swish, tanh,
+//! softplus and their backward passes), run on the widest SIMD path the CPU has; every path
+//! gives the bits of the portable scalar path, so results are the same on every platform.
 //!
-//! Backward functions never need the pre-activation `z`: they use the stored output `a` and,
-//! for swish and scaled tanh, an auxiliary buffer (`σ(z)` and `tanh(z)` respectively).
+//! Backward functions use the stored output `a` and, for swish and scaled tanh, an auxiliary
+//! buffer (the pre-activation `z` and `tanh(z)` respectively).
+
+use crate::math::vecops;
 
 /// Hidden-layer activation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -24,7 +26,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// Whether the backward pass needs an auxiliary buffer (`σ(z)` for swish).
+    /// Whether the backward pass needs an auxiliary buffer (the pre-activation `z` for swish).
     #[inline]
     pub fn needs_aux(self) -> bool {
         matches!(self, Activation::Swish)
@@ -50,94 +52,59 @@ impl OutAct {
     }
 }
 
-/// The logistic function `1 / (1 + e^{-z})`.
+/// The logistic function `1 / (1 + e^{-z})` ([`vecops::sigmoid_f32`]).
 #[inline]
 pub fn sigmoid(z: f32) -> f32 {
-    1.0 / (1.0 + libm::expf(-z))
+    vecops::sigmoid_f32(z)
 }
 
 /// PyTorch's `softplus(x)` with β = 1 and threshold 20: `x` when `x > 20`, else
-/// `log1p(e^x)`.
+/// `log1p(e^x)` ([`vecops::softplus_f32`]).
 #[inline]
 pub fn softplus(x: f32) -> f32 {
-    if x > 20.0 { x } else { libm::log1pf(libm::expf(x)) }
+    if x > 20.0 { x } else { vecops::softplus_f32(x) }
 }
 
 /// The derivative of [`softplus`] as PyTorch computes it: `1` when `x > 20`, else
-/// `e^x / (e^x + 1)`.
+/// `e^x / (e^x + 1)` (with [`vecops::exp_f32`]).
 #[inline]
 pub fn softplus_grad(x: f32) -> f32 {
     if x > 20.0 {
         1.0
     } else {
-        let z = libm::expf(x);
+        let z = vecops::exp_f32(x);
         z / (z + 1.0)
     }
 }
 
 /// Applies `act` in place: on entry `a` holds the pre-activations `z`, on exit the outputs.
-/// `aux` (same length as `a` when `act.needs_aux()`, otherwise ignored) receives `σ(z)` for
+/// `aux` (same length as `a` when `act.needs_aux()`, otherwise ignored) receives `z` for
 /// swish.
 pub fn hidden_forward(act: Activation, a: &mut [f32], aux: &mut [f32]) {
     match act {
-        Activation::Relu => {
-            for v in a.iter_mut() {
-                // NaN stays NaN.
-                if *v < 0.0 {
-                    *v = 0.0;
-                }
-            }
-        }
-        Activation::Tanh => {
-            for v in a.iter_mut() {
-                *v = libm::tanhf(*v);
-            }
-        }
-        Activation::Sigmoid => {
-            for v in a.iter_mut() {
-                *v = sigmoid(*v);
-            }
-        }
+        // `z ≤ 0 → +0`; NaN passes.
+        Activation::Relu => vecops::relu_inplace(a),
+        Activation::Tanh => vecops::tanh_inplace(a),
+        Activation::Sigmoid => vecops::sigmoid_inplace(a),
         Activation::Swish => {
-            debug_assert_eq!(aux.len(), a.len());
-            for (v, s) in a.iter_mut().zip(aux.iter_mut()) {
-                *s = sigmoid(*v);
-                *v *= *s;
-            }
+            aux.copy_from_slice(a);
+            vecops::swish(aux, a);
         }
         Activation::Identity => {}
     }
 }
 
 /// Multiplies the gradient `g` (dL/da) in place by `da/dz`, given the outputs `a` and the
-/// auxiliary buffer written by [`hidden_forward`].
+/// auxiliary buffer written by [`hidden_forward`]:
+/// relu `a > 0 ? g : 0`; tanh `g·(1 − a²)`; sigmoid `g·(a(1 − a))`; swish
+/// `g·(s + z·s·(1 − s))` with `s = σ(z)` recomputed from `z` (the `vecops` backward kernels).
 pub fn hidden_backward(act: Activation, a: &[f32], aux: &[f32], g: &mut [f32]) {
     debug_assert_eq!(a.len(), g.len());
     match act {
-        Activation::Relu => {
-            for (g, &a) in g.iter_mut().zip(a) {
-                if a <= 0.0 {
-                    *g = 0.0;
-                }
-            }
-        }
-        Activation::Tanh => {
-            for (g, &a) in g.iter_mut().zip(a) {
-                *g *= 1.0 - a * a;
-            }
-        }
-        Activation::Sigmoid => {
-            for (g, &a) in g.iter_mut().zip(a) {
-                *g = *g * (1.0 - a) * a;
-            }
-        }
-        Activation::Swish => {
-            // d(zσ)/dz = σ + zσ(1 − σ) = σ + a(1 − σ).
-            debug_assert_eq!(aux.len(), a.len());
-            for ((g, &a), &s) in g.iter_mut().zip(a).zip(aux) {
-                *g *= s + a * (1.0 - s);
-            }
-        }
+        Activation::Relu => vecops::relu_backward(a, g),
+        Activation::Tanh => vecops::tanh_backward(a, g),
+        Activation::Sigmoid => vecops::sigmoid_backward(a, g),
+        Activation::Swish => vecops::swish_backward(aux, g),
         Activation::Identity => {}
     }
 }
@@ -150,22 +117,19 @@ pub fn out_forward(act: &OutAct, a: &mut [f32], aux: &mut [f32]) {
         OutAct::ScaledTanh(scale) => {
             let w = scale.len();
             debug_assert_eq!(aux.len(), a.len());
-            for (ar, tr) in a.chunks_exact_mut(w).zip(aux.chunks_exact_mut(w)) {
-                for ((v, t), &s) in ar.iter_mut().zip(tr.iter_mut()).zip(scale) {
-                    *t = libm::tanhf(*v);
-                    *v = s * *t;
+            vecops::tanh(a, aux);
+            for (ar, tr) in a.chunks_exact_mut(w).zip(aux.chunks_exact(w)) {
+                for ((v, &t), &s) in ar.iter_mut().zip(tr).zip(scale) {
+                    *v = s * t;
                 }
             }
         }
-        OutAct::Sigmoid => {
-            for v in a.iter_mut() {
-                *v = sigmoid(*v);
-            }
-        }
+        OutAct::Sigmoid => vecops::sigmoid_inplace(a),
     }
 }
 
-/// Multiplies `g` (dL/dy, y the activated output) in place by `dy/dz`.
+/// Multiplies `g` (dL/dy, y the activated output) in place by `dy/dz`: scaled tanh
+/// `(g·(1 − t²))·scale`, sigmoid `g·(y(1 − y))`.
 pub fn out_backward(act: &OutAct, a: &[f32], aux: &[f32], g: &mut [f32]) {
     debug_assert_eq!(a.len(), g.len());
     match act {
@@ -173,16 +137,13 @@ pub fn out_backward(act: &OutAct, a: &[f32], aux: &[f32], g: &mut [f32]) {
         OutAct::ScaledTanh(scale) => {
             let w = scale.len();
             debug_assert_eq!(aux.len(), g.len());
-            for (gr, tr) in g.chunks_exact_mut(w).zip(aux.chunks_exact(w)) {
-                for ((g, &t), &s) in gr.iter_mut().zip(tr).zip(scale) {
-                    *g *= s * (1.0 - t * t);
+            vecops::tanh_backward(aux, g);
+            for gr in g.chunks_exact_mut(w) {
+                for (g, &s) in gr.iter_mut().zip(scale) {
+                    *g *= s;
                 }
             }
         }
-        OutAct::Sigmoid => {
-            for (g, &a) in g.iter_mut().zip(a) {
-                *g = *g * (1.0 - a) * a;
-            }
-        }
+        OutAct::Sigmoid => vecops::sigmoid_backward(a, g),
     }
 }
