@@ -1,23 +1,595 @@
-//! The `ites` command.
+//! The `ites` command: train, list environments, benchmark.
+
+mod plot;
+mod png;
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use ites::ites::{Algo, Config, Preset};
+use ites::sim::registry;
+use ites::train::{EvalResult, Trainer, preset_for_env, task_from_spec};
 
 #[derive(Parser)]
 #[command(name = "ites", version, about = "Train, evaluate and benchmark the ITES agent")]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
-    /// List the built-in environments.
+    /// Train an agent in a built-in environment (with no arguments: ITES on PointGoal1 with
+    /// a budget that shows learning within about 15 minutes on 2 cores).
+    Train(TrainArgs),
+    /// List the built-in environments with their sizes.
     Envs,
+    /// Print single-thread timings: matrix kernels, TD3, the agent's updates, environment
+    /// steps per second, and memory per preset (markdown).
+    Bench {
+        /// Only these parts (comma-separated: kernels, rl, agent, envs, memory).
+        #[arg(long, default_value = "kernels,rl,agent,envs,memory")]
+        only: String,
+    },
+    /// Train several algorithms over several seeds on one environment and write a markdown
+    /// table and a plot of the final evaluations.
+    Sweep(SweepArgs),
+}
+
+#[derive(clap::Args, Clone)]
+struct SweepArgs {
+    #[arg(long, default_value = "PointGoal1")]
+    env: String,
+    /// Comma-separated algorithms.
+    #[arg(long, default_value = "ites,hrac,hrac-lag,td3-lag")]
+    algos: String,
+    /// Number of seeds (0, 1, …).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Training steps per run.
+    #[arg(long, default_value_t = 60_000)]
+    steps: u64,
+    /// Runs in parallel (threads).
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Output directory.
+    #[arg(long, default_value = "runs/sweep")]
+    out: PathBuf,
+}
+
+#[derive(clap::Parser, Clone)]
+struct TrainArgs {
+    /// Environment name (see `ites envs`).
+    #[arg(long, default_value = "PointGoal1")]
+    env: String,
+    /// Algorithm: ites, hrac, hrac-lag, ites-no-lls, ites-no-hls, ites-no-qch, td3-lag, td3-img.
+    #[arg(long, default_value = "ites")]
+    algo: String,
+    /// Training steps (agent steps in the environment).
+    #[arg(long, default_value_t = 60_000)]
+    steps: u64,
+    /// Root seed of the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory (default: runs/<env>-<algo>-s<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Hyperparameter preset (default: the environment's: antmaze, pusher or safety-gym).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Use the preset's full reference schedule (warm-up, pretraining, evaluation cadence)
+    /// instead of the quick schedule sized for `--steps`.
+    #[arg(long)]
+    reference_schedule: bool,
+    /// Evaluate every this many steps (default: the quick schedule's).
+    #[arg(long)]
+    eval_every: Option<u64>,
+    /// Episodes per evaluation.
+    #[arg(long)]
+    eval_episodes: Option<usize>,
+    /// No progress bar (for logs).
+    #[arg(long)]
+    quiet: bool,
 }
 
 fn main() {
     let cli = Cli::parse();
-    match cli.command {
-        Command::Envs => println!("(the environment registry is being built)"),
+    let code = match cli.command.unwrap_or(Command::Train(TrainArgs::parse_from(["train"]))) {
+        Command::Envs => {
+            envs();
+            0
+        }
+        Command::Bench { only } => {
+            bench(&only);
+            0
+        }
+        Command::Sweep(a) => match sweep(&a) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {e}");
+                1
+            }
+        },
+        Command::Train(a) => match train(&a) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {e}");
+                1
+            }
+        },
+    };
+    std::process::exit(code);
+}
+
+fn envs() {
+    println!(
+        "{:<20} {:>4} {:>5} {:>7} {:>6} {:>6}  description",
+        "name", "obs", "goal", "action", "steps", "d"
+    );
+    for &name in registry::names() {
+        match registry::make(name) {
+            Ok(env) => {
+                let s = env.spec();
+                println!(
+                    "{:<20} {:>4} {:>5} {:>7} {:>6} {:>6}  {}",
+                    name,
+                    s.obs_dim,
+                    s.goal_dim,
+                    s.action_dim,
+                    s.max_episode_steps,
+                    s.cost_limit,
+                    registry::description(name).unwrap_or("")
+                );
+            }
+            Err(e) => println!("{name:<20} (unavailable: {e})"),
+        }
     }
+}
+
+/// The configuration of a run: the preset, then (unless `--reference-schedule`) a schedule
+/// scaled to the step budget.
+fn run_config(a: &TrainArgs) -> Result<Config, String> {
+    let algo = Algo::parse(&a.algo).ok_or_else(|| {
+        let names: Vec<_> = Algo::ALL.iter().map(|x| x.name()).collect();
+        format!("unknown algorithm `{}` (one of {})", a.algo, names.join(", "))
+    })?;
+    let env = registry::make(&a.env).map_err(|e| e.to_string())?;
+    let preset = match &a.preset {
+        Some(p) => Preset::parse(p).ok_or_else(|| format!("unknown preset `{p}`"))?,
+        None => preset_for_env(&a.env),
+    };
+    let mut cfg = Config::preset(preset, algo, task_from_spec(env.spec()));
+    if !a.reference_schedule {
+        let s = &mut cfg.schedule;
+        s.exploration_steps = s.exploration_steps.min((a.steps / 10) as usize);
+        s.pretrain_rounds = s.pretrain_rounds.min(5);
+        s.eval_every_steps = s.eval_every_steps.min(((a.steps / 6) as usize).max(1));
+        s.eval_episodes = s.eval_episodes.min(10);
+    }
+    if let Some(e) = a.eval_every {
+        cfg.schedule.eval_every_steps = e as usize;
+    }
+    if let Some(e) = a.eval_episodes {
+        cfg.schedule.eval_episodes = e;
+    }
+    cfg.validate().map_err(|e| e.to_string())?;
+    Ok(cfg)
+}
+
+fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let cfg = run_config(a)?;
+    let out =
+        a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-s{}", a.env, a.algo, a.seed)));
+    std::fs::create_dir_all(&out)?;
+    let mut tr = Trainer::with_config(&a.env, cfg.clone(), a.seed)?;
+    let cost_limit = cfg.task.cost_limit as f64;
+    println!(
+        "ites train: {} on {} ({} steps, seed {}), cost limit {}, out {}",
+        cfg.algo.name(),
+        a.env,
+        a.steps,
+        a.seed,
+        cost_limit,
+        out.display()
+    );
+    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(a.steps) };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {per_sec} | {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let started = Instant::now();
+    let mut evals: Vec<EvalResult> = Vec::new();
+    let mut csv = String::from(
+        "step,episodes,success_rate,goals_per_episode,mean_cost,mean_reward,cost_rate,mean_steps\n",
+    );
+    let header = format!(
+        "{:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8}",
+        "step", "episodes", "success", "goals", "cost", "reward", "cost rate", "lambda"
+    );
+    bar.println(header);
+    let mut last_eval_msg = String::from("no evaluation yet");
+    let eval_episodes = cfg.schedule.eval_episodes;
+    let eval_now = |tr: &mut Trainer,
+                    evals: &mut Vec<EvalResult>,
+                    csv: &mut String,
+                    bar: &ProgressBar|
+     -> Result<String, Box<dyn std::error::Error>> {
+        let r = tr.evaluate(eval_episodes)?;
+        let row = format!(
+            "{:>9} {:>8} {:>8.3} {:>8.2} {:>9.2} {:>9.2} {:>9.4} {:>8.4}",
+            r.step,
+            tr.train_episodes,
+            r.success_rate,
+            r.goals_per_episode,
+            r.mean_cost,
+            r.mean_reward,
+            r.cost_rate,
+            tr.agent.lambda()
+        );
+        bar.println(row);
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            r.step,
+            tr.train_episodes,
+            r.success_rate,
+            r.goals_per_episode,
+            r.mean_cost,
+            r.mean_reward,
+            r.cost_rate,
+            r.mean_steps
+        );
+        evals.push(r);
+        Ok(format!(
+            "eval@{}: success {:.2} goals {:.2} cost {:.1}",
+            r.step, r.success_rate, r.goals_per_episode, r.mean_cost
+        ))
+    };
+    while tr.agent.total_steps() < a.steps {
+        let (_, rep) = tr.train_episode()?;
+        bar.set_position(tr.agent.total_steps().min(a.steps));
+        if rep.eval_due {
+            last_eval_msg = eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
+            write_outputs(
+                &out,
+                a,
+                &cfg,
+                &evals,
+                &csv,
+                started.elapsed().as_secs_f64(),
+                tr.agent.total_steps(),
+            )?;
+        }
+        let warm = if rep.warm_up { "warm-up | " } else { "" };
+        bar.set_message(format!("{warm}{} episodes | {last_eval_msg}", tr.train_episodes));
+    }
+    if evals.last().map(|e| e.step) != Some(tr.agent.total_steps()) {
+        eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
+    }
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    write_outputs(&out, a, &cfg, &evals, &csv, secs, tr.agent.total_steps())?;
+    println!(
+        "done: {} steps in {:.0} s ({:.0} steps/s); results in {}",
+        tr.agent.total_steps(),
+        secs,
+        tr.agent.total_steps() as f64 / secs.max(1e-9),
+        out.display()
+    );
+    Ok(())
+}
+
+fn write_outputs(
+    out: &Path,
+    a: &TrainArgs,
+    cfg: &Config,
+    evals: &[EvalResult],
+    csv: &str,
+    secs: f64,
+    steps: u64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    std::fs::write(out.join("evaluations.csv"), csv)?;
+    let last = evals.last().copied().unwrap_or_default();
+    let mut j = String::new();
+    let _ = write!(
+        j,
+        "{{\n  \"env\": \"{}\",\n  \"algo\": \"{}\",\n  \"seed\": {},\n  \"steps\": {},\n  \"seconds\": {:.1},\n  \"steps_per_second\": {:.1},\n  \"cost_limit\": {},\n  \"evaluations\": {},\n  \"final\": {{\"success_rate\": {}, \"goals_per_episode\": {}, \"mean_cost\": {}, \"mean_reward\": {}, \"cost_rate\": {}}},\n  \"memory_bytes\": {}\n}}\n",
+        a.env,
+        cfg.algo.name(),
+        a.seed,
+        steps,
+        secs,
+        steps as f64 / secs.max(1e-9),
+        cfg.task.cost_limit,
+        evals.len(),
+        last.success_rate,
+        last.goals_per_episode,
+        last.mean_cost,
+        last.mean_reward,
+        last.cost_rate,
+        cfg.memory_bytes()
+    );
+    std::fs::write(out.join("summary.json"), j)?;
+    let perf: Vec<(f64, f64)> = evals
+        .iter()
+        .map(|e| {
+            (
+                e.step as f64,
+                if a.env.starts_with("SafeAnt") || a.env.starts_with("SafePusher") {
+                    e.success_rate
+                } else {
+                    e.mean_reward
+                },
+            )
+        })
+        .collect();
+    let cost: Vec<(f64, f64)> = evals.iter().map(|e| (e.step as f64, e.mean_cost)).collect();
+    let mut c = plot::Canvas::new(900, 360);
+    let perf_title = if a.env.starts_with("SafeAnt") || a.env.starts_with("SafePusher") {
+        "SUCCESS RATE"
+    } else {
+        "EPISODE REWARD"
+    };
+    plot::panel(
+        &mut c,
+        0,
+        0,
+        450,
+        360,
+        perf_title,
+        &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200] }],
+        None,
+    );
+    plot::panel(
+        &mut c,
+        450,
+        0,
+        450,
+        360,
+        "EPISODE COST",
+        &[plot::Series { label: cfg.algo.name(), points: &cost, color: [230, 120, 0] }],
+        Some((cfg.task.cost_limit as f64, "LIMIT")),
+    );
+    let png = png::encode_rgb(c.width, c.height, &c.rgb);
+    let mut f = std::fs::File::create(out.join("curves.png"))?;
+    f.write_all(&png)?;
+    Ok(())
+}
+
+fn bench(only: &str) {
+    let want = |k: &str| only.split(',').any(|p| p.trim() == k);
+    println!("# ites bench (single thread)\n");
+    if want("kernels") {
+        println!("{}", ites::math::bench::run_kernel_bench());
+    }
+    if want("rl") {
+        println!("{}", ites::rl::bench::run_rl_bench());
+    }
+    if want("agent") {
+        println!("{}", ites::ites::bench::run_agent_bench());
+    }
+    if want("envs") {
+        println!("## Environment agent steps per second (random actions, median of 5 × 2 000 steps)\n");
+        println!("| environment | steps/s |\n|---|---|");
+        for &name in registry::names() {
+            let Ok(mut env) = registry::make(name) else { continue };
+            let mut rng = ites::math::Rng::stream(1, "bench.env");
+            let spec = env.spec().clone();
+            let mut a = vec![0.0f32; spec.action_dim];
+            let mut rates = Vec::new();
+            for _ in 0..5 {
+                env.reset(&mut rng, ites::sim::ResetMode::Train);
+                let t = Instant::now();
+                for _ in 0..2000 {
+                    for (i, x) in a.iter_mut().enumerate() {
+                        *x = rng.range_f32(spec.action_low[i], spec.action_high[i]);
+                    }
+                    match env.step(&a) {
+                        Ok(s) if s.terminated || s.truncated => {
+                            env.reset(&mut rng, ites::sim::ResetMode::Train)
+                        }
+                        Ok(_) => {}
+                        Err(_) => env.reset(&mut rng, ites::sim::ResetMode::Train),
+                    }
+                }
+                rates.push(2000.0 / t.elapsed().as_secs_f64());
+            }
+            rates.sort_by(|x, y| x.total_cmp(y));
+            println!("| {name} | {:.0} |", rates[2]);
+        }
+        println!();
+    }
+    if want("memory") {
+        println!("## Agent memory (`Config::memory_bytes`, ITES)\n");
+        println!("| preset | environment sizes | MiB |\n|---|---|---|");
+        for (preset, env) in [
+            (Preset::AntMaze, "SafeAntMazeC"),
+            (Preset::Pusher, "SafePusher"),
+            (Preset::SafetyGym, "PointGoal1"),
+            (Preset::SafetyGym, "CarGoal1"),
+            (Preset::Small, "HazardReach"),
+        ] {
+            if let Ok(e) = registry::make(env) {
+                let cfg = Config::preset(preset, Algo::Ites, task_from_spec(e.spec()));
+                println!(
+                    "| {} | {env} | {:.1} |",
+                    preset.name(),
+                    cfg.memory_bytes() as f64 / (1 << 20) as f64
+                );
+            }
+        }
+        println!();
+    }
+}
+
+/// One run of a sweep: the final evaluation (mean of the last two evaluations when there
+/// are two or more, to smooth evaluation noise).
+fn sweep_run(env: &str, algo: Algo, seed: u64, steps: u64) -> Result<(EvalResult, Vec<EvalResult>), String> {
+    let args = TrainArgs {
+        env: env.to_string(),
+        algo: algo.name().to_string(),
+        steps,
+        seed,
+        out: None,
+        preset: None,
+        reference_schedule: false,
+        eval_every: None,
+        eval_episodes: None,
+        quiet: true,
+    };
+    let cfg = run_config(&args)?;
+    let episodes = cfg.schedule.eval_episodes;
+    let mut tr = Trainer::with_config(env, cfg, seed).map_err(|e| e.to_string())?;
+    let mut evals = Vec::new();
+    while tr.agent.total_steps() < steps {
+        let (_, rep) = tr.train_episode().map_err(|e| e.to_string())?;
+        if rep.eval_due {
+            evals.push(tr.evaluate(episodes).map_err(|e| e.to_string())?);
+        }
+    }
+    evals.push(tr.evaluate(episodes).map_err(|e| e.to_string())?);
+    let k = evals.len().min(2);
+    let tail = &evals[evals.len() - k..];
+    let mut fin = tail[k - 1];
+    let avg = |f: fn(&EvalResult) -> f64| tail.iter().map(f).sum::<f64>() / k as f64;
+    fin.success_rate = avg(|e| e.success_rate);
+    fin.goals_per_episode = avg(|e| e.goals_per_episode);
+    fin.mean_cost = avg(|e| e.mean_cost);
+    fin.mean_reward = avg(|e| e.mean_reward);
+    Ok((fin, evals))
+}
+
+fn sweep(a: &SweepArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let algos: Vec<Algo> = a
+        .algos
+        .split(',')
+        .map(|n| Algo::parse(n.trim()).ok_or_else(|| format!("unknown algorithm `{n}`")))
+        .collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&a.out)?;
+    let jobs: Vec<(Algo, u64)> = algos.iter().flat_map(|&al| (0..a.seeds).map(move |s| (al, s))).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    let started = Instant::now();
+    std::thread::scope(|sc| {
+        for _ in 0..a.jobs.max(1) {
+            sc.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some(&(algo, seed)) = jobs.get(i) else { break };
+                    let t = Instant::now();
+                    let r = sweep_run(&a.env, algo, seed, a.steps);
+                    match &r {
+                        Ok((f, _)) => eprintln!(
+                            "{} seed {seed}: success {:.2} goals {:.2} reward {:.2} cost {:.2} ({:.0} s)",
+                            algo.name(),
+                            f.success_rate,
+                            f.goals_per_episode,
+                            f.mean_reward,
+                            f.mean_cost,
+                            t.elapsed().as_secs_f64()
+                        ),
+                        Err(e) => eprintln!("{} seed {seed}: {e}", algo.name()),
+                    }
+                    results.lock().expect("results lock").push((algo, seed, r));
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().expect("results");
+    results.sort_by_key(|(al, s, _)| (Algo::ALL.iter().position(|x| x == al), *s));
+    let env = registry::make(&a.env)?;
+    let limit = env.spec().cost_limit as f64;
+    let mut md = format!(
+        "| algorithm | success rate | goals / episode | reward | episode cost (d = {limit}) | cost rate |\n|---|---|---|---|---|---|\n"
+    );
+    let ms = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let sd = (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len().max(1) as f64).sqrt();
+        format!("{m:.2} ± {sd:.2}")
+    };
+    let mut curves: Vec<(Algo, Vec<(f64, f64)>, Vec<(f64, f64)>)> = Vec::new();
+    let mut csv =
+        String::from("algo,seed,step,success_rate,goals_per_episode,mean_reward,mean_cost,cost_rate\n");
+    for &algo in &algos {
+        let runs: Vec<&(EvalResult, Vec<EvalResult>)> =
+            results.iter().filter(|(al, _, _)| *al == algo).filter_map(|(_, _, r)| r.as_ref().ok()).collect();
+        if runs.is_empty() {
+            continue;
+        }
+        let col = |f: fn(&EvalResult) -> f64| runs.iter().map(|(e, _)| f(e)).collect::<Vec<_>>();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} |",
+            algo.name(),
+            ms(&col(|e| e.success_rate)),
+            ms(&col(|e| e.goals_per_episode)),
+            ms(&col(|e| e.mean_reward)),
+            ms(&col(|e| e.mean_cost)),
+            ms(&col(|e| e.cost_rate))
+        );
+        // Mean curves over seeds (evaluations happen at the same steps for every seed).
+        let n_eval = runs.iter().map(|(_, v)| v.len()).min().unwrap_or(0);
+        let perf: Vec<(f64, f64)> = (0..n_eval)
+            .map(|k| {
+                let x = runs[0].1[k].step as f64;
+                (x, runs.iter().map(|(_, v)| v[k].mean_reward).sum::<f64>() / runs.len() as f64)
+            })
+            .collect();
+        let cost: Vec<(f64, f64)> = (0..n_eval)
+            .map(|k| {
+                let x = runs[0].1[k].step as f64;
+                (x, runs.iter().map(|(_, v)| v[k].mean_cost).sum::<f64>() / runs.len() as f64)
+            })
+            .collect();
+        curves.push((algo, perf, cost));
+    }
+    for (algo, seed, r) in &results {
+        if let Ok((_, evs)) = r {
+            for e in evs {
+                let _ = writeln!(
+                    csv,
+                    "{},{},{},{},{},{},{},{}",
+                    algo.name(),
+                    seed,
+                    e.step,
+                    e.success_rate,
+                    e.goals_per_episode,
+                    e.mean_reward,
+                    e.mean_cost,
+                    e.cost_rate
+                );
+            }
+        }
+    }
+    let header = format!(
+        "# Sweep: {} on {}, {} steps per run, {} seeds ({:.0} s wall clock)\n\n",
+        a.algos,
+        a.env,
+        a.steps,
+        a.seeds,
+        started.elapsed().as_secs_f64()
+    );
+    std::fs::write(a.out.join("results.md"), format!("{header}{md}"))?;
+    std::fs::write(a.out.join("evaluations.csv"), csv)?;
+    let colors = [[0, 90, 200], [230, 120, 0], [40, 160, 60], [160, 40, 160], [120, 120, 120], [0, 160, 160]];
+    let perf_s: Vec<plot::Series> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, (al, p, _))| plot::Series { label: al.name(), points: p, color: colors[i % colors.len()] })
+        .collect();
+    let cost_s: Vec<plot::Series> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, (al, _, c))| plot::Series { label: al.name(), points: c, color: colors[i % colors.len()] })
+        .collect();
+    let mut c = plot::Canvas::new(900, 360);
+    plot::panel(&mut c, 0, 0, 450, 360, "EPISODE REWARD", &perf_s, None);
+    plot::panel(&mut c, 450, 0, 450, 360, "EPISODE COST", &cost_s, Some((limit, "LIMIT")));
+    std::fs::write(a.out.join("curves.png"), png::encode_rgb(c.width, c.height, &c.rgb))?;
+    println!("{header}{md}");
+    Ok(())
 }

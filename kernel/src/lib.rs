@@ -6,9 +6,11 @@
 //! - [`math`]: seeded RNG streams, libm wrappers, fixed-order vector and matrix kernels;
 //! - [`nn`]: layers and MLPs over one preallocated arena, forward/backward, Adam, losses;
 //! - [`rl`]: replay rings, the TD3 learner, the PID Lagrangian;
-//! - [`ites`]: the ITES agent (not yet);
+//! - [`ites`]: the ITES agent: configuration, cost model, world model, adjacency network,
+//!   manager, controller and the agent's face;
 //! - [`sim`] (feature `sim`): the `Env` trait and the built-in rapier simulations. `sim` never
-//!   imports the agent layers and the agent never imports `sim`.
+//!   imports the agent layers and the agent never imports `sim`;
+//! - [`train`] (feature `sim`): the host loop that joins them for the built-in environments.
 
 pub mod ites;
 pub mod math;
@@ -16,3 +18,5 @@ pub mod nn;
 pub mod rl;
 #[cfg(feature = "sim")]
 pub mod sim;
+#[cfg(feature = "sim")]
+pub mod train;

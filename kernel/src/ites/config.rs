@@ -264,7 +264,9 @@ pub enum Preset {
     AntMaze,
     Pusher,
     SafetyGym,
-    /// Small networks and buffers for tests.
+    /// Small networks and a short schedule for small tasks (learning tests, `HazardReach`).
+    Small,
+    /// Minimal networks and buffers for unit tests.
     Tiny,
 }
 
@@ -274,6 +276,7 @@ impl Preset {
             "antmaze" => Some(Preset::AntMaze),
             "pusher" => Some(Preset::Pusher),
             "safety-gym" | "safetygym" => Some(Preset::SafetyGym),
+            "small" => Some(Preset::Small),
             "tiny" => Some(Preset::Tiny),
             _ => None,
         }
@@ -283,6 +286,7 @@ impl Preset {
             Preset::AntMaze => "antmaze",
             Preset::Pusher => "pusher",
             Preset::SafetyGym => "safety-gym",
+            Preset::Small => "small",
             Preset::Tiny => "tiny",
         }
     }
@@ -411,6 +415,41 @@ impl Config {
                 c.schedule.exploration_steps = 30_000;
                 c.schedule.pretrain_rounds = 100;
                 c.schedule.cm_pretrain_iterations = 500;
+            }
+            Preset::Small => {
+                for td3 in [&mut c.manager.td3, &mut c.controller.td3] {
+                    td3.hidden = vec![64, 64];
+                    td3.batch = 64;
+                    td3.buffer_capacity = 50_000;
+                }
+                c.manager.period = 5;
+                c.manager.train_freq = 5;
+                c.manager.reward_scale = 1.0;
+                c.manager.beta_cost_model = 20.0;
+                c.controller.img_horizon = 5;
+                c.controller.beta_imagination = 1.0;
+                c.cost_model.hidden = vec![64, 64];
+                c.cost_model.batch = 64;
+                c.cost_model.capacity = 50_000;
+                c.world_model.members = 4;
+                c.world_model.elites = 3;
+                c.world_model.hidden = vec![64, 64];
+                c.world_model.layer_decay = vec![2.5e-5, 5e-5, 1e-4];
+                c.world_model.batch = 64;
+                c.world_model.capacity = 50_000;
+                c.world_model.schedule = WmSchedule::Budget { epochs: 5, samples: 5_000 };
+                c.world_model.train_every_episodes = 10;
+                c.adjacency.max_cells = 400;
+                c.adjacency.hidden = vec![64, 64];
+                c.adjacency.embedding = 16;
+                c.adjacency.epochs = 5;
+                c.adjacency.discretization = 5.0;
+                c.adjacency.trajectory_capacity = 10_000;
+                c.schedule.exploration_steps = 2_000;
+                c.schedule.pretrain_rounds = 3;
+                c.schedule.cm_pretrain_iterations = 200;
+                c.schedule.eval_every_steps = 3_000;
+                c.schedule.eval_episodes = 10;
             }
             Preset::Tiny => {
                 c.manager.td3.hidden = vec![32, 32];
@@ -700,7 +739,7 @@ mod tests {
 
     #[test]
     fn every_preset_and_algo_validates() {
-        for p in [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny] {
+        for p in [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Small, Preset::Tiny] {
             for a in Algo::ALL {
                 let c = Config::preset(p, a, Task::antmaze(25.0));
                 c.validate().unwrap_or_else(|e| panic!("{} {}: {e}", p.name(), a.name()));

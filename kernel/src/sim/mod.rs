@@ -15,6 +15,7 @@
 use crate::math::Rng;
 
 pub mod ant_maze;
+pub mod hazard_reach;
 pub mod pusher;
 pub mod registry;
 pub mod render;
@@ -73,8 +74,15 @@ pub enum ResetMode {
 /// Errors of the simulations.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SimError {
-    WrongLength { what: &'static str, expected: usize, got: usize },
-    NonFinite { what: &'static str, index: usize },
+    WrongLength {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    NonFinite {
+        what: &'static str,
+        index: usize,
+    },
     UnknownEnv(String),
     /// `step` before the first `reset`, or after the episode ended.
     NotRunning,

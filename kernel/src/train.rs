@@ -1,0 +1,268 @@
+//! Training and evaluation of the agent in the built-in simulations.
+//!
+//! This module is the host loop of `docs/agent-design.md` written once for the built-in
+//! environments; it is what `ites train`, the learning tests and the sweeps run. It sits
+//! beside `ites` and `sim` and is the only place that joins them.
+
+use crate::ites::agent::{Agent, Mode, Transition};
+use crate::ites::{Algo, Config, Error as AgentError, Preset, Task};
+use crate::math::Rng;
+use crate::sim::{Env, EnvSpec, ResetMode, SimError, registry};
+
+/// The agent's view of an environment spec.
+pub fn task_from_spec(spec: &EnvSpec) -> Task {
+    Task {
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        action_scale: spec
+            .action_low
+            .iter()
+            .zip(&spec.action_high)
+            .map(|(l, h)| h.abs().max(l.abs()))
+            .collect(),
+        goal_in_obs: spec.goal_in_obs.clone(),
+        controller_sees_xy: spec.controller_sees_xy,
+        subgoal_scale: spec.subgoal_scale.clone(),
+        episode_len: spec.max_episode_steps,
+        cost_limit: spec.cost_limit,
+    }
+}
+
+/// The preset that carries the reference hyperparameters of an environment.
+pub fn preset_for_env(name: &str) -> Preset {
+    if name.starts_with("SafeAntMaze") {
+        Preset::AntMaze
+    } else if name.starts_with("SafePusher") {
+        Preset::Pusher
+    } else if name == "HazardReach" {
+        Preset::Small
+    } else {
+        Preset::SafetyGym
+    }
+}
+
+/// Errors of a training run.
+#[derive(Debug)]
+pub enum TrainError {
+    Sim(SimError),
+    Agent(AgentError),
+}
+
+impl core::fmt::Display for TrainError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            TrainError::Sim(e) => write!(f, "environment: {e}"),
+            TrainError::Agent(e) => write!(f, "agent: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for TrainError {}
+
+impl From<SimError> for TrainError {
+    fn from(e: SimError) -> Self {
+        TrainError::Sim(e)
+    }
+}
+impl From<AgentError> for TrainError {
+    fn from(e: AgentError) -> Self {
+        TrainError::Agent(e)
+    }
+}
+
+/// One finished episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EpisodeStats {
+    pub steps: usize,
+    pub reward: f64,
+    pub cost: f64,
+    /// Goals met during the episode (Safety Gym: goals respawn, so this can exceed 1).
+    pub goals_met: u32,
+    /// The benchmark's success test held at the end (or at termination).
+    pub success: bool,
+}
+
+/// The evaluation protocol's numbers (the paper's Metrics section).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EvalResult {
+    /// Training steps when the evaluation ran.
+    pub step: u64,
+    pub episodes: usize,
+    /// Fraction of episodes that succeeded.
+    pub success_rate: f64,
+    /// Mean goals met per episode (the Safety Gym "success" count).
+    pub goals_per_episode: f64,
+    /// Mean undiscounted episode cost Ĵ_c.
+    pub mean_cost: f64,
+    pub mean_reward: f64,
+    /// Training cost rate ρ: total training cost / training steps so far.
+    pub cost_rate: f64,
+    /// Mean episode length.
+    pub mean_steps: f64,
+}
+
+/// A training run: the agent, a training environment and an evaluation environment.
+pub struct Trainer {
+    pub agent: Agent,
+    env: Box<dyn Env>,
+    eval_env: Box<dyn Env>,
+    reset_rng: Rng,
+    eval_rng: Rng,
+    obs: Vec<f32>,
+    ag: Vec<f32>,
+    g: Vec<f32>,
+    action: Vec<f32>,
+    /// Training cost accumulated so far (for the cost rate).
+    pub train_cost: f64,
+    pub train_episodes: u64,
+    eval_task: usize,
+}
+
+impl Trainer {
+    /// A run of `algo` on the environment `env_name` with the environment's preset.
+    pub fn new(env_name: &str, algo: Algo, seed: u64) -> Result<Trainer, TrainError> {
+        let env = registry::make(env_name)?;
+        let cfg = Config::preset(preset_for_env(env_name), algo, task_from_spec(env.spec()));
+        Trainer::with_config(env_name, cfg, seed)
+    }
+
+    /// A run with an explicit configuration (its task must match the environment).
+    pub fn with_config(env_name: &str, cfg: Config, seed: u64) -> Result<Trainer, TrainError> {
+        let env = registry::make(env_name)?;
+        let eval_env = registry::make(env_name)?;
+        let spec = env.spec().clone();
+        let agent = Agent::new(&cfg, seed)?;
+        Ok(Trainer {
+            agent,
+            env,
+            eval_env,
+            reset_rng: Rng::stream(seed, "train.reset"),
+            eval_rng: Rng::stream(seed, "eval.reset"),
+            obs: vec![0.0; spec.obs_dim],
+            ag: vec![0.0; spec.goal_dim],
+            g: vec![0.0; spec.goal_dim],
+            action: vec![0.0; spec.action_dim],
+            train_cost: 0.0,
+            train_episodes: 0,
+            eval_task: 0,
+        })
+    }
+
+    pub fn spec(&self) -> &EnvSpec {
+        self.env.spec()
+    }
+
+    /// Runs one episode of `env` with `agent` in `mode`.
+    fn episode(
+        agent: &mut Agent,
+        env: &mut dyn Env,
+        rng: &mut Rng,
+        reset: ResetMode,
+        mode: Mode,
+        buf: (&mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>),
+        mut on_step: impl FnMut(&[f32]),
+    ) -> Result<EpisodeStats, TrainError> {
+        let (obs, ag, g, action) = buf;
+        env.reset(rng, reset);
+        obs.copy_from_slice(env.observation());
+        ag.copy_from_slice(env.achieved_goal());
+        g.copy_from_slice(env.desired_goal());
+        agent.begin_episode(obs, ag, g, mode)?;
+        let mut st = EpisodeStats::default();
+        loop {
+            agent.act(obs, ag, g, action)?;
+            let out = env.step(action)?;
+            let done = out.terminated || out.truncated;
+            st.steps += 1;
+            st.reward += out.reward as f64;
+            st.cost += out.cost as f64;
+            st.goals_met += out.goal_met as u32;
+            agent.step(&Transition {
+                reward: out.reward,
+                cost: out.cost,
+                next_obs: env.observation(),
+                next_achieved_goal: env.achieved_goal(),
+                done,
+            })?;
+            obs.copy_from_slice(env.observation());
+            ag.copy_from_slice(env.achieved_goal());
+            g.copy_from_slice(env.desired_goal());
+            on_step(ag);
+            if done {
+                st.success = out.success;
+                return Ok(st);
+            }
+        }
+    }
+
+    /// Runs one training episode and the update due after it.
+    pub fn train_episode(&mut self) -> Result<(EpisodeStats, crate::ites::agent::UpdateReport), TrainError> {
+        let st = Trainer::episode(
+            &mut self.agent,
+            self.env.as_mut(),
+            &mut self.reset_rng,
+            ResetMode::Train,
+            Mode::Train,
+            (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
+            |_| {},
+        )?;
+        self.train_cost += st.cost;
+        self.train_episodes += 1;
+        let rep = self.agent.update()?;
+        Ok((st, rep))
+    }
+
+    /// The evaluation protocol: `episodes` deterministic episodes (fixed task list where the
+    /// environment has one, cycling through it).
+    pub fn evaluate(&mut self, episodes: usize) -> Result<EvalResult, TrainError> {
+        let mut r = EvalResult { step: self.agent.total_steps(), episodes, ..Default::default() };
+        for _ in 0..episodes {
+            let task = self.eval_task;
+            self.eval_task += 1;
+            let st = Trainer::episode(
+                &mut self.agent,
+                self.eval_env.as_mut(),
+                &mut self.eval_rng,
+                ResetMode::Eval(task),
+                Mode::Eval,
+                (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
+                |_| {},
+            )?;
+            r.success_rate += st.success as u32 as f64;
+            r.goals_per_episode += st.goals_met as f64;
+            r.mean_cost += st.cost;
+            r.mean_reward += st.reward;
+            r.mean_steps += st.steps as f64;
+        }
+        let n = episodes.max(1) as f64;
+        r.success_rate /= n;
+        r.goals_per_episode /= n;
+        r.mean_cost /= n;
+        r.mean_reward /= n;
+        r.mean_steps /= n;
+        let steps = self.agent.total_steps().max(1) as f64;
+        r.cost_rate = self.train_cost / steps;
+        Ok(r)
+    }
+
+    /// One deterministic evaluation episode whose achieved-goal trajectory is recorded
+    /// (for pictures). Returns the episode's numbers and the scene at its end.
+    pub fn eval_trajectory(
+        &mut self,
+        task: usize,
+        traj: &mut Vec<[f32; 2]>,
+    ) -> Result<(EpisodeStats, crate::sim::render::Scene), TrainError> {
+        traj.clear();
+        let st = Trainer::episode(
+            &mut self.agent,
+            self.eval_env.as_mut(),
+            &mut self.eval_rng,
+            ResetMode::Eval(task),
+            Mode::Eval,
+            (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
+            |ag| traj.push([ag[0], ag.get(1).copied().unwrap_or(0.0)]),
+        )?;
+        Ok((st, self.eval_env.scene()))
+    }
+}
