@@ -78,7 +78,7 @@ pub(crate) fn mlp_bytes(
     floats * size_of::<f32>()
         + slots * per_slot
         + layers * per_layer
-        + hidden.len() * size_of::<usize>()
+        + size_of_val(hidden)
         + if scaled { outputs * size_of::<f32>() } else { 0 }
 }
 

@@ -260,7 +260,11 @@ pub(crate) fn digest_steps(mut h: u64, steps: u64) -> u64 {
 /// (row-major), `ε ~ N(0, 1)` drawn in element order: TD3's target policy smoothing.
 pub fn add_clipped_noise(actions: &mut [f32], scale: &[f32], sigma: f32, clip: f32, rng: &mut Rng) {
     let w = scale.len();
-    assert!(w > 0 && actions.len() % w == 0, "add_clipped_noise: {} actions for width {w}", actions.len());
+    assert!(
+        w > 0 && actions.len().is_multiple_of(w),
+        "add_clipped_noise: {} actions for width {w}",
+        actions.len()
+    );
     for row in actions.chunks_exact_mut(w) {
         for (a, &s) in row.iter_mut().zip(scale) {
             let e = (sigma * rng.normal_f32()).clamp(-clip, clip);
@@ -274,7 +278,7 @@ pub fn add_clipped_noise(actions: &mut [f32], scale: &[f32], sigma: f32, clip: f
 pub fn add_exploration_noise(actions: &mut [f32], scale: &[f32], sigma: f32, rng: &mut Rng) {
     let w = scale.len();
     assert!(
-        w > 0 && actions.len() % w == 0,
+        w > 0 && actions.len().is_multiple_of(w),
         "add_exploration_noise: {} actions for width {w}",
         actions.len()
     );
