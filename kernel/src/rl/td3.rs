@@ -483,3 +483,105 @@ impl Td3 {
 fn check_len(what: &'static str, got: usize, want: usize) -> Result<(), Td3Error> {
     if got == want { Ok(()) } else { Err(Td3Error::Length { what, got, want }) }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> Td3Config {
+        Td3Config { hidden: vec![8, 8], batch: 4, buffer_capacity: 16, ..Td3Config::default() }
+    }
+
+    #[test]
+    fn config_validation_names_the_bad_field() {
+        assert!(Td3Config::default().validate().is_ok());
+        let cases: [(fn(&mut Td3Config), &str); 8] = [
+            (|c| c.hidden = vec![4, 0], "hidden"),
+            (|c| c.actor_lr = f64::NAN, "actor_lr"),
+            (|c| c.critic_wd = -1.0, "critic_wd"),
+            (|c| c.gamma = 1.5, "gamma"),
+            (|c| c.noise_clip = -0.1, "noise_clip"),
+            (|c| c.policy_delay = 0, "policy_delay"),
+            (|c| c.batch = 0, "batch"),
+            (|c| c.buffer_capacity = 0, "buffer_capacity"),
+        ];
+        for (mutate, field) in cases {
+            let mut c = small();
+            mutate(&mut c);
+            match c.validate() {
+                Err(Td3Error::Config(msg)) => assert!(msg.starts_with(field), "{field}: {msg}"),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        let mut rng = Rng::stream(1, "td3.unit");
+        assert!(Td3::new(&small(), 0, &[1.0], &mut rng).is_err());
+        assert!(Td3::new(&small(), 3, &[], &mut rng).is_err());
+        assert!(Td3::new(&small(), 3, &[1.0, -1.0], &mut rng).is_err());
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_and_change_nothing() {
+        let mut rng = Rng::stream(2, "td3.unit");
+        let mut td3 = Td3::new(&small(), 3, &[1.0, 2.0], &mut rng).unwrap();
+        let mut a = [0.0f32; 2];
+        assert_eq!(
+            td3.act(&[0.0; 2], false, &mut rng, &mut a),
+            Err(Td3Error::Length { what: "obs", got: 2, want: 3 })
+        );
+        assert_eq!(td3.act(&[0.0, f32::NAN, 0.0], false, &mut rng, &mut a), Err(Td3Error::NonFinite("obs")));
+        assert!(td3.store(&[0.0; 3], &[0.0; 3], 0.0, &[0.0; 3], false).is_err());
+        assert!(td3.store(&[0.0; 3], &[0.0; 2], f32::INFINITY, &[0.0; 3], false).is_err());
+        assert!(td3.replay().is_empty());
+        assert_eq!(td3.update(&mut rng).batch, 0);
+        assert_eq!(td3.critic_steps(), 0);
+    }
+
+    #[test]
+    fn targets_start_as_copies_and_actions_respect_bounds() {
+        let mut rng = Rng::stream(3, "td3.unit");
+        let cfg = Td3Config { expl_sigma: 5.0, ..small() };
+        let mut td3 = Td3::new(&cfg, 3, &[0.5, 2.0], &mut rng).unwrap();
+        assert_eq!(td3.actor().online().params(), td3.actor().target().params());
+        assert_eq!(td3.critic().q1().params(), td3.critic().q1_target().params());
+        assert_eq!(td3.critic().q2().params(), td3.critic().q2_target().params());
+        assert_ne!(td3.critic().q1().params(), td3.critic().q2().params());
+        let mut a = [0.0f32; 2];
+        for k in 0..50 {
+            let obs = [k as f32 * 0.1 - 2.5, 1.0, -0.5];
+            td3.act(&obs, true, &mut rng, &mut a).unwrap();
+            assert!(a[0].abs() <= 0.5 && a[1].abs() <= 2.0, "{a:?}");
+            td3.random_action(&mut rng, &mut a).unwrap();
+            assert!(a[0].abs() <= 0.5 && a[1].abs() <= 2.0, "{a:?}");
+            td3.store(&obs, &a, -1.0, &obs, k % 7 == 0).unwrap();
+        }
+        // The record layout [s, a, r, s', done].
+        let rec = td3.replay().get(td3.replay().len() - 1);
+        assert_eq!(rec.len(), Td3::record_width(3, 2));
+        assert_eq!(&rec[3..5], &a);
+        assert_eq!(rec[5], -1.0);
+        assert_eq!(rec[9], (49 % 7 == 0) as u8 as f32);
+    }
+
+    #[test]
+    fn policy_delay_spaces_actor_steps_and_target_updates() {
+        let mut rng = Rng::stream(4, "td3.unit");
+        let cfg = Td3Config { policy_delay: 3, ..small() };
+        let mut td3 = Td3::new(&cfg, 3, &[1.0], &mut rng).unwrap();
+        for k in 0..10 {
+            let s = [k as f32 * 0.1, 0.2, -0.3];
+            td3.store(&s, &[0.5], -0.1 * k as f32, &s, false).unwrap();
+        }
+        let target0 = td3.actor().target().digest();
+        for i in 1..=6u64 {
+            let r = td3.update(&mut rng);
+            assert_eq!(r.batch, 4);
+            assert_eq!(r.actor_loss.is_some(), i % 3 == 0, "update {i}");
+            assert_eq!(td3.actor().online().adam_steps(), i / 3);
+            assert_eq!(td3.critic().q1().adam_steps(), i);
+            if i < 3 {
+                assert_eq!(td3.actor().target().digest(), target0);
+            }
+        }
+        assert_ne!(td3.actor().target().digest(), target0);
+    }
+}
