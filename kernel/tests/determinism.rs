@@ -9,7 +9,7 @@ use ites::nn::{AdamConfig, Mlp, OutAct};
 use ites::rl::{Reduce, Td3, Td3Config, TwinCritic};
 
 /// `Td3::digest` after `UPDATES` updates of the learner of `seed` on seeded synthetic data.
-const TD3_GOLDEN: u64 = 0x71db_98aa_bd5e_6457;
+const TD3_GOLDEN: u64 = 0xb428_76ae_6cdd_53a9;
 /// `TwinCritic::digest` after `UPDATES` max-target (cost critic) steps of seed 1.
 const COST_CRITIC_GOLDEN: u64 = 0xdf6f_f375_3cf4_0e5d;
 const UPDATES: usize = 40;

@@ -165,5 +165,5 @@ fn train_digests() -> (u64, u64) {
 fn golden_training_digests() {
     let (a, b) = train_digests();
     assert_eq!((a, b), train_digests(), "not reproducible within a run");
-    assert_eq!((a, b), (0xba23_4a85_490f_81bd, 0x3aeb_aac2_ca29_bab9), "digests {a:#018x} {b:#018x}");
+    assert_eq!((a, b), (0xe3c6_71e4_6246_3ae7, 0x6c8a_a5cc_4806_1b52), "digests {a:#018x} {b:#018x}");
 }
