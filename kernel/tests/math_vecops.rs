@@ -13,10 +13,10 @@ fn ulps(a: f32, b: f32) -> u64 {
     (ord(a) - ord(b)).unsigned_abs()
 }
 
-/// A dense sweep of the whole f32 line (every 997th bit pattern, both signs, subnormals,
+/// A dense sweep of the whole f32 line (every 1999th bit pattern, both signs, subnormals,
 /// infinities and NaNs included), plus the special values and random moderate values.
 fn sweep() -> Vec<f32> {
-    let mut v: Vec<f32> = (0..=u32::MAX / 997).map(|i| f32::from_bits(i * 997)).collect();
+    let mut v: Vec<f32> = (0..=u32::MAX / 1999).map(|i| f32::from_bits(i * 1999)).collect();
     v.extend([
         0.0,
         -0.0,

@@ -374,7 +374,7 @@ mod simd {
         let nv = cols.div_ceil(n);
         let mut m = [S::first(n); 24];
         m[nv - 1] = S::first(cols - (nv - 1) * n);
-        let masked = cols % n != 0;
+        let masked = !cols.is_multiple_of(n);
         unsafe {
             match (nv, masked) {
                 (1, false) => by_rows::<S, 1, false>(rows, op, m),
