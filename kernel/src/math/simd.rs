@@ -148,6 +148,8 @@ pub(crate) unsafe trait Lanes: Copy {
     fn sub(a: Self, b: Self) -> Self;
     fn mul(a: Self, b: Self) -> Self;
     fn div(a: Self, b: Self) -> Self;
+    /// Correctly rounded square root (IEEE `sqrt`, the same bits on every path).
+    fn sqrt(a: Self) -> Self;
     /// `a·b + c` with one rounding.
     fn fma(a: Self, b: Self, c: Self) -> Self;
     /// `if a > b { a } else { b }` per lane.
@@ -230,6 +232,10 @@ unsafe impl Lanes for f32 {
     #[inline(always)]
     fn div(a: Self, b: Self) -> Self {
         a / b
+    }
+    #[inline(always)]
+    fn sqrt(a: Self) -> Self {
+        a.sqrt()
     }
     #[inline(always)]
     fn fma(a: Self, b: Self, c: Self) -> Self {
@@ -357,6 +363,10 @@ mod x86 {
             unsafe { _mm256_div_ps(a, b) }
         }
         #[inline(always)]
+        fn sqrt(a: Self) -> Self {
+            unsafe { _mm256_sqrt_ps(a) }
+        }
+        #[inline(always)]
         fn fma(a: Self, b: Self, c: Self) -> Self {
             unsafe { _mm256_fmadd_ps(a, b, c) }
         }
@@ -477,6 +487,10 @@ mod x86 {
         #[inline(always)]
         fn div(a: Self, b: Self) -> Self {
             unsafe { _mm512_div_ps(a, b) }
+        }
+        #[inline(always)]
+        fn sqrt(a: Self) -> Self {
+            unsafe { _mm512_sqrt_ps(a) }
         }
         #[inline(always)]
         fn fma(a: Self, b: Self, c: Self) -> Self {

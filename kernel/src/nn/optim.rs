@@ -1,4 +1,9 @@
 //! Adam (PyTorch semantics), Polyak averaging and parameter digests over flat slices.
+//!
+//! Adam and Polyak run on the widest SIMD path the CPU supports ([`best_path`]) and give
+//! the bits of the portable scalar path on every path (elementwise, same IEEE operations).
+
+use crate::math::simd::{Lanes, Path, best_path};
 
 /// Adam hyper-parameters. They are `f64`, as PyTorch's Python floats: scalars derived from
 /// them (bias corrections, step size) are computed in `f64` and rounded to `f32` once.
@@ -80,35 +85,159 @@ impl AdamStep {
     /// v ← β2·v + ((1−β2)·g)·g
     /// θ ← θ + (−lr/bc1 · m) / (√v / √bc2 + eps)
     /// ```
+    ///
+    /// Each step is one correctly rounded IEEE operation (the products and sums as written,
+    /// the fused multiply-add, `√`, `/`), so the SIMD paths, which run the same sequence on
+    /// 8 or 16 elements at a time, give exactly the bits of the scalar path.
     pub fn apply(&self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], l2: f32) {
-        debug_assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len());
-        for i in 0..p.len() {
-            let th = p[i];
-            let mut gi = g[i];
-            if l2 != 0.0 {
-                gi += l2 * th;
-            }
-            if self.wd != 0.0 {
-                gi += self.wd * th;
-            }
-            let mi = (gi - m[i]).mul_add(self.w1, m[i]);
-            let vi = v[i] * self.beta2 + self.one_minus_beta2 * gi * gi;
-            m[i] = mi;
-            v[i] = vi;
-            let denom = vi.sqrt() / self.bc2_sqrt + self.eps;
-            p[i] = th + self.neg_step * mi / denom;
+        self.apply_on(best_path(), p, g, m, v, l2);
+    }
+
+    /// [`AdamStep::apply`] on `path`, which must be supported by this CPU
+    /// ([`Path::is_supported`]; an unsupported path runs the scalar code).
+    pub(crate) fn apply_on(
+        &self,
+        path: Path,
+        p: &mut [f32],
+        g: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        l2: f32,
+    ) {
+        assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len(), "adam: lengths differ");
+        match path {
+            // SAFETY: the path is supported (checked here).
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 if path.is_supported() => unsafe { x86::adam_avx512(self, p, g, m, v, l2) },
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 if path.is_supported() => unsafe { x86::adam_avx2(self, p, g, m, v, l2) },
+            _ => adam_lanes::<f32>(self, p, g, m, v, l2),
         }
+    }
+}
+
+/// The per-element Adam sequence of [`AdamStep::apply`] on one vector of lanes.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn adam_elem<S: Lanes>(k: &AdamStep, l2: f32, th: S, g: S, m: S, v: S) -> (S, S, S) {
+    let mut gi = g;
+    if l2 != 0.0 {
+        gi = S::add(gi, S::mul(S::splat(l2), th));
+    }
+    if k.wd != 0.0 {
+        gi = S::add(gi, S::mul(S::splat(k.wd), th));
+    }
+    let mi = S::fma(S::sub(gi, m), S::splat(k.w1), m);
+    let vi = S::add(S::mul(v, S::splat(k.beta2)), S::mul(S::mul(S::splat(k.one_minus_beta2), gi), gi));
+    let denom = S::add(S::div(S::sqrt(vi), S::splat(k.bc2_sqrt)), S::splat(k.eps));
+    let th = S::add(th, S::div(S::mul(S::splat(k.neg_step), mi), denom));
+    (th, mi, vi)
+}
+
+/// [`AdamStep::apply`] on lanes of `S`, the tail one element at a time (same sequence).
+#[inline(always)]
+fn adam_lanes<S: Lanes>(k: &AdamStep, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], l2: f32) {
+    let n = p.len().min(g.len()).min(m.len()).min(v.len());
+    let mut i = 0;
+    while i + S::N <= n {
+        // SAFETY: i + N <= n <= every length.
+        unsafe {
+            let (pp, mp, vp) = (p.as_mut_ptr().add(i), m.as_mut_ptr().add(i), v.as_mut_ptr().add(i));
+            let (th, mi, vi) =
+                adam_elem::<S>(k, l2, S::load(pp), S::load(g.as_ptr().add(i)), S::load(mp), S::load(vp));
+            S::store(pp, th);
+            S::store(mp, mi);
+            S::store(vp, vi);
+        }
+        i += S::N;
+    }
+    for j in i..n {
+        let (th, mi, vi) = adam_elem::<f32>(k, l2, p[j], g[j], m[j], v[j]);
+        p[j] = th;
+        m[j] = mi;
+        v[j] = vi;
+    }
+}
+
+/// `target ← τ·online + (1 − τ)·target` on lanes of `S` (two rounded products, then a sum).
+#[inline(always)]
+fn polyak_lanes<S: Lanes>(target: &mut [f32], online: &[f32], t: f32, u: f32) {
+    let n = target.len().min(online.len());
+    let (tv, uv) = (S::splat(t), S::splat(u));
+    let mut i = 0;
+    while i + S::N <= n {
+        // SAFETY: i + N <= n <= both lengths.
+        unsafe {
+            let tp = target.as_mut_ptr().add(i);
+            S::store(tp, S::add(S::mul(tv, S::load(online.as_ptr().add(i))), S::mul(uv, S::load(tp))));
+        }
+        i += S::N;
+    }
+    for j in i..n {
+        target[j] = t * online[j] + u * target[j];
+    }
+}
+
+/// The `#[target_feature]` instances of the lane kernels.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{AdamStep, adam_lanes, polyak_lanes};
+    use std::arch::x86_64::{__m256, __m512};
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn adam_avx512(
+        k: &AdamStep,
+        p: &mut [f32],
+        g: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        l2: f32,
+    ) {
+        adam_lanes::<__m512>(k, p, g, m, v, l2)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn adam_avx2(
+        k: &AdamStep,
+        p: &mut [f32],
+        g: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        l2: f32,
+    ) {
+        adam_lanes::<__m256>(k, p, g, m, v, l2)
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn polyak_avx512(target: &mut [f32], online: &[f32], t: f32, u: f32) {
+        polyak_lanes::<__m512>(target, online, t, u)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn polyak_avx2(target: &mut [f32], online: &[f32], t: f32, u: f32) {
+        polyak_lanes::<__m256>(target, online, t, u)
     }
 }
 
 /// `target ← τ·online + (1 − τ)·target`, elementwise, as PyTorch's
 /// `tau * p + (1 - tau) * tp` (both products rounded, then added; `1 − τ` formed in `f64`).
+/// Vectorised; every path gives the scalar bits.
 pub fn polyak(target: &mut [f32], online: &[f32], tau: f64) {
+    polyak_on(best_path(), target, online, tau);
+}
+
+/// [`polyak`] on `path` (an unsupported path runs the scalar code).
+pub(crate) fn polyak_on(path: Path, target: &mut [f32], online: &[f32], tau: f64) {
     assert_eq!(target.len(), online.len(), "polyak: parameter counts differ");
     let t = tau as f32;
     let u = (1.0 - tau) as f32;
-    for (tp, &p) in target.iter_mut().zip(online) {
-        *tp = t * p + u * *tp;
+    match path {
+        // SAFETY: the path is supported (checked here).
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 if path.is_supported() => unsafe { x86::polyak_avx512(target, online, t, u) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 if path.is_supported() => unsafe { x86::polyak_avx2(target, online, t, u) },
+        _ => polyak_lanes::<f32>(target, online, t, u),
     }
 }
 

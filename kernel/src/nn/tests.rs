@@ -167,3 +167,40 @@ fn golden_training_digests() {
     assert_eq!((a, b), train_digests(), "not reproducible within a run");
     assert_eq!((a, b), (0xe3c6_71e4_6246_3ae7, 0x6c8a_a5cc_4806_1b52), "digests {a:#018x} {b:#018x}");
 }
+
+/// Adam and Polyak give the same bits on every available SIMD path (odd lengths, so the
+/// vector bodies and the scalar tails both run; with and without either decay).
+#[test]
+fn adam_and_polyak_paths_agree_bitwise() {
+    use crate::math::available_paths;
+    use optim::{AdamStep, polyak_on};
+    let mut rng = Rng::stream(31, "adam.paths");
+    for &len in &[0usize, 1, 7, 15, 16, 17, 33, 300, 1001] {
+        let p0: Vec<f32> = (0..len).map(|_| rng.range_f32(-2.0, 2.0)).collect();
+        let grads: Vec<Vec<f32>> = (0..3)
+            .map(|k| (0..len).map(|_| rng.range_f32(-1.0, 1.0) * 10f32.powi(-2 * k)).collect())
+            .collect();
+        for (wd, l2) in [(0.0, 0.0), (1e-4, 0.0), (0.0, 0.3), (0.05, 0.3)] {
+            let cfg = AdamConfig::new(3e-3).weight_decay(wd);
+            let run = |path| {
+                let (mut p, mut m, mut v) = (p0.clone(), vec![0.0f32; len], vec![0.0f32; len]);
+                for (t, g) in grads.iter().enumerate() {
+                    AdamStep::new(&cfg, t as u64 + 1).apply_on(path, &mut p, g, &mut m, &mut v, l2);
+                }
+                let mut tgt = p0.clone();
+                polyak_on(path, &mut tgt, &p, 0.005);
+                (p, m, v, tgt)
+            };
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (p, m, v, tgt) = run(crate::math::Path::Scalar);
+            assert!(len == 0 || p != p0, "Adam moved nothing");
+            for &path in available_paths() {
+                let (q, mq, vq, tq) = run(path);
+                assert_eq!(bits(&q), bits(&p), "{path:?} len {len} params");
+                assert_eq!(bits(&mq), bits(&m), "{path:?} len {len} m");
+                assert_eq!(bits(&vq), bits(&v), "{path:?} len {len} v");
+                assert_eq!(bits(&tq), bits(&tgt), "{path:?} len {len} polyak");
+            }
+        }
+    }
+}
