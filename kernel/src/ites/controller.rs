@@ -424,6 +424,59 @@ impl Controller {
         p
     }
 
+    /// Benchmark hook (`ites::bench`): one critic iteration of [`Controller::train`] (the
+    /// actor step, the Polyak updates and the imagination are skipped; the policy-delay
+    /// phase is shifted by one). Returns the critic loss. Not part of the agent's interface.
+    #[doc(hidden)]
+    pub fn bench_critic_iteration(&mut self, rng: &mut Rng) -> f32 {
+        let delay = self.cfg.td3.policy_delay;
+        self.cfg.td3.policy_delay = usize::MAX;
+        let rep = self.train(1, rng, None, None, 0.0);
+        self.cfg.td3.policy_delay = delay;
+        rep.critic_loss
+    }
+
+    /// Benchmark hook (`ites::bench`): the imagined-safety part of one actor iteration of
+    /// [`Controller::train`] at horizon `h` (`1 ..= img_horizon`) on a fresh batch, whether or
+    /// not the world model is trained. Its gradient is added to the actor's and applied by the
+    /// next actor step. Returns `mean S`, or `None` without imagination or data. Not part of
+    /// the agent's interface.
+    #[doc(hidden)]
+    pub fn bench_imagination(
+        &mut self,
+        rng: &mut Rng,
+        wm: &mut WorldModel,
+        cm: &mut CostModel,
+        h: usize,
+    ) -> Option<f32> {
+        let img = self.imagination.as_mut()?;
+        if self.buffer.is_empty() || h == 0 || h > self.cfg.img_horizon {
+            return None;
+        }
+        let lay = Layout { obs: self.obs, goal: self.goal, act: self.act };
+        let (od, gd) = (self.obs, self.goal);
+        let n = self.buffer.sample(rng, self.cfg.td3.batch, &mut self.idx);
+        for (k, &i) in self.idx[..n].iter().enumerate() {
+            let rec = self.buffer.get(i);
+            self.s_raw[k * od..(k + 1) * od].copy_from_slice(&rec[..od]);
+            self.sg[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.sg()..lay.sg() + gd]);
+        }
+        let beta = self.cfg.beta_imagination;
+        Some(img.run(
+            self.actor.online_mut(),
+            1,
+            wm,
+            cm,
+            0,
+            &self.s_raw[..n * od],
+            &self.sg[..n * gd],
+            n,
+            h,
+            &mut self.elite_rng,
+            Some(beta),
+        ))
+    }
+
     /// A digest of every network, optimiser state and the multiplier.
     pub fn digest(&self) -> u64 {
         let mut h = self.actor.digest_continue(0xCBF2_9CE4_8422_2325);

@@ -6,6 +6,7 @@
 
 pub mod adjacency;
 pub mod agent;
+pub mod bench;
 pub mod config;
 pub mod controller;
 pub mod cost_model;
