@@ -84,6 +84,71 @@ fn spec_and_model() {
     }
 }
 
+fn qmul(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+fn qrot(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
+    let r = qmul(qmul(q, [0.0, v[0], v[1], v[2]]), [q[0], -q[1], -q[2], -q[3]]);
+    [r[1], r[2], r[3]]
+}
+
+/// The state follows MuJoCo's conventions: a set/read round trip is exact; over one 0.02 s
+/// physics step of an ant tumbling in the air (torso tilted 60° about x), the change of
+/// position matches the world-frame linear velocity, the change of orientation
+/// `conj(q0)·q1` matches the **torso-frame** angular velocity (and not the world-frame
+/// one), and the joint angles' change matches the joint velocities (all within 0.15).
+#[test]
+fn state_follows_mujoco_conventions() {
+    let mut w = AntWorld::new(Maze::C, SUBSTEPS);
+    let h = (30f32).to_radians();
+    let mut s0 = AntState::default();
+    s0.qpos[..7].copy_from_slice(&[8.0, 0.0, 2.5, h.cos(), h.sin(), 0.0, 0.0]);
+    let angles = [0.1, 0.9, -0.2, -0.9, 0.3, -1.0, -0.1, 1.0];
+    s0.qpos[7..].copy_from_slice(&angles);
+    s0.qvel[..6].copy_from_slice(&[1.0, -0.5, 0.3, 0.7, -0.4, 1.1]);
+    s0.qvel[6..].copy_from_slice(&[0.5, -0.3, 0.2, 0.4, -0.6, 0.1, 0.3, -0.2]);
+    w.set_state(&s0);
+    let mut r = AntState::default();
+    w.read_state(&mut r);
+    for i in 0..15 {
+        assert!((r.qpos[i] - s0.qpos[i]).abs() < 1e-5, "qpos[{i}] {} vs {}", r.qpos[i], s0.qpos[i]);
+    }
+    for i in 0..14 {
+        assert!((r.qvel[i] - s0.qvel[i]).abs() < 1e-5, "qvel[{i}] {} vs {}", r.qvel[i], s0.qvel[i]);
+    }
+    w.step_frame();
+    let mut s1 = AntState::default();
+    w.read_state(&mut s1);
+    let dt = 0.02f32;
+    for i in 0..3 {
+        let fd = (s1.qpos[i] - s0.qpos[i]) / dt;
+        assert!((fd - s1.qvel[i]).abs() < 0.15, "linear {i}: {fd} vs {}", s1.qvel[i]);
+    }
+    let q0 = [s0.qpos[3], s0.qpos[4], s0.qpos[5], s0.qpos[6]];
+    let q1 = [s1.qpos[3], s1.qpos[4], s1.qpos[5], s1.qpos[6]];
+    let dq = qmul([q0[0], -q0[1], -q0[2], -q0[3]], q1);
+    let sign = if dq[0] < 0.0 { -1.0 } else { 1.0 };
+    let body = [s1.qvel[3], s1.qvel[4], s1.qvel[5]];
+    let world = qrot(q1, body);
+    let mut off_world = 0.0f32;
+    for i in 0..3 {
+        let fd = 2.0 * sign * dq[1 + i] / dt;
+        assert!((fd - body[i]).abs() < 0.15, "angular {i}: {fd} vs body-frame {}", body[i]);
+        off_world = off_world.max((fd - world[i]).abs());
+    }
+    assert!(off_world > 0.5, "the test cannot tell the frames apart");
+    for k in 0..8 {
+        let fd = (s1.qpos[7 + k] - s0.qpos[7 + k]) / dt;
+        assert!((fd - s1.qvel[6 + k]).abs() < 0.15, "joint {k}: {fd} vs {}", s1.qvel[6 + k]);
+    }
+}
+
 #[test]
 fn not_running_before_reset() {
     let mut env = SafeAntMaze::new(Maze::C);

@@ -29,6 +29,16 @@
 //! Rapier keeps its contact cache and broad-phase structure across resets, so an episode is
 //! a deterministic function of the environment's whole history (seeds and actions since
 //! creation), not of its own reset seed alone.
+//!
+//! Should the physics ever produce a non-finite state, `step` returns
+//! `SimError::NonFinite { what: "physics state", .. }` and the episode stops (not observed in
+//! testing).
+//!
+//! Allocations: the environment's own code allocates nothing after creation. Rapier's
+//! `PhysicsPipeline::step` allocates transient scratch on every call (measured: about 212
+//! allocations, 41 kB, per agent step, mostly the multibody's LU factorisations and solver
+//! buffers), and a reset right after a step lets rapier regrow its modified-body list (at most
+//! 3 allocations); the live heap stays flat (tests/sim_ant_maze.rs, `allocations`).
 
 pub mod ant;
 pub mod maze;
