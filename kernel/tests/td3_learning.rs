@@ -56,8 +56,8 @@ impl PointMass {
 
     /// One step with force `a` (clipped to ±1); returns the reward.
     fn step(&mut self, a: &[f32]) -> f32 {
-        for i in 0..2 {
-            let f = a[i].clamp(-1.0, 1.0);
+        for (i, &f) in a.iter().enumerate().take(2) {
+            let f = f.clamp(-1.0, 1.0);
             self.vel[i] += DT * (GAIN * f - DAMPING * self.vel[i]);
             self.pos[i] += DT * self.vel[i];
         }

@@ -495,7 +495,8 @@ mod tests {
     #[test]
     fn config_validation_names_the_bad_field() {
         assert!(Td3Config::default().validate().is_ok());
-        let cases: [(fn(&mut Td3Config), &str); 8] = [
+        type Case = (fn(&mut Td3Config), &'static str);
+        let cases: [Case; 8] = [
             (|c| c.hidden = vec![4, 0], "hidden"),
             (|c| c.actor_lr = f64::NAN, "actor_lr"),
             (|c| c.critic_wd = -1.0, "critic_wd"),
