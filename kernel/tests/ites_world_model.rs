@@ -69,8 +69,8 @@ impl Dynamics {
             for j in 0..OBS {
                 z += self.b[i][j] * s[j] / SCALE[j];
             }
-            for k in 0..ACT {
-                z += self.b[i][OBS + k] * a[k];
+            for (&b, &ak) in self.b[i][OBS..].iter().zip(a) {
+                z += b * ak;
             }
             *o = 0.3 * libm::tanhf(z) * SCALE[i];
         }

@@ -32,7 +32,6 @@
 use super::config::{WmSchedule, WorldModelConfig};
 use super::error::{Error, check_input};
 use crate::math::Rng;
-use crate::math::bench::median_secs;
 use crate::nn::optim::digest_continue;
 use crate::nn::{Activation, AdamConfig, Ensemble, Init, MlpSpec};
 use crate::rl::ReplayRing;
@@ -748,10 +747,13 @@ impl WorldModel {
     }
 }
 
-/// Median milliseconds of one training minibatch (staging from the buffer, the routed
-/// forward of `members × batch` rows, the Gaussian NLL, the backward pass and the Adam step),
-/// single thread, for a model of `cfg` over `obs_dim` states and `action_dim` actions.
-pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize) -> f64 {
+/// `(median, best)` wall-clock milliseconds of one training minibatch (staging from the
+/// buffer, the routed forward of `members × batch` rows, the Gaussian NLL, the backward pass
+/// and the Adam step), single thread, for a model of `cfg` over `obs_dim` states and
+/// `action_dim` actions: `reps` timed repeats of about 50 ms each (at least one minibatch)
+/// after one warm-up minibatch. On a loaded machine the best repeat estimates the code's own
+/// speed, the median what the machine delivers.
+pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize, reps: usize) -> (f64, f64) {
     let mut c = cfg.clone();
     c.capacity = 4 * c.batch + 4;
     c.schedule = WmSchedule::Budget { epochs: 1, samples: c.capacity };
@@ -779,12 +781,18 @@ pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize
         rng.shuffle(p);
     }
     let batch = c.batch.min(n_train);
-    let secs = median_secs(
-        || {
+    let t0 = std::time::Instant::now();
+    std::hint::black_box(wm.minibatch(0, batch, n_train));
+    let once = t0.elapsed().as_secs_f64().max(1e-9);
+    let iters = ((0.05 / once) as usize).max(1);
+    let mut times = Vec::with_capacity(reps.max(1));
+    for _ in 0..reps.max(1) {
+        let t = std::time::Instant::now();
+        for _ in 0..iters {
             std::hint::black_box(wm.minibatch(0, batch, n_train));
-        },
-        9,
-        0.1,
-    );
-    secs * 1e3
+        }
+        times.push(t.elapsed().as_secs_f64() * 1e3 / iters as f64);
+    }
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], times[0])
 }
