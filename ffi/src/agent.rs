@@ -1,0 +1,499 @@
+//! The agent handle: create (on the heap or inside a caller block), free, the episode calls,
+//! safety and digest.
+
+use core::cell::Cell;
+use core::ffi::c_void;
+
+use kernel::ites::{Agent, Mode, Transition, UpdateReport};
+
+use crate::alloc::{self, ArenaScope, RegisterError};
+use crate::config::{ites_config, read_config};
+use crate::status::{Fail, Handle, fail, guard, ites_status, ites_status::*, with_handle, with_handle_ref};
+use crate::util::{check_size, check_size_mut, floats, floats_mut, write_out};
+
+/// An ITES agent. Opaque; created by `ites_agent_create` or `ites_agent_create_in`, freed by
+/// `ites_agent_free`. One thread at a time per agent.
+pub struct ites_agent {
+    agent: Agent,
+    poisoned: Cell<bool>,
+    /// The caller block's registry slot and the bytes used from it (`ites_agent_create_in`).
+    block: Option<(usize, usize)>,
+}
+
+impl Handle for ites_agent {
+    const WHAT: &'static str = "agent";
+    fn poisoned(&self) -> &Cell<bool> {
+        &self.poisoned
+    }
+}
+
+/// What an episode is for (`ites_agent_begin_episode`, `ites_env_reset`).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ites_mode {
+    /// Training: exploration noise, transitions stored, training due at the episode end.
+    ITES_MODE_TRAIN = 0,
+    /// Evaluation: deterministic policies, nothing stored.
+    ITES_MODE_EVAL = 1,
+}
+
+fn mode_of(v: u32) -> Result<Mode, Fail> {
+    match v {
+        0 => Ok(Mode::Train),
+        1 => Ok(Mode::Eval),
+        _ => Err(fail!(ITES_INVALID_ARGUMENT, "mode: {v} is not an ites_mode")),
+    }
+}
+
+/// What `ites_agent_act` did besides writing the action.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct ites_act_info {
+    /// `sizeof(ites_act_info)`, set by the caller.
+    pub size: usize,
+    /// The current subgoal (`ites_agent_subgoal`) was proposed at this step.
+    pub new_subgoal: bool,
+    /// The action is a uniformly random warm-up action.
+    pub warm_up: bool,
+}
+
+/// The outcome of the host's physics step, for `ites_agent_step`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct ites_transition {
+    /// `sizeof(ites_transition)`.
+    pub size: usize,
+    pub reward: f32,
+    pub cost: f32,
+    /// `obs_dim` floats.
+    pub next_obs: *const f32,
+    pub next_obs_len: usize,
+    /// `goal_dim` floats.
+    pub next_achieved_goal: *const f32,
+    pub next_achieved_goal_len: usize,
+    /// Nonzero: the episode ended (terminated or truncated).
+    pub done: u8,
+}
+
+/// What `ites_agent_update` trained.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct ites_update_report {
+    /// `sizeof(ites_update_report)`, set by the caller.
+    pub size: usize,
+    /// Training steps so far.
+    pub total_steps: u64,
+    /// Learning episodes so far.
+    pub episodes: u64,
+    /// lambda of the PID Lagrangian.
+    pub lambda: f64,
+    pub pretrain_rounds: u32,
+    pub cost_model_iterations: u32,
+    pub world_model_epochs: u32,
+    pub controller_iterations: u32,
+    pub manager_iterations: u32,
+    pub cost_model_loss: f32,
+    pub world_model_holdout_mse: f32,
+    pub controller_critic_loss: f32,
+    pub controller_actor_loss: f32,
+    /// Mean imagined-safety score over the controller's iterations.
+    pub imagined_safety: f32,
+    pub manager_critic_loss: f32,
+    pub manager_actor_loss: f32,
+    pub adjacency_loss: f32,
+    /// Still in the random warm-up phase.
+    pub warm_up: bool,
+    pub world_model_trained: bool,
+    pub adjacency_trained: bool,
+    /// The host should run evaluation episodes now.
+    pub eval_due: bool,
+}
+
+fn report_to_c(r: &UpdateReport) -> ites_update_report {
+    ites_update_report {
+        size: size_of::<ites_update_report>(),
+        total_steps: r.total_steps,
+        episodes: r.episodes,
+        lambda: r.lambda,
+        pretrain_rounds: r.pretrain_rounds,
+        cost_model_iterations: r.cost_model_iterations,
+        world_model_epochs: r.world_model_epochs,
+        controller_iterations: r.controller_iterations,
+        manager_iterations: r.manager_iterations,
+        cost_model_loss: r.cost_model_loss,
+        world_model_holdout_mse: r.world_model_holdout_mse,
+        controller_critic_loss: r.controller_critic_loss,
+        controller_actor_loss: r.controller_actor_loss,
+        imagined_safety: r.imagined_safety,
+        manager_critic_loss: r.manager_critic_loss,
+        manager_actor_loss: r.manager_actor_loss,
+        adjacency_loss: r.adjacency_loss,
+        warm_up: r.warm_up,
+        world_model_trained: r.world_model_trained,
+        adjacency_trained: r.adjacency_trained,
+        eval_due: r.eval_due,
+    }
+}
+
+/// Alignment `ites_agent_create_in` recommends for its block (any alignment works; an
+/// unaligned block loses up to this many bytes to padding, which the size query includes).
+pub const ITES_BLOCK_ALIGN: usize = 64;
+
+/// The size of the block `ites_agent_create_in` needs for `*config` (an upper bound that
+/// covers the agent's parts, the padding and temporaries of its creation and the handle).
+/// `ites_agent_create` allocates about the same from the heap.
+///
+/// # Safety
+/// `config` points to a readable `ites_config`; `bytes` to a writable `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_memory_size(
+    config: *const ites_config,
+    bytes: *mut usize,
+) -> ites_status {
+    guard(|| {
+        // SAFETY: caller's contract.
+        let cfg = unsafe { read_config(config)? };
+        // SAFETY: caller's contract.
+        unsafe { write_out(bytes, alloc::arena_bytes_for(cfg.memory_bytes()) + ITES_BLOCK_ALIGN, "bytes") }
+    })
+}
+
+/// Creates an agent on the heap. On success `*out` receives the handle; on failure `*out` is
+/// left unchanged.
+///
+/// # Safety
+/// `config` points to a readable `ites_config`; `out` to a writable `ites_agent*`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_create(
+    config: *const ites_config,
+    seed: u64,
+    out: *mut *mut ites_agent,
+) -> ites_status {
+    guard(|| {
+        if out.is_null() {
+            return Err(fail!(ITES_NULL_ARGUMENT, "out is NULL"));
+        }
+        // SAFETY: caller's contract.
+        let cfg = unsafe { read_config(config)? };
+        let agent = Agent::new(&cfg, seed)?;
+        let h = Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None });
+        // SAFETY: checked non-NULL; writable by contract.
+        unsafe { write_out(out, Box::into_raw(h), "out") }
+    })
+}
+
+/// Creates an agent whose memory lies entirely inside the caller's block `[block, block +
+/// block_len)`: nothing is taken from the heap. The block must stay valid and untouched until
+/// `ites_agent_free`; the caller frees it afterwards. Ask `ites_agent_memory_size` for the
+/// size. A block that is too small gives `ITES_BUFFER_TOO_SMALL` (the message says how many
+/// bytes are needed) and `*out` is left unchanged. Blocks of live agents must not overlap
+/// (`ITES_INVALID_ARGUMENT`); at most 64 agents live in caller blocks at once
+/// (`ITES_RESOURCE_LIMIT`).
+///
+/// # Safety
+/// `config` points to a readable `ites_config`; `block` to `block_len` writable bytes;
+/// `out` to a writable `ites_agent*`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_create_in(
+    config: *const ites_config,
+    seed: u64,
+    block: *mut c_void,
+    block_len: usize,
+    out: *mut *mut ites_agent,
+) -> ites_status {
+    guard(|| {
+        if out.is_null() {
+            return Err(fail!(ITES_NULL_ARGUMENT, "out is NULL"));
+        }
+        if block.is_null() {
+            return Err(fail!(ITES_NULL_ARGUMENT, "block is NULL"));
+        }
+        // SAFETY: caller's contract. The configuration is converted before the arena is
+        // active, so its heap copy does not use block space.
+        let cfg = unsafe { read_config(config)? };
+        let lower = cfg.memory_bytes();
+        if block_len < lower {
+            return Err(fail!(
+                ITES_BUFFER_TOO_SMALL,
+                "memory block of {block_len} bytes is too small: at least {lower} bytes needed \
+                 (ites_agent_memory_size gives the size to use)"
+            ));
+        }
+        let base = block as usize;
+        if base.checked_add(block_len).is_none() {
+            return Err(fail!(ITES_INVALID_ARGUMENT, "block + block_len overflows the address space"));
+        }
+        let slot = alloc::register(base, block_len).map_err(|e| match e {
+            RegisterError::Full => fail!(
+                ITES_RESOURCE_LIMIT,
+                "{} agents already live in caller blocks",
+                alloc::ITES_MAX_BLOCK_AGENTS
+            ),
+            RegisterError::Overlaps => {
+                fail!(ITES_INVALID_ARGUMENT, "block overlaps the block of a live agent")
+            }
+        })?;
+        let (made, used) = {
+            let scope = ArenaScope::enter(base, block_len);
+            let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                Agent::new(&cfg, seed)
+                    .map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
+            }));
+            (made, scope.used())
+        };
+        let made = match made {
+            Ok(m) => m,
+            Err(payload) => {
+                // The payload may live in the block: drop it while the block is registered.
+                crate::status::record_panic(payload.as_ref());
+                drop(payload);
+                alloc::unregister(slot);
+                return Err(Fail(ITES_PANIC));
+            }
+        };
+        match made {
+            Ok(mut h) if used <= block_len => {
+                h.block = Some((slot, used));
+                // SAFETY: checked non-NULL; writable by contract.
+                unsafe { write_out(out, Box::into_raw(h), "out") }
+            }
+            Ok(h) => {
+                // Parts overflowed to the heap: give everything back, then refuse.
+                drop(h);
+                alloc::unregister(slot);
+                Err(fail!(
+                    ITES_BUFFER_TOO_SMALL,
+                    "memory block of {block_len} bytes is too small: {used} bytes needed"
+                ))
+            }
+            Err(e) => {
+                // Convert (and so drop) the error while the block is registered: its message
+                // may live in the block.
+                let f = Fail::from(e);
+                alloc::unregister(slot);
+                Err(f)
+            }
+        }
+    })
+}
+
+/// Frees an agent (NULL is allowed and does nothing). A poisoned agent can be freed. For an
+/// agent created in a caller block, the block may be reused or freed after this returns.
+///
+/// # Safety
+/// `agent` is NULL or a live agent handle, not used again afterwards.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_free(agent: *mut ites_agent) {
+    if agent.is_null() {
+        return;
+    }
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        // SAFETY: a live handle from `Box::into_raw` by the caller's contract.
+        let h = unsafe { Box::from_raw(agent) };
+        let block = h.block;
+        drop(h);
+        if let Some((slot, _)) = block {
+            alloc::unregister(slot);
+        }
+    }));
+}
+
+/// Bytes of the caller block in use by an agent made by `ites_agent_create_in` (0 for an
+/// agent on the heap).
+///
+/// # Safety
+/// `agent` is a live agent handle; `bytes` points to a writable `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_block_used(agent: *const ites_agent, bytes: *mut usize) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe { with_handle_ref(agent, |h| write_out(bytes, h.block.map_or(0, |b| b.1), "bytes")) }
+}
+
+/// Starts an episode from the host's first observation. `mode` is an `ites_mode`.
+/// Starting an episode while another runs abandons the running one.
+///
+/// # Safety
+/// `agent` is a live agent handle; each `(pointer, length)` pair names readable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_begin_episode(
+    agent: *mut ites_agent,
+    obs: *const f32,
+    obs_len: usize,
+    achieved_goal: *const f32,
+    achieved_goal_len: usize,
+    goal: *const f32,
+    goal_len: usize,
+    mode: u32,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let obs = floats(obs, obs_len, "obs")?;
+            let ag = floats(achieved_goal, achieved_goal_len, "achieved_goal")?;
+            let g = floats(goal, goal_len, "goal")?;
+            let mode = mode_of(mode)?;
+            Ok(h.agent.begin_episode(obs, ag, g, mode)?)
+        })
+    }
+}
+
+/// Chooses the action for the current state into `action` (`action_dim` floats).
+/// `info` may be NULL; if not, its `size` must be `sizeof(ites_act_info)`.
+/// Nothing is written unless the call succeeds.
+///
+/// # Safety
+/// `agent` is a live agent handle; each `(pointer, length)` pair names readable (`action`:
+/// writable) floats; `info` is NULL or points to a writable `ites_act_info`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_act(
+    agent: *mut ites_agent,
+    obs: *const f32,
+    obs_len: usize,
+    achieved_goal: *const f32,
+    achieved_goal_len: usize,
+    goal: *const f32,
+    goal_len: usize,
+    action: *mut f32,
+    action_len: usize,
+    info: *mut ites_act_info,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let obs = floats(obs, obs_len, "obs")?;
+            let ag = floats(achieved_goal, achieved_goal_len, "achieved_goal")?;
+            let g = floats(goal, goal_len, "goal")?;
+            let action = floats_mut(action, action_len, "action")?;
+            let info = if info.is_null() { None } else { Some(check_size_mut(info, "info")?) };
+            let r = h.agent.act(obs, ag, g, action)?;
+            if let Some(i) = info {
+                i.new_subgoal = r.new_subgoal;
+                i.warm_up = r.warm_up;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Hands the outcome of the host's physics step to the agent (after `ites_agent_act`).
+///
+/// # Safety
+/// `agent` is a live agent handle; `transition` points to a readable `ites_transition` whose
+/// pointers name readable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_step(
+    agent: *mut ites_agent,
+    transition: *const ites_transition,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let t = check_size(transition, "transition")?;
+            let next_obs = floats(t.next_obs, t.next_obs_len, "transition->next_obs")?;
+            let next_ag =
+                floats(t.next_achieved_goal, t.next_achieved_goal_len, "transition->next_achieved_goal")?;
+            Ok(h.agent.step(&Transition {
+                reward: t.reward,
+                cost: t.cost,
+                next_obs,
+                next_achieved_goal: next_ag,
+                done: t.done != 0,
+            })?)
+        })
+    }
+}
+
+/// Runs the training due at the end of a training episode and reports it in `*report`
+/// (`report->size` set by the caller). At any other time nothing is trained.
+///
+/// # Safety
+/// `agent` is a live agent handle; `report` points to a writable `ites_update_report`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_update(
+    agent: *mut ites_agent,
+    report: *mut ites_update_report,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let out = check_size_mut(report, "report")?;
+            let r = h.agent.update()?;
+            *out = report_to_c(&r);
+            Ok(())
+        })
+    }
+}
+
+/// The probability in [0, 1] that heading for `subgoal` (relative, goal space) from `obs` is
+/// unsafe (cost model on the subgoal and, once trained, on an imagined rollout toward it).
+/// Non-finite input is `ITES_NON_FINITE`; a configuration without a cost model gives
+/// `ITES_BAD_STATE`.
+///
+/// # Safety
+/// `agent` is a live agent handle; the pairs name readable floats; `out` a writable float.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_safety(
+    agent: *mut ites_agent,
+    obs: *const f32,
+    obs_len: usize,
+    subgoal: *const f32,
+    subgoal_len: usize,
+    out: *mut f32,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let obs = floats(obs, obs_len, "obs")?;
+            let sg = floats(subgoal, subgoal_len, "subgoal")?;
+            if out.is_null() {
+                return Err(fail!(ITES_NULL_ARGUMENT, "out is NULL"));
+            }
+            let p = h.agent.safety(obs, sg)?;
+            write_out(out, p, "out")
+        })
+    }
+}
+
+/// A 64-bit digest of every weight and optimiser state (equal digests: same learned state).
+///
+/// # Safety
+/// `agent` is a live agent handle; `out` points to a writable `uint64_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_digest(agent: *const ites_agent, out: *mut u64) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe { with_handle_ref(agent, |h| write_out(out, h.agent.digest(), "out")) }
+}
+
+/// Copies the current relative subgoal (`goal_dim` floats; absolute = achieved goal +
+/// subgoal) into `out`.
+///
+/// # Safety
+/// `agent` is a live agent handle; `out` names `len` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_subgoal(
+    agent: *const ites_agent,
+    out: *mut f32,
+    len: usize,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe { with_handle_ref(agent, |h| crate::util::copy_out(out, len, h.agent.subgoal(), "out")) }
+}
+
+/// Test hook: panics inside the panic boundary, so the agent becomes poisoned. Not for
+/// production use; it exists so tests can check `ITES_PANIC` and `ITES_POISONED`.
+///
+/// # Safety
+/// `agent` is NULL or a live agent handle.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_debug_panic(agent: *mut ites_agent) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe { with_handle(agent, |_| panic!("ites_debug_panic was called")) }
+}
+
+/// Test hook: the number of allocation calls libites' allocator has served for the calling
+/// thread so far (Rust code inside libites only). Differences between two readings show
+/// whether the calls in between allocated.
+#[unsafe(no_mangle)]
+pub extern "C" fn ites_debug_alloc_count() -> u64 {
+    alloc::thread_alloc_count()
+}

@@ -1,0 +1,283 @@
+//! Status codes, the per-thread last-error message, and the panic boundary.
+//!
+//! Every fallible entry point returns an [`ites_status`]. A failing call also records a
+//! message for the calling thread, which [`ites_last_error`] copies into a caller buffer.
+//! The message lives in a fixed per-thread buffer, so recording it allocates nothing.
+
+use core::cell::{Cell, RefCell};
+use core::ffi::c_char;
+use core::fmt::{self, Write};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use kernel::ites::Error as AgentError;
+use kernel::sim::SimError;
+
+/// The result of every fallible call. `ITES_OK` is 0; the errors live in a range of their own
+/// (0x1D750001 and up) so they are not confused with errno values or other libraries' codes.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ites_status {
+    /// Success.
+    ITES_OK = 0,
+    /// A required pointer argument (handle, buffer, struct) was NULL.
+    ITES_NULL_ARGUMENT = 0x1D75_0001,
+    /// A buffer length does not match the dimension it holds.
+    ITES_WRONG_LENGTH = 0x1D75_0002,
+    /// An input value is NaN or infinite.
+    ITES_NON_FINITE = 0x1D75_0003,
+    /// A configuration field is out of range (the message names the field).
+    ITES_INVALID_CONFIG = 0x1D75_0004,
+    /// An argument is out of range (an enum value, a misaligned pointer, ...).
+    ITES_INVALID_ARGUMENT = 0x1D75_0005,
+    /// The call is not valid in the handle's state (e.g. `act` before `begin_episode`).
+    ITES_BAD_STATE = 0x1D75_0006,
+    /// A struct's `size` field does not match the size this library expects.
+    ITES_STRUCT_SIZE = 0x1D75_0007,
+    /// A caller-provided buffer or memory block is too small.
+    ITES_BUFFER_TOO_SMALL = 0x1D75_0008,
+    /// The handle panicked in an earlier call and refuses every call but `*_free`.
+    ITES_POISONED = 0x1D75_0009,
+    /// A panic was caught at the boundary (a bug in libites); the handle is now poisoned.
+    ITES_PANIC = 0x1D75_000A,
+    /// No environment, preset or algorithm has this name.
+    ITES_UNKNOWN_NAME = 0x1D75_000B,
+    /// A fixed capacity of the library is exhausted (e.g. too many agents in caller blocks).
+    ITES_RESOURCE_LIMIT = 0x1D75_000C,
+}
+
+use ites_status::*;
+
+/// Size of a buffer that always holds the whole last-error message (including its NUL).
+pub const ITES_ERROR_MESSAGE_MAX: usize = 512;
+
+thread_local! {
+    static MESSAGE: RefCell<MessageBuf> = const { RefCell::new(MessageBuf { bytes: [0; ITES_ERROR_MESSAGE_MAX - 1], len: 0 }) };
+    static IN_MESSAGE: Cell<bool> = const { Cell::new(false) };
+}
+
+struct MessageBuf {
+    bytes: [u8; ITES_ERROR_MESSAGE_MAX - 1],
+    len: usize,
+}
+
+impl Write for MessageBuf {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        // Truncate on a character boundary so the message stays valid UTF-8.
+        let room = self.bytes.len() - self.len;
+        let mut n = s.len().min(room);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.bytes[self.len..self.len + n].copy_from_slice(&s.as_bytes()[..n]);
+        self.len += n;
+        Ok(())
+    }
+}
+
+/// Records `args` as the calling thread's last-error message.
+pub(crate) fn set_message(args: fmt::Arguments<'_>) {
+    // A Display impl that itself fails at the boundary must not re-enter the buffer.
+    if IN_MESSAGE.with(|f| f.replace(true)) {
+        return;
+    }
+    MESSAGE.with(|m| {
+        if let Ok(mut m) = m.try_borrow_mut() {
+            m.len = 0;
+            let _ = m.write_fmt(args);
+        }
+    });
+    IN_MESSAGE.with(|f| f.set(false));
+}
+
+/// A failed call: the status to return; the message is already recorded.
+#[derive(Debug)]
+pub(crate) struct Fail(pub ites_status);
+
+/// Records the message and returns the failure.
+pub(crate) fn fail_with(status: ites_status, args: fmt::Arguments<'_>) -> Fail {
+    set_message(args);
+    Fail(status)
+}
+
+/// `fail!(STATUS, "format", args...)`.
+macro_rules! fail {
+    ($status:expr, $($arg:tt)*) => {
+        $crate::status::fail_with($status, format_args!($($arg)*))
+    };
+}
+pub(crate) use fail;
+
+impl From<AgentError> for Fail {
+    fn from(e: AgentError) -> Fail {
+        let status = match &e {
+            AgentError::Config { .. } => ITES_INVALID_CONFIG,
+            AgentError::WrongLength { .. } => ITES_WRONG_LENGTH,
+            AgentError::NonFinite { .. } => ITES_NON_FINITE,
+            AgentError::State(_) => ITES_BAD_STATE,
+            AgentError::OutOfMemory { .. } => ITES_BUFFER_TOO_SMALL,
+        };
+        fail_with(status, format_args!("{e}"))
+    }
+}
+
+impl From<SimError> for Fail {
+    fn from(e: SimError) -> Fail {
+        let status = match &e {
+            SimError::WrongLength { .. } => ITES_WRONG_LENGTH,
+            SimError::NonFinite { .. } => ITES_NON_FINITE,
+            SimError::UnknownEnv(_) => ITES_UNKNOWN_NAME,
+            SimError::NotRunning => ITES_BAD_STATE,
+            SimError::Invalid(_) => ITES_INVALID_ARGUMENT,
+        };
+        fail_with(status, format_args!("{e}"))
+    }
+}
+
+pub(crate) fn record_panic(payload: &(dyn core::any::Any + Send)) {
+    let what = if let Some(s) = payload.downcast_ref::<&str>() {
+        s
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.as_str()
+    } else {
+        "(no message)"
+    };
+    set_message(format_args!("panic inside libites: {what}"));
+}
+
+/// The panic boundary for calls without a handle.
+pub(crate) fn guard(f: impl FnOnce() -> Result<(), Fail>) -> ites_status {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(())) => ITES_OK,
+        Ok(Err(Fail(s))) => s,
+        Err(payload) => {
+            record_panic(payload.as_ref());
+            ITES_PANIC
+        }
+    }
+}
+
+/// A handle that can be poisoned by a panic.
+pub(crate) trait Handle {
+    /// What the handle is called in messages (`agent`, `env`).
+    const WHAT: &'static str;
+    fn poisoned(&self) -> &Cell<bool>;
+}
+
+/// The panic boundary for calls on a handle: NULL check, poison check, `catch_unwind`;
+/// a panic poisons the handle.
+///
+/// # Safety
+/// `h` is NULL or a live handle of this type that no other thread is using.
+pub(crate) unsafe fn with_handle<H: Handle>(
+    h: *mut H,
+    f: impl FnOnce(&mut H) -> Result<(), Fail>,
+) -> ites_status {
+    if h.is_null() {
+        set_message(format_args!("{} is NULL", H::WHAT));
+        return ITES_NULL_ARGUMENT;
+    }
+    // SAFETY: non-NULL and live by the caller's contract; used by this thread only.
+    let hr = unsafe { &mut *h };
+    if hr.poisoned().get() {
+        set_message(format_args!("{} is poisoned by an earlier panic; free it", H::WHAT));
+        return ITES_POISONED;
+    }
+    match catch_unwind(AssertUnwindSafe(|| f(hr))) {
+        Ok(Ok(())) => ITES_OK,
+        Ok(Err(Fail(s))) => s,
+        Err(payload) => {
+            record_panic(payload.as_ref());
+            // SAFETY: the closure's borrow ended with the unwind.
+            unsafe { (*h).poisoned().set(true) };
+            ITES_PANIC
+        }
+    }
+}
+
+/// As [`with_handle`] for calls that only read the handle.
+///
+/// # Safety
+/// `h` is NULL or a live handle of this type that no other thread is using.
+pub(crate) unsafe fn with_handle_ref<H: Handle>(
+    h: *const H,
+    f: impl FnOnce(&H) -> Result<(), Fail>,
+) -> ites_status {
+    if h.is_null() {
+        set_message(format_args!("{} is NULL", H::WHAT));
+        return ITES_NULL_ARGUMENT;
+    }
+    // SAFETY: non-NULL and live by the caller's contract.
+    let hr = unsafe { &*h };
+    if hr.poisoned().get() {
+        set_message(format_args!("{} is poisoned by an earlier panic; free it", H::WHAT));
+        return ITES_POISONED;
+    }
+    match catch_unwind(AssertUnwindSafe(|| f(hr))) {
+        Ok(Ok(())) => ITES_OK,
+        Ok(Err(Fail(s))) => s,
+        Err(payload) => {
+            record_panic(payload.as_ref());
+            hr.poisoned().set(true);
+            ITES_PANIC
+        }
+    }
+}
+
+/// A short description of a status (a static, NUL-terminated string; never NULL).
+/// Unknown values give "unknown status".
+#[unsafe(no_mangle)]
+pub extern "C" fn ites_status_str(status: u32) -> *const c_char {
+    let s: &'static [u8] = match status {
+        0 => b"ok\0",
+        0x1D75_0001 => b"null argument\0",
+        0x1D75_0002 => b"wrong length\0",
+        0x1D75_0003 => b"non-finite value\0",
+        0x1D75_0004 => b"invalid configuration\0",
+        0x1D75_0005 => b"invalid argument\0",
+        0x1D75_0006 => b"bad state\0",
+        0x1D75_0007 => b"wrong struct size\0",
+        0x1D75_0008 => b"buffer too small\0",
+        0x1D75_0009 => b"poisoned handle\0",
+        0x1D75_000A => b"panic\0",
+        0x1D75_000B => b"unknown name\0",
+        0x1D75_000C => b"resource limit\0",
+        _ => b"unknown status\0",
+    };
+    s.as_ptr().cast()
+}
+
+/// Copies the calling thread's last-error message (UTF-8, NUL-terminated) into `buf`.
+///
+/// `*written` receives the number of bytes copied, without the NUL. The message is empty if no
+/// call on this thread has failed yet; successful calls leave it unchanged. A buffer of
+/// `ITES_ERROR_MESSAGE_MAX` bytes always holds the whole message. If `len` is too small the
+/// message is truncated (still NUL-terminated, `*written` set) and `ITES_BUFFER_TOO_SMALL`
+/// returned; `len == 0` writes nothing.
+///
+/// # Safety
+/// `buf` points to `len` writable bytes; `written` to a `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_last_error(buf: *mut c_char, len: usize, written: *mut usize) -> ites_status {
+    if buf.is_null() || written.is_null() {
+        // Keep the message: this call is about reading it.
+        return ITES_NULL_ARGUMENT;
+    }
+    if len == 0 {
+        return ITES_BUFFER_TOO_SMALL;
+    }
+    MESSAGE.with(|m| {
+        let Ok(m) = m.try_borrow() else { return ITES_PANIC };
+        let mut n = m.len.min(len - 1);
+        // Do not cut a UTF-8 sequence in half.
+        while n > 0 && n < m.len && (m.bytes[n] & 0xC0) == 0x80 {
+            n -= 1;
+        }
+        // SAFETY: `buf` has `len > n` writable bytes by the caller's contract.
+        unsafe {
+            core::ptr::copy_nonoverlapping(m.bytes.as_ptr(), buf.cast::<u8>(), n);
+            *buf.add(n) = 0;
+            *written = n;
+        }
+        if n < m.len { ITES_BUFFER_TOO_SMALL } else { ITES_OK }
+    })
+}

@@ -1,0 +1,147 @@
+//! Builds the C and C++ programs of `tests/` against libites with the system compilers
+//! (`cc` and `c++`, or `$CC` / `$CXX`) and runs them:
+//!
+//! - `ffi_train.c`: C11, `-Wall -Wextra -Werror -pedantic`, AddressSanitizer +
+//!   UndefinedBehaviorSanitizer, linked statically and dynamically: trains ITES on PointGoal1;
+//! - `ffi_train.cpp`: C++17 through `ites.hpp`, sanitizers, static;
+//! - `ffi_hostile.c`: hostile calls and their statuses, sanitizers, static;
+//! - `ffi_replay.c`: determinism (action bytes, digests), zero allocations in act/step/update,
+//!   agents inside caller blocks; sanitizers, static and dynamic.
+//!
+//! The sanitizers instrument the C/C++ side (every buffer libites reads or writes belongs to
+//! it); libites itself is plain Rust. Static linking with ASan works with gcc 12: the program
+//! is linked with `-fsanitize=...` and libites.a is an ordinary archive.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// `target/<profile>`, where cargo puts libites.a and libites.so next to the `deps` folder of
+/// this test binary.
+fn lib_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
+    for f in ["libites.a", "libites.so"] {
+        assert!(dir.join(f).exists(), "{} is missing: build the ites-ffi crate first", dir.join(f).display());
+    }
+    dir
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+fn out_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ffi-programs");
+    std::fs::create_dir_all(&d).expect("create the output folder");
+    d
+}
+
+#[derive(Clone, Copy)]
+enum Link {
+    Static,
+    Dynamic,
+}
+
+const SANITIZE: &[&str] =
+    &["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"];
+
+/// Compiles `tests/<source>` and links it with libites; returns the executable.
+fn build(source: &str, cxx: bool, link: Link) -> PathBuf {
+    let lib = lib_dir();
+    let root = root();
+    let stem = source.replace('.', "_");
+    let exe = out_dir().join(format!(
+        "{stem}-{}",
+        match link {
+            Link::Static => "static",
+            Link::Dynamic => "dynamic",
+        }
+    ));
+    let compiler = if cxx {
+        std::env::var("CXX").unwrap_or_else(|_| "c++".into())
+    } else {
+        std::env::var("CC").unwrap_or_else(|_| "cc".into())
+    };
+    let mut cmd = Command::new(&compiler);
+    cmd.arg(if cxx { "-std=c++17" } else { "-std=c11" })
+        .args(["-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1"])
+        .args(SANITIZE)
+        .arg(format!("-I{}", root.join("include").display()))
+        .arg(root.join("tests").join(source))
+        .arg("-o")
+        .arg(&exe);
+    match link {
+        Link::Static => {
+            cmd.arg(lib.join("libites.a"));
+        }
+        Link::Dynamic => {
+            cmd.arg(format!("-L{}", lib.display()))
+                .arg("-l:libites.so")
+                .arg(format!("-Wl,-rpath,{}", lib.display()));
+        }
+    }
+    cmd.args(["-lm", "-lpthread", "-ldl"]);
+    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {compiler}: {e}"));
+    assert!(
+        out.status.success(),
+        "{compiler} failed on {source}:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+/// Runs a built program and returns its standard output; fails the test on a non-zero exit
+/// or a sanitizer report.
+fn run(exe: &Path) -> String {
+    let out = Command::new(exe)
+        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:halt_on_error=1")
+        .env("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", exe.display()));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{} failed ({}):\n{stdout}\n{stderr}", exe.display(), out.status);
+    assert!(
+        !stderr.contains("runtime error") && !stderr.contains("AddressSanitizer"),
+        "sanitizer report from {}:\n{stderr}",
+        exe.display()
+    );
+    stdout
+}
+
+/// The C11 training program, linked statically and dynamically; both train identically.
+#[test]
+fn c11_training_with_sanitizers_static_and_dynamic() {
+    let a = run(&build("ffi_train.c", false, Link::Static));
+    let b = run(&build("ffi_train.c", false, Link::Dynamic));
+    assert!(a.contains("ffi_train: ok") && b.contains("ffi_train: ok"), "{a}\n{b}");
+    let digest = |s: &str| s.lines().find(|l| l.contains("digest")).map(str::to_owned);
+    assert!(digest(&a).is_some());
+    assert_eq!(digest(&a), digest(&b));
+}
+
+#[test]
+fn cpp17_training_through_ites_hpp() {
+    let out = run(&build("ffi_train.cpp", true, Link::Static));
+    assert!(out.contains("ffi_train.cpp: ok"), "{out}");
+}
+
+#[test]
+fn c11_hostile_calls() {
+    let out = run(&build("ffi_hostile.c", false, Link::Static));
+    assert!(out.contains("ffi_hostile: ok"), "{out}");
+}
+
+#[test]
+fn c11_replay_no_allocation_and_blocks_static() {
+    let out = run(&build("ffi_replay.c", false, Link::Static));
+    assert!(out.contains("ffi_replay: ok"), "{out}");
+}
+
+#[test]
+fn c11_replay_no_allocation_and_blocks_dynamic() {
+    let out = run(&build("ffi_replay.c", false, Link::Dynamic));
+    assert!(out.contains("ffi_replay: ok"), "{out}");
+}
