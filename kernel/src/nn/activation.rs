@@ -5,8 +5,9 @@
 //! softplus and their backward passes), run on the widest SIMD path the CPU has; every path
 //! gives the bits of the portable scalar path, so results are the same on every platform.
 //!
-//! Backward functions use the stored output `a` and, for swish and scaled tanh, an auxiliary
-//! buffer (the pre-activation `z` and `tanh(z)` respectively).
+//! Backward functions never need the pre-activation `z`: they use the stored output `a` and,
+//! for swish and scaled tanh, an auxiliary buffer (`σ(z)` and `tanh(z)` respectively), so no
+//! transcendental function is evaluated twice.
 
 use crate::math::vecops;
 
@@ -26,7 +27,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// Whether the backward pass needs an auxiliary buffer (the pre-activation `z` for swish).
+    /// Whether the backward pass needs an auxiliary buffer (`σ(z)` for swish).
     #[inline]
     pub fn needs_aux(self) -> bool {
         matches!(self, Activation::Swish)
@@ -55,6 +56,11 @@ impl OutAct {
 /// The logistic function `1 / (1 + e^{-z})` ([`vecops::sigmoid_f32`]).
 #[inline]
 pub fn sigmoid(z: f32) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has FMA.
+        return unsafe { fma::sigmoid(z) };
+    }
     vecops::sigmoid_f32(z)
 }
 
@@ -62,7 +68,15 @@ pub fn sigmoid(z: f32) -> f32 {
 /// `log1p(e^x)` ([`vecops::softplus_f32`]).
 #[inline]
 pub fn softplus(x: f32) -> f32 {
-    if x > 20.0 { x } else { vecops::softplus_f32(x) }
+    if x > 20.0 {
+        return x;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has FMA.
+        return unsafe { fma::softplus(x) };
+    }
+    vecops::softplus_f32(x)
 }
 
 /// The derivative of [`softplus`] as PyTorch computes it: `1` when `x > 20`, else
@@ -70,16 +84,51 @@ pub fn softplus(x: f32) -> f32 {
 #[inline]
 pub fn softplus_grad(x: f32) -> f32 {
     if x > 20.0 {
-        1.0
-    } else {
-        let z = vecops::exp_f32(x);
-        z / (z + 1.0)
+        return 1.0;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has FMA.
+        let z = unsafe { fma::exp(x) };
+        return z / (z + 1.0);
+    }
+    let z = vecops::exp_f32(x);
+    z / (z + 1.0)
+}
+
+/// Whether the CPU has hardware FMA (cached by `std`).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_fma() -> bool {
+    std::is_x86_feature_detected!("fma")
+}
+
+/// The scalar `vecops` functions compiled with FMA enabled: their fused multiply-adds become
+/// single instructions instead of calls to a software `fmaf`. Same bits (an FMA is correctly
+/// rounded either way).
+#[cfg(target_arch = "x86_64")]
+mod fma {
+    use crate::math::vecops;
+
+    #[target_feature(enable = "fma")]
+    pub(super) unsafe fn sigmoid(z: f32) -> f32 {
+        vecops::sigmoid_f32(z)
+    }
+
+    #[target_feature(enable = "fma")]
+    pub(super) unsafe fn softplus(x: f32) -> f32 {
+        vecops::softplus_f32(x)
+    }
+
+    #[target_feature(enable = "fma")]
+    pub(super) unsafe fn exp(x: f32) -> f32 {
+        vecops::exp_f32(x)
     }
 }
 
 /// Applies `act` in place: on entry `a` holds the pre-activations `z`, on exit the outputs.
-/// `aux` (same length as `a` when `act.needs_aux()`, otherwise ignored) receives `z` for
-/// swish.
+/// `aux` (same length as `a` when `act.needs_aux()`, otherwise ignored) receives `σ(z)` for
+/// swish, whose output is the product `z·σ(z)` (one rounding).
 pub fn hidden_forward(act: Activation, a: &mut [f32], aux: &mut [f32]) {
     match act {
         // `z ≤ 0 → +0`; NaN passes.
@@ -87,8 +136,10 @@ pub fn hidden_forward(act: Activation, a: &mut [f32], aux: &mut [f32]) {
         Activation::Tanh => vecops::tanh_inplace(a),
         Activation::Sigmoid => vecops::sigmoid_inplace(a),
         Activation::Swish => {
-            aux.copy_from_slice(a);
-            vecops::swish(aux, a);
+            vecops::sigmoid(a, aux);
+            for (v, &s) in a.iter_mut().zip(aux.iter()) {
+                *v *= s;
+            }
         }
         Activation::Identity => {}
     }
@@ -96,15 +147,20 @@ pub fn hidden_forward(act: Activation, a: &mut [f32], aux: &mut [f32]) {
 
 /// Multiplies the gradient `g` (dL/da) in place by `da/dz`, given the outputs `a` and the
 /// auxiliary buffer written by [`hidden_forward`]:
-/// relu `a > 0 ? g : 0`; tanh `g·(1 − a²)`; sigmoid `g·(a(1 − a))`; swish
-/// `g·(s + z·s·(1 − s))` with `s = σ(z)` recomputed from `z` (the `vecops` backward kernels).
+/// relu `a > 0 ? g : 0`; tanh `g·(1 − a²)`; sigmoid `g·(a(1 − a))` (the `vecops` backward
+/// kernels); swish `g·(s + a·(1 − s))` with `s = σ(z)` from `aux` (`= σ + zσ(1 − σ)`).
 pub fn hidden_backward(act: Activation, a: &[f32], aux: &[f32], g: &mut [f32]) {
     debug_assert_eq!(a.len(), g.len());
     match act {
         Activation::Relu => vecops::relu_backward(a, g),
         Activation::Tanh => vecops::tanh_backward(a, g),
         Activation::Sigmoid => vecops::sigmoid_backward(a, g),
-        Activation::Swish => vecops::swish_backward(aux, g),
+        Activation::Swish => {
+            debug_assert_eq!(aux.len(), a.len());
+            for ((g, &a), &s) in g.iter_mut().zip(a).zip(aux) {
+                *g *= s + a * (1.0 - s);
+            }
+        }
         Activation::Identity => {}
     }
 }
