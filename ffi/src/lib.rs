@@ -80,6 +80,16 @@ pub mod testing {
         Some(used)
     }
 
+    /// The kernel task of a C task.
+    pub fn task_of(t: &crate::ites_task) -> kernel::ites::Task {
+        crate::config::task_from_c(t).expect("a valid ites_task")
+    }
+
+    /// The kernel configuration of a C configuration (not validated), or the error message.
+    pub fn config_of(c: &crate::ites_config) -> Result<kernel::ites::Config, String> {
+        crate::config::config_from_c(c).map_err(|f| format!("{:?}", f.0))
+    }
+
     /// The block size `ites_agent_memory_size` reports for `config`.
     pub fn block_bytes_for(config: &kernel::ites::Config) -> usize {
         crate::alloc::arena_bytes_for(config.memory_bytes()) + crate::agent::ITES_BLOCK_ALIGN

@@ -29,7 +29,7 @@ fn check_ptr(p: *const f32, len: usize, what: &str) -> Result<(), Fail> {
     if p.is_null() {
         return Err(fail!(ITES_NULL_ARGUMENT, "{what} is NULL"));
     }
-    if (p as usize) % align_of::<f32>() != 0 {
+    if !p.is_aligned() {
         return Err(fail!(ITES_INVALID_ARGUMENT, "{what} is not aligned for float"));
     }
     if len > isize::MAX as usize / size_of::<f32>() {
@@ -60,7 +60,7 @@ pub(crate) unsafe fn check_size<'a, T>(p: *const T, what: &str) -> Result<&'a T,
     if p.is_null() {
         return Err(fail!(ITES_NULL_ARGUMENT, "{what} is NULL"));
     }
-    if (p as usize) % align_of::<T>() != 0 {
+    if !p.is_aligned() {
         return Err(fail!(ITES_INVALID_ARGUMENT, "{what} is misaligned"));
     }
     // SAFETY: non-NULL, aligned; every ABI struct starts with its `size_t size` field.
@@ -108,7 +108,7 @@ pub(crate) unsafe fn write_out<T>(p: *mut T, v: T, what: &str) -> Result<(), Fai
     if p.is_null() {
         return Err(fail!(ITES_NULL_ARGUMENT, "{what} is NULL"));
     }
-    if (p as usize) % align_of::<T>() != 0 {
+    if !p.is_aligned() {
         return Err(fail!(ITES_INVALID_ARGUMENT, "{what} is misaligned"));
     }
     // SAFETY: non-NULL, aligned, writable by contract.
