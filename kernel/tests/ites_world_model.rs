@@ -365,7 +365,8 @@ fn imagination_input_gradients_match_finite_differences_along_a_routed_chain() {
 
     let check = |what: &str, i: usize, analytic: f32, num: f64| {
         let err = (analytic as f64 - num).abs();
-        assert!(err <= 2e-3 * num.abs().max(1.0), "{what}[{i}]: analytic {analytic}, numeric {num}");
+        // Measured: max error 1.4e-5 for gradients of 4e-4 … 0.6.
+        assert!(err <= 2e-3 * num.abs() + 3e-5, "{what}[{i}]: analytic {analytic}, numeric {num}");
     };
     for i in 0..n * OBS {
         let eps = 1e-2 * sd[i % OBS];

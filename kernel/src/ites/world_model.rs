@@ -750,7 +750,7 @@ impl WorldModel {
 /// `(median, best)` wall-clock milliseconds of one training minibatch (staging from the
 /// buffer, the routed forward of `members × batch` rows, the Gaussian NLL, the backward pass
 /// and the Adam step), single thread, for a model of `cfg` over `obs_dim` states and
-/// `action_dim` actions: `reps` timed repeats of about 50 ms each (at least one minibatch)
+/// `action_dim` actions: `reps` timed repeats of about 4 ms each (at least one minibatch)
 /// after one warm-up minibatch. On a loaded machine the best repeat estimates the code's own
 /// speed, the median what the machine delivers.
 pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize, reps: usize) -> (f64, f64) {
@@ -784,7 +784,7 @@ pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize
     let t0 = std::time::Instant::now();
     std::hint::black_box(wm.minibatch(0, batch, n_train));
     let once = t0.elapsed().as_secs_f64().max(1e-9);
-    let iters = ((0.05 / once) as usize).max(1);
+    let iters = ((0.004 / once) as usize).max(1);
     let mut times = Vec::with_capacity(reps.max(1));
     for _ in 0..reps.max(1) {
         let t = std::time::Instant::now();
