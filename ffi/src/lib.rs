@@ -55,9 +55,12 @@ pub extern "C" fn ites_version_number() -> u32 {
     ITES_VERSION_MAJOR * 10000 + ITES_VERSION_MINOR * 100 + ITES_VERSION_PATCH
 }
 
-#[doc(hidden)]
-pub mod testing {
-    //! Hooks for libites' own Rust tests (not part of the C ABI).
+#[cfg(test)]
+mod tests;
+
+#[cfg(test)]
+mod testing {
+    //! Hooks for libites' own Rust tests.
 
     /// Creates an agent for `config` the way `ites_agent_create_in` does, with a block of one
     /// byte, so every allocation overflows to the heap; returns the block bytes the creation

@@ -12,29 +12,12 @@
 //! it); libites itself is plain Rust. Static linking with ASan works with gcc 12: the program
 //! is linked with `-fsanitize=...` and libites.a is an ordinary archive.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// `target/<profile>`, where cargo puts libites.a and libites.so next to the `deps` folder of
-/// this test binary.
-fn lib_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
-    for f in ["libites.a", "libites.so"] {
-        assert!(dir.join(f).exists(), "{} is missing: build the ites-ffi crate first", dir.join(f).display());
-    }
-    dir
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
-}
-
-fn out_dir() -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ffi-programs");
-    std::fs::create_dir_all(&d).expect("create the output folder");
-    d
-}
+use common::{lib_dir, out_dir, root};
 
 #[derive(Clone, Copy)]
 enum Link {

@@ -1,12 +1,13 @@
-//! Rust-side tests of the C ABI (through the `ites` rlib of the ffi crate, so libites'
-//! allocator is this test binary's allocator): versions against `Cargo.toml` and the header,
-//! the block-size bound for every preset and algorithm, misaligned buffers, configuration
-//! round trips, and independent handles on parallel threads.
+//! Rust-side tests of the C ABI (unit tests, so libites' allocator is the test binary's
+//! allocator): versions against `Cargo.toml` and the header, the block-size bound for every
+//! preset and algorithm, misaligned buffers, configuration round trips, and independent
+//! handles on parallel threads.
 
 use std::ffi::CStr;
 use std::ptr;
 
-use ites::*;
+use crate::testing;
+use crate::*;
 use kernel::ites::{Algo, Config, Preset, Task};
 
 fn sized<T>() -> T {
