@@ -220,5 +220,5 @@ pub(crate) fn thread_alloc_count() -> u64 {
 /// creation, the configuration copy and the handle. Checked against measured creations of
 /// every preset and algorithm by the tests.
 pub(crate) fn arena_bytes_for(memory_bytes: usize) -> usize {
-    memory_bytes + memory_bytes / 16 + 256 * 1024
+    memory_bytes + memory_bytes / 64 + 256 * 1024
 }

@@ -144,7 +144,7 @@ fn block_size_bound_holds_for_every_preset_and_algorithm() {
     }
     eprintln!("worst creation / memory_bytes ratio: {worst:.4}");
     // The headroom over memory_bytes is small.
-    assert!(worst < 1.06, "creation needs up to {worst:.3}x Config::memory_bytes");
+    assert!(worst < 1.0125, "creation needs up to {worst:.3}x Config::memory_bytes");
 }
 
 #[test]
