@@ -233,6 +233,9 @@ pub unsafe extern "C" fn ites_agent_create_in(
                 fail!(ITES_INVALID_ARGUMENT, "block overlaps the block of a live agent")
             }
         })?;
+        // Lazily created per-thread state of std (the thread handle) must not land in the
+        // block, which the caller may free after the agent.
+        let _ = std::thread::current();
         let (made, used) = {
             let scope = ArenaScope::enter(base, block_len);
             let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
