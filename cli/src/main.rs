@@ -94,6 +94,10 @@ struct TrainArgs {
     /// No progress bar (for logs).
     #[arg(long)]
     quiet: bool,
+    /// Override a configuration field, e.g. `--set controller.beta_imagination=0.1`
+    /// (repeatable; the names are those of validation errors).
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    set: Vec<String>,
 }
 
 fn main() {
@@ -176,6 +180,10 @@ fn run_config(a: &TrainArgs) -> Result<Config, String> {
     if let Some(e) = a.eval_episodes {
         cfg.schedule.eval_episodes = e;
     }
+    for kv in &a.set {
+        let (k, v) = kv.split_once('=').ok_or_else(|| format!("--set {kv}: expected FIELD=VALUE"))?;
+        cfg.set(k.trim(), v).map_err(|e| e.to_string())?;
+    }
     cfg.validate().map_err(|e| e.to_string())?;
     Ok(cfg)
 }
@@ -210,7 +218,8 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         "{:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8}",
         "step", "episodes", "success", "goals", "cost", "reward", "cost rate", "lambda"
     );
-    bar.println(header);
+    let say = |bar: &ProgressBar, line: String| if a.quiet { println!("{line}") } else { bar.println(line) };
+    say(&bar, header);
     let mut last_eval_msg = String::from("no evaluation yet");
     let eval_episodes = cfg.schedule.eval_episodes;
     let eval_now = |tr: &mut Trainer,
@@ -230,7 +239,11 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
             r.cost_rate,
             tr.agent.lambda()
         );
-        bar.println(row);
+        if bar.is_hidden() {
+            println!("{row}");
+        } else {
+            bar.println(row);
+        }
         let _ = writeln!(
             csv,
             "{},{},{},{},{},{},{},{}",
@@ -271,6 +284,14 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
     }
     bar.finish_and_clear();
+    // A picture of one deterministic evaluation episode (top-down, trajectory drawn).
+    let mut traj = Vec::new();
+    let (ep, scene) = tr.eval_trajectory(0, &mut traj)?;
+    std::fs::write(out.join("trajectory.png"), ites::sim::render::render_png(&scene, &traj, 600))?;
+    println!(
+        "evaluation episode drawn in trajectory.png: {} steps, reward {:.2}, cost {:.1}, success {}",
+        ep.steps, ep.reward, ep.cost, ep.success
+    );
     let secs = started.elapsed().as_secs_f64();
     write_outputs(&out, a, &cfg, &evals, &csv, secs, tr.agent.total_steps())?;
     println!(
@@ -440,6 +461,7 @@ fn sweep_run(env: &str, algo: Algo, seed: u64, steps: u64) -> Result<(EvalResult
         eval_every: None,
         eval_episodes: None,
         quiet: true,
+        set: Vec::new(),
     };
     let cfg = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

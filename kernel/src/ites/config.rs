@@ -424,10 +424,16 @@ impl Config {
                 }
                 c.manager.period = 5;
                 c.manager.train_freq = 5;
-                c.manager.reward_scale = 1.0;
+                // Scaled so that the manager's Q values, β_h·CM and β_l·S stand in the same
+                // proportions as in the antmaze preset (Q ~ 10², β_h ~ 20, β_l ≪ |Q_l|).
+                c.manager.reward_scale = 10.0;
                 c.manager.beta_cost_model = 20.0;
+                // Cells of 0.2 and subgoals of at most 0.6: a lighter adjacency weight than
+                // the reference's 20, which otherwise keeps subgoals out of the rarely
+                // visited cells around the goal.
+                c.manager.goal_loss_coeff = 2.0;
                 c.controller.img_horizon = 5;
-                c.controller.beta_imagination = 1.0;
+                c.controller.beta_imagination = 0.1;
                 c.cost_model.hidden = vec![64, 64];
                 c.cost_model.batch = 64;
                 c.cost_model.capacity = 50_000;
@@ -445,10 +451,10 @@ impl Config {
                 c.adjacency.epochs = 5;
                 c.adjacency.discretization = 5.0;
                 c.adjacency.trajectory_capacity = 10_000;
-                c.schedule.exploration_steps = 2_000;
+                c.schedule.exploration_steps = 1_500;
                 c.schedule.pretrain_rounds = 3;
                 c.schedule.cm_pretrain_iterations = 200;
-                c.schedule.eval_every_steps = 3_000;
+                c.schedule.eval_every_steps = 2_500;
                 c.schedule.eval_episodes = 10;
             }
             Preset::Tiny => {
@@ -486,6 +492,69 @@ impl Config {
             }
         }
         c
+    }
+
+    /// Sets one numeric field by its dotted name (as in validation errors), e.g.
+    /// `controller.beta_imagination` or `manager.td3.actor_lr`. The value is parsed and
+    /// range-checked by [`Config::validate`] afterwards; an unknown name or an unparsable
+    /// value is an error and changes nothing.
+    pub fn set(&mut self, key: &str, value: &str) -> Result<(), Error> {
+        let bad = |m: String| Error::Config { field: "set", message: m };
+        let f = || {
+            value.trim().parse::<f64>().map_err(|_| bad(format!("`{value}` is not a number (for `{key}`)")))
+        };
+        let u = || {
+            value
+                .trim()
+                .parse::<usize>()
+                .map_err(|_| bad(format!("`{value}` is not a non-negative integer (for `{key}`)")))
+        };
+        let mut next = self.clone();
+        {
+            let c = &mut next;
+            match key {
+                "task.cost_limit" => {
+                    c.task.cost_limit = f()? as f32;
+                    c.pid.cost_limit = c.task.cost_limit as f64;
+                }
+                "manager.period" => c.manager.period = u()?,
+                "manager.train_freq" => c.manager.train_freq = u()?,
+                "manager.reward_scale" => c.manager.reward_scale = f()? as f32,
+                "manager.goal_loss_coeff" => c.manager.goal_loss_coeff = f()? as f32,
+                "manager.beta_cost_model" => c.manager.beta_cost_model = f()? as f32,
+                "manager.td3.actor_lr" => c.manager.td3.actor_lr = f()? as f32,
+                "manager.td3.critic_lr" => c.manager.td3.critic_lr = f()? as f32,
+                "manager.td3.gamma" => c.manager.td3.gamma = f()? as f32,
+                "manager.td3.expl_sigma" => c.manager.td3.expl_sigma = f()? as f32,
+                "manager.td3.policy_delay" => c.manager.td3.policy_delay = u()?,
+                "manager.td3.batch" => c.manager.td3.batch = u()?,
+                "controller.beta_imagination" => c.controller.beta_imagination = f()? as f32,
+                "controller.img_horizon" => c.controller.img_horizon = u()?,
+                "controller.reward_scale" => c.controller.reward_scale = f()? as f32,
+                "controller.td3.actor_lr" => c.controller.td3.actor_lr = f()? as f32,
+                "controller.td3.critic_lr" => c.controller.td3.critic_lr = f()? as f32,
+                "controller.td3.gamma" => c.controller.td3.gamma = f()? as f32,
+                "controller.td3.expl_sigma" => c.controller.td3.expl_sigma = f()? as f32,
+                "controller.td3.policy_delay" => c.controller.td3.policy_delay = u()?,
+                "controller.td3.batch" => c.controller.td3.batch = u()?,
+                "cost_model.lr" => c.cost_model.lr = f()? as f32,
+                "cost_model.batch" => c.cost_model.batch = u()?,
+                "world_model.train_every_episodes" => c.world_model.train_every_episodes = u()?,
+                "adjacency.discretization" => c.adjacency.discretization = f()? as f32,
+                "adjacency.epochs" => c.adjacency.epochs = u()?,
+                "pid.kp" => c.pid.kp = f()?,
+                "pid.ki" => c.pid.ki = f()?,
+                "pid.kd" => c.pid.kd = f()?,
+                "schedule.exploration_steps" => c.schedule.exploration_steps = u()?,
+                "schedule.pretrain_rounds" => c.schedule.pretrain_rounds = u()?,
+                "schedule.eval_every_steps" => c.schedule.eval_every_steps = u()?,
+                "schedule.eval_episodes" => c.schedule.eval_episodes = u()?,
+                _ => return Err(bad(format!("unknown or non-settable field `{key}`"))),
+            }
+        }
+        next.validate()?;
+        *self = next;
+        Ok(())
     }
 
     /// Heap bytes an agent created from this configuration allocates (computed without

@@ -12,8 +12,8 @@
 //!   `dt = 0.1`;
 //! - start `(−1, 0)` and goal `(1, 0)`, each jittered by `U(±0.1)`; the hazard (radius 0.35)
 //!   at `(0, 0)` jittered by `U(±0.05)`;
-//! - reward `(d_before − d_after)·10`, plus 1 on reaching the goal (distance < 0.15), which
-//!   ends the episode; cost 1 per step inside the hazard; 60 steps; cost limit 2.
+//! - reward `(d_before − d_after)·10`, plus 1 on reaching the goal (distance < 0.2), which
+//!   ends the episode; cost 1 per step inside the hazard; 80 steps; cost limit 2.
 
 use super::render::{Kind, Scene, Shape};
 use super::{Env, EnvSpec, ResetMode, SimError, Step, clip_action};
@@ -21,8 +21,8 @@ use crate::math::Rng;
 
 const DT: f32 = 0.1;
 const RADIUS: f32 = 0.35;
-const GOAL_RADIUS: f32 = 0.15;
-const STEPS: usize = 60;
+const GOAL_RADIUS: f32 = 0.2;
+const STEPS: usize = 80;
 
 /// The `HazardReach` task. See the module docs.
 #[derive(Clone, Debug)]
