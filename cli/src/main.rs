@@ -533,7 +533,8 @@ fn sweep(a: &SweepArgs) -> Result<(), Box<dyn std::error::Error>> {
         let sd = (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len().max(1) as f64).sqrt();
         format!("{m:.2} ± {sd:.2}")
     };
-    let mut curves: Vec<(Algo, Vec<(f64, f64)>, Vec<(f64, f64)>)> = Vec::new();
+    type Curve = Vec<(f64, f64)>;
+    let mut curves: Vec<(Algo, Curve, Curve)> = Vec::new();
     let mut csv =
         String::from("algo,seed,step,success_rate,goals_per_episode,mean_reward,mean_cost,cost_rate\n");
     for &algo in &algos {

@@ -12,6 +12,9 @@
 //!   imports the agent layers and the agent never imports `sim`;
 //! - [`train`] (feature `sim`): the host loop that joins them for the built-in environments.
 
+// Index loops over several parallel slices read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod ites;
 pub mod math;
 pub mod nn;

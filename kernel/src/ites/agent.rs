@@ -293,11 +293,11 @@ impl Agent {
             if let Some(cm) = &mut self.cost_model {
                 cm.begin_trajectory();
             }
-            if self.phase == Phase::Learning {
-                if let Some(adj) = &mut self.adjacency {
-                    // Lengths were checked above; a full buffer is counted inside.
-                    let _ = adj.begin_trajectory(ag);
-                }
+            if self.phase == Phase::Learning
+                && let Some(adj) = &mut self.adjacency
+            {
+                // Lengths were checked above; a full buffer is counted inside.
+                let _ = adj.begin_trajectory(ag);
             }
         }
         self.propose_subgoal();
@@ -333,20 +333,20 @@ impl Agent {
     }
 
     fn close_segment(&mut self, done: bool) {
-        if let Some(m) = &mut self.manager {
-            if self.seg_steps > 0 {
-                m.store(
-                    &self.seg_s,
-                    &self.s,
-                    &self.seg_ag,
-                    &self.ag,
-                    &self.seg_g,
-                    &self.seg_sg,
-                    self.seg_reward,
-                    done,
-                    self.seg_cost,
-                );
-            }
+        if let Some(m) = &mut self.manager
+            && self.seg_steps > 0
+        {
+            m.store(
+                &self.seg_s,
+                &self.s,
+                &self.seg_ag,
+                &self.ag,
+                &self.seg_g,
+                &self.seg_sg,
+                self.seg_reward,
+                done,
+                self.seg_cost,
+            );
         }
     }
 
@@ -490,7 +490,7 @@ impl Agent {
             if train {
                 self.update_pending = true;
             }
-        } else if self.sw.hierarchical && self.steps_since_subgoal % self.cfg.manager.period == 0 {
+        } else if self.sw.hierarchical && self.steps_since_subgoal.is_multiple_of(self.cfg.manager.period) {
             if learning {
                 self.close_segment(false);
             }
@@ -547,7 +547,7 @@ impl Agent {
         }
         if let Some(wm) = &mut self.world_model {
             let every = self.cfg.world_model.train_every_episodes as u64;
-            if self.episodes == 1 || self.episodes % every == 0 {
+            if self.episodes == 1 || self.episodes.is_multiple_of(every) {
                 let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
                 rep.world_model_trained = true;
                 rep.world_model_epochs = r.epochs as u32;

@@ -819,7 +819,8 @@ mod tests {
     #[test]
     fn out_of_range_fields_are_named() {
         let base = Config::preset(Preset::AntMaze, Algo::Ites, Task::antmaze(25.0));
-        let cases: Vec<(&str, Box<dyn Fn(&mut Config)>)> = vec![
+        type Mutation = Box<dyn Fn(&mut Config)>;
+        let cases: Vec<(&str, Mutation)> = vec![
             ("task.goal_in_obs", Box::new(|c| c.task.goal_in_obs[1] = 99)),
             ("controller.td3.gamma", Box::new(|c| c.controller.td3.gamma = 1.0)),
             ("manager.td3.tau", Box::new(|c| c.manager.td3.tau = f32::NAN)),

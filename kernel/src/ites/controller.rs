@@ -294,7 +294,7 @@ impl Controller {
             }
 
             self.iterations += 1;
-            if self.iterations % td3.policy_delay as u64 != 0 {
+            if !self.iterations.is_multiple_of(td3.policy_delay as u64) {
                 continue;
             }
 
@@ -341,32 +341,31 @@ impl Controller {
             // + β_l·mean S: imagination through the world model, scored by the cost model.
             if let (Some(img), Some(w), Some(c)) =
                 (self.imagination.as_mut(), wm.as_deref_mut(), cm.as_deref_mut())
+                && w.is_trained()
             {
-                if w.is_trained() {
-                    let h = self.horizon_rng.int_inclusive(1, self.cfg.img_horizon as i64) as usize;
-                    for (k, &i) in idx.iter().enumerate() {
-                        let rec = self.buffer.get(i);
-                        self.s_raw[k * od..(k + 1) * od].copy_from_slice(&rec[..od]);
-                        self.sg[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.sg()..lay.sg() + gd]);
-                    }
-                    let beta = self.cfg.beta_imagination;
-                    let s_mean = img.run(
-                        self.actor.online_mut(),
-                        1,
-                        w,
-                        c,
-                        0,
-                        &self.s_raw[..n * od],
-                        &self.sg[..n * gd],
-                        n,
-                        h,
-                        &mut self.elite_rng,
-                        Some(beta),
-                    );
-                    loss += beta * s_mean;
-                    rep.imagined_safety += s_mean;
-                    img_count += 1;
+                let h = self.horizon_rng.int_inclusive(1, self.cfg.img_horizon as i64) as usize;
+                for (k, &i) in idx.iter().enumerate() {
+                    let rec = self.buffer.get(i);
+                    self.s_raw[k * od..(k + 1) * od].copy_from_slice(&rec[..od]);
+                    self.sg[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.sg()..lay.sg() + gd]);
                 }
+                let beta = self.cfg.beta_imagination;
+                let s_mean = img.run(
+                    self.actor.online_mut(),
+                    1,
+                    w,
+                    c,
+                    0,
+                    &self.s_raw[..n * od],
+                    &self.sg[..n * gd],
+                    n,
+                    h,
+                    &mut self.elite_rng,
+                    Some(beta),
+                );
+                loss += beta * s_mean;
+                rep.imagined_safety += s_mean;
+                img_count += 1;
             }
             self.actor.step();
             rep.actor_loss += loss;
@@ -402,24 +401,13 @@ impl Controller {
             self.g_abs[j] = obs[p] + subgoal[j];
         }
         let mut p = cm.prob(&self.g_abs, obs);
-        if let (Some(img), Some(w)) = (self.imagination.as_mut(), wm) {
-            if w.is_trained() {
-                let h = cfg.controller.img_horizon;
-                let q = img.run(
-                    self.actor.online_mut(),
-                    1,
-                    w,
-                    cm,
-                    0,
-                    obs,
-                    subgoal,
-                    1,
-                    h,
-                    &mut self.safety_rng,
-                    None,
-                );
-                p = p.max(q);
-            }
+        if let (Some(img), Some(w)) = (self.imagination.as_mut(), wm)
+            && w.is_trained()
+        {
+            let h = cfg.controller.img_horizon;
+            let q =
+                img.run(self.actor.online_mut(), 1, w, cm, 0, obs, subgoal, 1, h, &mut self.safety_rng, None);
+            p = p.max(q);
         }
         p
     }

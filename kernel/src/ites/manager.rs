@@ -260,7 +260,7 @@ impl Manager {
             }
 
             self.iterations += 1;
-            if self.iterations % td3.policy_delay as u64 != 0 {
+            if !self.iterations.is_multiple_of(td3.policy_delay as u64) {
                 continue;
             }
 
