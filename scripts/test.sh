@@ -1,8 +1,22 @@
 #!/usr/bin/env bash
-# The whole test suite: every crate's tests in the dev profile (optimised dependencies,
-# debug assertions on), then the determinism tests once more in release, where they must
-# reproduce the same frozen digests.
+# The whole test suite (the README's test command):
+# 1. MuJoCo 2.2.2 is fetched from PyPI for the MuJoCo host test (in CI a failed fetch fails
+#    the run; elsewhere that one test says it was skipped);
+# 2. every crate's tests in the dev profile (our code at opt-level 2 with debug assertions,
+#    dependencies fully optimised): unit, property, gradient, learning, C/C++/MuJoCo hosts;
+# 3. every frozen-digest test again in an optimised build (profile `golden`), where it must
+#    reproduce the same bits as in the dev build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+if [[ -z "${ITES_MUJOCO_DIR:-}" ]]; then
+  if dir="$(bash scripts/fetch-mujoco.sh "$PWD/target/mujoco-2.2.2")"; then
+    export ITES_MUJOCO_DIR="$dir"
+  elif [[ "${CI:-}" == "true" ]]; then
+    echo "MuJoCo 2.2.2 could not be fetched; CI needs it" >&2
+    exit 1
+  else
+    echo "note: MuJoCo 2.2.2 could not be fetched; the MuJoCo host test will be skipped" >&2
+  fi
+fi
 cargo test --workspace --all-targets
-cargo test --release -p ites-kernel --test determinism
+cargo test --profile golden -p ites-kernel --all-targets -- golden determinis frozen

@@ -278,3 +278,20 @@ fn memory_bytes_matches_what_the_agent_allocates() {
         drop(agent);
     }
 }
+
+/// A frozen digest of the weights and the action stream after a short run through every
+/// phase (warm-up, pretraining, world-model refits, cost model, manager, adjacency). The
+/// test suite runs this test in the dev profile and again in an optimised build: both must
+/// give these bits.
+#[test]
+fn agent_digest_golden() {
+    let cfg = tiny(Algo::Ites);
+    let mut agent = Agent::new(&cfg, 2026).unwrap();
+    let (reps, actions) = run(&mut agent, 5, 14);
+    assert!(reps.iter().any(|r| r.adjacency_trained) && reps.iter().any(|r| r.world_model_trained));
+    eprintln!("agent digest {:#018x}, actions {:#018x}", agent.digest(), actions);
+    assert_eq!((agent.digest(), actions), (AGENT_GOLDEN, ACTIONS_GOLDEN));
+}
+
+const AGENT_GOLDEN: u64 = 0x4c79_7144_39bc_8772;
+const ACTIONS_GOLDEN: u64 = 0xc526_61f3_99d3_df01;
