@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates include/ites.h from ffi/src with the pinned cbindgen (see scripts/ci-ffi.sh).
+# Regenerates include/ites.h from ffi/src with the pinned cbindgen (CI checks it: .ci/run).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 want="$(cat "$root/ffi/cbindgen.version")"

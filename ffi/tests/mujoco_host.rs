@@ -5,7 +5,7 @@
 //! MuJoCo comes from `$ITES_MUJOCO_DIR` or `<workspace>/target/mujoco-2.2.2`, fetched there by
 //! `scripts/fetch-mujoco.sh` (PyPI wheel) if missing. If it cannot be obtained the test says so
 //! and passes, except under CI (`CI` set), where it fails: CI fetches MuJoCo first
-//! (`scripts/ci-ffi.sh`).
+//! (`.ci/run`).
 
 mod common;
 
