@@ -70,7 +70,7 @@ struct TrainArgs {
     #[arg(long, default_value = "ites")]
     algo: String,
     /// Training steps (agent steps in the environment).
-    #[arg(long, default_value_t = 60_000)]
+    #[arg(long, default_value_t = 20_000)]
     steps: u64,
     /// Root seed of the run.
     #[arg(long, default_value_t = 0)]
