@@ -8,27 +8,8 @@ use crate::math::Rng;
 use crate::nn::AdamConfig;
 use std::fmt::Write;
 use std::hint::black_box;
-use std::time::Instant;
 
-/// `(median, best)` seconds per call of `f` over `reps` timed repeats, each long enough to
-/// take about `target` seconds (after one warm-up call). On a shared machine the best
-/// repeat estimates the code's own speed, the median what a loaded machine delivers.
-pub fn time_per_call(mut f: impl FnMut(), reps: usize, target: f64) -> (f64, f64) {
-    let t0 = Instant::now();
-    f();
-    let once = t0.elapsed().as_secs_f64().max(1e-8);
-    let iters = ((target / once) as usize).clamp(1, 10_000_000);
-    let mut times = Vec::with_capacity(reps.max(1));
-    for _ in 0..reps.max(1) {
-        let t = Instant::now();
-        for _ in 0..iters {
-            f();
-        }
-        times.push(t.elapsed().as_secs_f64() / iters as f64);
-    }
-    times.sort_by(f64::total_cmp);
-    (times[times.len() / 2], times[0])
-}
+pub use crate::math::bench::time_per_call;
 
 /// `(median, best)` seconds of one [`Actor::act`].
 fn act_latency(actor: &mut Actor, obs: &[f32], out: &mut [f32]) -> (f64, f64) {
