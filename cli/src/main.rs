@@ -218,7 +218,9 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         "{:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8}",
         "step", "episodes", "success", "goals", "cost", "reward", "cost rate", "lambda"
     );
-    let say = |bar: &ProgressBar, line: String| if a.quiet { println!("{line}") } else { bar.println(line) };
+    let say = |bar: &ProgressBar, line: String| {
+        if bar.is_hidden() { println!("{line}") } else { bar.println(line) }
+    };
     say(&bar, header);
     let mut last_eval_msg = String::from("no evaluation yet");
     let eval_episodes = cfg.schedule.eval_episodes;
