@@ -55,7 +55,6 @@ pub struct Controller {
     safety_rng: Rng,
     // Scratch.
     idx: Vec<usize>,
-    rec: Vec<f32>,
     act_in: Vec<f32>,
     q_next: Vec<f32>,
     y: Vec<f32>,
@@ -137,7 +136,6 @@ impl Controller {
             elite_rng: rng.fork("controller.elite"),
             safety_rng: rng.fork("controller.safety"),
             idx: vec![0; b],
-            rec: vec![0.0; lay.width()],
             act_in: vec![0.0; obs + goal],
             q_next: vec![0.0; b],
             y: vec![0.0; b],
@@ -166,15 +164,7 @@ impl Controller {
             + img
             + ReplayRing::memory_bytes(lay.width(), c.td3.buffer_capacity)
             + b * core::mem::size_of::<usize>()
-            + 4 * (lay.width()
-                + obs
-                + goal
-                + 2 * b
-                + 3 * b * act
-                + b * (obs + goal + act)
-                + b * obs
-                + b * goal
-                + goal)
+            + 4 * (obs + goal + 2 * b + 3 * b * act + b * (obs + goal + act) + b * obs + b * goal + goal)
             + 2 * act * 4
             + goal * core::mem::size_of::<usize>()
     }
@@ -212,19 +202,8 @@ impl Controller {
         done: bool,
         cost: f32,
     ) {
-        let lay = Layout { obs: self.obs, goal: self.goal, act: self.act };
-        let (od, gd, ad) = (self.obs, self.goal, self.act);
-        let rec = &mut self.rec;
-        rec[..od].copy_from_slice(s);
-        rec[lay.s2()..lay.s2() + od].copy_from_slice(s2);
-        rec[lay.ag()..lay.ag() + gd].copy_from_slice(ag);
-        rec[lay.ag2()..lay.ag2() + gd].copy_from_slice(ag2);
-        rec[lay.sg()..lay.sg() + gd].copy_from_slice(sg2);
-        rec[lay.a()..lay.a() + ad].copy_from_slice(a);
-        rec[lay.r()] = r;
-        rec[lay.r() + 1] = if done { 1.0 } else { 0.0 };
-        rec[lay.r() + 2] = cost;
-        self.buffer.push(&self.rec);
+        let flags = [r, if done { 1.0 } else { 0.0 }, cost];
+        self.buffer.push_parts(&[s, s2, ag, ag2, sg2, a, &flags]);
     }
 
     /// `iterations` training iterations (§7). The world and cost models are used for the

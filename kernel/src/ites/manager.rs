@@ -49,7 +49,6 @@ pub struct Manager {
     iterations: u64,
     // Batch scratch (B rows).
     idx: Vec<usize>,
-    rec: Vec<f32>,
     act_in: Vec<f32>,
     q_next: Vec<f32>,
     y: Vec<f32>,
@@ -74,9 +73,6 @@ impl Layout {
     }
     fn ag(&self) -> usize {
         2 * self.obs
-    }
-    fn ag2(&self) -> usize {
-        2 * self.obs + self.goal
     }
     fn g(&self) -> usize {
         2 * self.obs + 2 * self.goal
@@ -123,7 +119,6 @@ impl Manager {
             buffer: ReplayRing::new(lay.width(), m.td3.buffer_capacity),
             iterations: 0,
             idx: vec![0; b],
-            rec: vec![0.0; lay.width()],
             act_in: vec![0.0; obs + goal],
             q_next: vec![0.0; b],
             y: vec![0.0; b],
@@ -146,7 +141,7 @@ impl Manager {
             + critics * TwinCritic::memory_bytes(obs + 2 * goal, &m.td3.hidden, b)
             + ReplayRing::memory_bytes(lay.width(), m.td3.buffer_capacity)
             + b * core::mem::size_of::<usize>()
-            + 4 * (lay.width() + obs + goal + 2 * b + 3 * b * goal + b * obs)
+            + 4 * (obs + goal + 2 * b + 3 * b * goal + b * obs)
             + ActorLossScratch::memory_bytes(b, obs, goal)
             + 3 * goal * 4
             + goal * core::mem::size_of::<usize>()
@@ -187,18 +182,8 @@ impl Manager {
         done: bool,
         cost: f32,
     ) {
-        let lay = Layout { obs: self.obs, goal: self.goal };
-        let r = &mut self.rec;
-        r[lay.s()..lay.s() + self.obs].copy_from_slice(s);
-        r[lay.s2()..lay.s2() + self.obs].copy_from_slice(s2);
-        r[lay.ag()..lay.ag() + self.goal].copy_from_slice(ag);
-        r[lay.ag2()..lay.ag2() + self.goal].copy_from_slice(ag2);
-        r[lay.g()..lay.g() + self.goal].copy_from_slice(g);
-        r[lay.sg()..lay.sg() + self.goal].copy_from_slice(sg);
-        r[lay.r()] = reward;
-        r[lay.r() + 1] = if done { 1.0 } else { 0.0 };
-        r[lay.r() + 2] = cost;
-        self.buffer.push(&self.rec);
+        let flags = [reward, if done { 1.0 } else { 0.0 }, cost];
+        self.buffer.push_parts(&[s, s2, ag, ag2, g, sg, &flags]);
     }
 
     /// `iterations` training iterations (§6). `j_c` is the mean cost of the recent episodes.

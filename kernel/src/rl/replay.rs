@@ -62,6 +62,22 @@ impl ReplayRing {
         self.pushed += 1;
     }
 
+    /// Appends a record made of `parts` laid end to end; their lengths must add up to the
+    /// width.
+    pub fn push_parts(&mut self, parts: &[&[f32]]) {
+        let total: usize = parts.iter().map(|p| p.len()).sum();
+        assert_eq!(total, self.width, "replay record width");
+        let at = self.head * self.width;
+        let mut o = at;
+        for p in parts {
+            self.data[o..o + p.len()].copy_from_slice(p);
+            o += p.len();
+        }
+        self.head = (self.head + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        self.pushed += 1;
+    }
+
     /// Appends a record assembled in place by `fill` (which receives the zeroed slot).
     pub fn push_with(&mut self, fill: impl FnOnce(&mut [f32])) {
         let at = self.head * self.width;
