@@ -14,7 +14,7 @@ use super::cost_model::CostModel;
 use super::error::{Error, check_input};
 use super::manager::Manager;
 use super::world_model::WorldModel;
-use crate::math::Rng;
+use crate::math::{FlushDenormals, Rng};
 use crate::rl::CostWindow;
 
 /// What an episode is for.
@@ -166,6 +166,7 @@ pub struct Agent {
 impl Agent {
     /// Creates the agent: validates the configuration and allocates everything.
     pub fn new(cfg: &Config, seed: u64) -> Result<Agent, Error> {
+        let _fp = FlushDenormals::new();
         cfg.validate()?;
         let sw = cfg.switches();
         let t = &cfg.task;
@@ -279,6 +280,7 @@ impl Agent {
     /// (`Mode::Eval`) runs the deterministic policies and stores nothing. Starting an
     /// episode while another is running abandons the running one (what it stored stays).
     pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
+        let _fp = FlushDenormals::new();
         self.check_step_inputs(obs, ag, g)?;
         self.mode = mode;
         self.in_episode = true;
@@ -360,6 +362,7 @@ impl Agent {
 
     /// Chooses the action for the current state into `action` (length `action_dim`).
     pub fn act(&mut self, obs: &[f32], ag: &[f32], g: &[f32], action: &mut [f32]) -> Result<ActInfo, Error> {
+        let _fp = FlushDenormals::new();
         if !self.in_episode {
             return Err(Error::State("act: no episode is running (call begin_episode)"));
         }
@@ -417,6 +420,7 @@ impl Agent {
 
     /// Hands the outcome of the host's physics step to the agent.
     pub fn step(&mut self, tr: &Transition<'_>) -> Result<(), Error> {
+        let _fp = FlushDenormals::new();
         if !self.awaiting_step {
             return Err(Error::State("step: call act before step"));
         }
@@ -503,6 +507,7 @@ impl Agent {
     /// Runs the training due at the end of a training episode (reference §5). Called at any
     /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
     pub fn update(&mut self) -> Result<UpdateReport, Error> {
+        let _fp = FlushDenormals::new();
         let mut rep =
             UpdateReport { total_steps: self.total_steps, episodes: self.episodes, ..Default::default() };
         if !self.update_pending {
@@ -604,6 +609,7 @@ impl Agent {
     /// world model is trained, the cost model on the states of an imagined rollout of the
     /// controller toward the subgoal (H_max steps). Non-finite input is an error.
     pub fn safety(&mut self, obs: &[f32], subgoal: &[f32]) -> Result<f32, Error> {
+        let _fp = FlushDenormals::new();
         let t = &self.cfg.task;
         check_input("obs", obs, t.obs_dim)?;
         check_input("subgoal", subgoal, t.goal_dim)?;

@@ -5,10 +5,12 @@
 //! at run time ([`simd::best_path`]) and reproduce the scalar path bit for bit.
 
 pub mod bench;
+pub mod fpenv;
 pub mod gemm;
 pub mod rng;
 pub mod simd;
 pub mod vecops;
 
+pub use fpenv::FlushDenormals;
 pub use rng::Rng;
 pub use simd::{Path, PathUnavailable, available_paths, best_path};

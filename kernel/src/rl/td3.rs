@@ -30,7 +30,7 @@ pub use critic::{Reduce, TwinCritic};
 use core::fmt;
 
 use super::ReplayRing;
-use crate::math::Rng;
+use crate::math::{FlushDenormals, Rng};
 use crate::nn::{Activation, AdamConfig, Init, Mlp, MlpSpec, OutAct};
 
 /// Heap bytes of an `Mlp` `inputs → hidden… → outputs` (ReLU hidden layers, a scaled-tanh
@@ -243,6 +243,7 @@ impl Td3 {
     /// A learner for observations of `obs_dim` floats and actions in `[−scale, scale]`
     /// (`scale.len()` actions), its weights drawn from `init` (actor, then Q1, then Q2).
     pub fn new(cfg: &Td3Config, obs_dim: usize, scale: &[f32], init: &mut Rng) -> Result<Td3, Td3Error> {
+        let _fp = FlushDenormals::new();
         cfg.validate()?;
         if obs_dim == 0 {
             return Err(Td3Error::Config("obs_dim must be positive"));
@@ -341,6 +342,7 @@ impl Td3 {
         rng: &mut Rng,
         out: &mut [f32],
     ) -> Result<(), Td3Error> {
+        let _fp = FlushDenormals::new();
         check_len("obs", obs.len(), self.obs)?;
         check_len("action", out.len(), self.act)?;
         if !obs.iter().all(|v| v.is_finite()) {
@@ -387,6 +389,7 @@ impl Td3 {
     /// critic step, and every `policy_delay` critic steps an actor step and the Polyak
     /// updates. Does nothing (batch 0) while the buffer is empty.
     pub fn update(&mut self, rng: &mut Rng) -> Td3Report {
+        let _fp = FlushDenormals::new();
         let n = self.ring.sample(rng, self.cfg.batch, &mut self.idx);
         if n == 0 {
             return Td3Report { batch: 0, critic_loss: 0.0, actor_loss: None };
@@ -441,6 +444,7 @@ impl Td3 {
     /// (`n × obs_dim`) to the actor's gradients (critic parameters get none) and returns
     /// `L_π`. [`Td3::update`] runs exactly this before its actor step.
     pub fn actor_loss_grad(&mut self, states: &[f32], n: usize) -> f32 {
+        let _fp = FlushDenormals::new();
         assert!(n <= self.cfg.batch, "Td3::actor_loss_grad: {n} rows exceed the batch {}", self.cfg.batch);
         self.actor.input_mut(0, n).copy_from_slice(states);
         self.actor_q_grad_staged(n)
