@@ -21,8 +21,9 @@ fn bits(v: &[f32]) -> Vec<u32> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-/// The three kernels on `path` from the same inputs: `[y, dx, dx (accumulated), dwt, db]`.
-fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>; 5] {
+/// The kernels on `path` from the same inputs: `[y, dx, dx (accumulated), dwt, db, dx and
+/// dx (accumulated) from the untransposed weights]`.
+fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>; 7] {
     let mut rng = Rng::stream_indexed(seed, "gemm.case", (n * 1_000_000 + inp * 1000 + out) as u64);
     let x = random(&mut rng, n * inp);
     let wt = random(&mut rng, inp * out);
@@ -41,12 +42,32 @@ fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>
     let mut dwt = dwt0.clone();
     let mut db = db0.clone();
     gemm::linear_backward_params_with(path, &dy, &x, &mut dwt, &mut db, n, inp, out).unwrap();
-    [y, dx, dx_acc, dwt, db]
+    let mut w = vec![f32::NAN; inp * out];
+    gemm::transpose(&wt, &mut w, inp, out);
+    let mut dx_w = vec![f32::NAN; n * inp];
+    gemm::linear_backward_input_wt_with(path, &dy, &w, &mut dx_w, n, inp, out, false).unwrap();
+    let mut dx_w_acc = dx0.clone();
+    gemm::linear_backward_input_wt_with(path, &dy, &w, &mut dx_w_acc, n, inp, out, true).unwrap();
+    [y, dx, dx_acc, dwt, db, dx_w, dx_w_acc]
 }
 
 fn compare_paths(n: usize, inp: usize, out: usize) {
     let reference = run_all(Path::Scalar, 1, n, inp, out);
-    let what = ["forward", "backward_input", "backward_input(accumulate)", "dwt", "db"];
+    let what = [
+        "forward",
+        "backward_input",
+        "backward_input(accumulate)",
+        "dwt",
+        "db",
+        "backward_input_wt",
+        "backward_input_wt(accumulate)",
+    ];
+    // The untransposed-weights kernel runs the same chains as the packed one.
+    assert!(
+        bits(&reference[1]) == bits(&reference[5]),
+        "backward_input_wt ≠ backward_input at n={n} in={inp} out={out}"
+    );
+    assert!(bits(&reference[2]) == bits(&reference[6]), "accumulating backward_input_wt ≠ backward_input");
     for &path in available_paths() {
         let got = run_all(path, 1, n, inp, out);
         for ((w, r), g) in what.iter().zip(&reference).zip(&got) {

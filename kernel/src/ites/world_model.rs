@@ -242,7 +242,10 @@ impl WorldModel {
         let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
         let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
         let spec = z.spec(&cfg.hidden);
-        let mut ens = Ensemble::with_slot_rows(&spec, cfg.members, &z.slot_rows(), rng);
+        // The imagined rollout's input gradients run on a few rows per member: they use an
+        // untransposed copy of the weights, refreshed after each fit.
+        let mut ens =
+            Ensemble::with_slot_rows(&spec, cfg.members, &z.slot_rows(), rng).with_untransposed_weights();
         for (l, &wd) in cfg.layer_decay.iter().enumerate() {
             ens.set_layer_l2(l, wd);
         }
@@ -290,7 +293,9 @@ impl WorldModel {
         let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
         let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
         let f = size_of::<f32>();
-        let ens = Ensemble::memory_bytes_slot_rows(&z.spec(&cfg.hidden), cfg.members, &z.slot_rows());
+        let spec = z.spec(&cfg.hidden);
+        let ens = Ensemble::memory_bytes_slot_rows(&spec, cfg.members, &z.slot_rows())
+            + Ensemble::untransposed_weights_bytes(&spec, cfg.members);
         let ring = ReplayRing::memory_bytes(2 * obs_dim + action_dim, cfg.capacity);
         let scaler = 2 * inp * f + 2 * d * f;
         let train = (z.rows0 * inp + z.rows0 * d + 2 * mb * 2 * d) * f
@@ -717,6 +722,7 @@ impl WorldModel {
             row[d..].fill(0.0);
         }
         let dx = &mut self.idx[..n * inp];
+        self.ens.refresh_untransposed_weights();
         self.ens.backward_routed(1 + slot, dy, Some(dx), false);
         for r in 0..n {
             for j in 0..d {

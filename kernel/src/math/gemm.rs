@@ -85,6 +85,58 @@ pub fn linear_backward_input_with(
     Ok(())
 }
 
+/// [`linear_backward_input`] from the weights in their untransposed layout: `w` is
+/// `out × in` row-major (`w[o * inp + k]` = `wt[k * out + o]`, PyTorch's `W`). Same chains,
+/// same order, same bits; no packing, so it pays off when one set of weights serves many
+/// small backward passes (a world model's members through an imagined rollout), with `w`
+/// transposed once ([`transpose`]).
+pub fn linear_backward_input_wt(
+    dy: &[f32],
+    w: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+) {
+    backward_input_w_on(best_path(), dy, w, dx, n, inp, out, accumulate);
+}
+
+/// [`linear_backward_input_wt`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_input_wt_with(
+    path: Path,
+    dy: &[f32],
+    w: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    backward_input_w_on(path, dy, w, dx, n, inp, out, accumulate);
+    Ok(())
+}
+
+/// `dst[j * rows + i] = src[i * cols + j]`: the `cols × rows` transpose of the `rows × cols`
+/// matrix `src`.
+pub fn transpose(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
+    check(src.len(), rows * cols, "src");
+    check(dst.len(), rows * cols, "dst");
+    // Blocks of 16 × 16 keep both sides in cache lines.
+    const B: usize = 16;
+    for i0 in (0..rows).step_by(B) {
+        for j0 in (0..cols).step_by(B) {
+            for i in i0..(i0 + B).min(rows) {
+                for j in j0..(j0 + B).min(cols) {
+                    dst[j * rows + i] = src[i * cols + j];
+                }
+            }
+        }
+    }
+}
+
 /// `dWᵀ += Xᵀ·dY` (i.e. `dW[out×in] += dYᵀ·X`, stored transposed as `dwt`) and
 /// `db += Σ_rows dY`.
 pub fn linear_backward_params(
@@ -161,6 +213,31 @@ fn backward_input_on(
 
 #[allow(clippy::too_many_arguments)]
 #[track_caller]
+fn backward_input_w_on(
+    path: Path,
+    dy: &[f32],
+    w: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+) {
+    check(dy.len(), n * out, "dy");
+    check(w.len(), inp * out, "w");
+    check(dx.len(), n * inp, "dx");
+    match path {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { simd::backward_input_w_avx512(dy, w, dx, n, inp, out, accumulate) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { simd::backward_input_w_avx2(dy, w, dx, n, inp, out, accumulate) },
+        _ => scalar::backward_input_w(dy, w, dx, n, inp, out, accumulate),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[track_caller]
 fn backward_params_on(
     path: Path,
     dy: &[f32],
@@ -225,6 +302,29 @@ pub mod scalar {
                 let mut acc = if accumulate { dx[r * inp + k] } else { 0.0 };
                 for o in 0..out {
                     acc = dyr[o].mul_add(wk[o], acc);
+                }
+                dx[r * inp + k] = acc;
+            }
+        }
+    }
+
+    /// Reference [`super::linear_backward_input_wt`]: the chains of
+    /// [`backward_input`] with `w[o * inp + k]` for `wt[k * out + o]`.
+    pub fn backward_input_w(
+        dy: &[f32],
+        w: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        for r in 0..n {
+            let dyr = &dy[r * out..(r + 1) * out];
+            for k in 0..inp {
+                let mut acc = if accumulate { dx[r * inp + k] } else { 0.0 };
+                for o in 0..out {
+                    acc = dyr[o].mul_add(w[o * inp + k], acc);
                 }
                 dx[r * inp + k] = acc;
             }
@@ -400,7 +500,6 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        let w = VM * S::N;
         let mut o0 = 0;
         // A single row (one action): tiles `WIDE` vectors wide stream each `wt` row in one
         // long run, which is what limits this case (the weights come from L2).
@@ -424,21 +523,48 @@ mod simd {
                 o0 += ww;
             }
         }
-        while o0 < out {
-            let cols = w.min(out - o0);
+        // SAFETY: the caller checked the slice lengths (`x` n × inp, `wt` inp × out, `b`
+        // out, `y` n × out).
+        unsafe { nn_rows::<S, RM, VM>(x, wt, Some(b), y, n, inp, out, o0, false) }
+    }
+
+    /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
+    /// order) for the columns from `o0` on, starting from the bias row `bias`, from the
+    /// current `c` (`load`) or from zero.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
+        a: &[f32],
+        b: &[f32],
+        bias: Option<&[f32]>,
+        c: &mut [f32],
+        n: usize,
+        steps: usize,
+        cols_all: usize,
+        mut o0: usize,
+        load: bool,
+    ) {
+        let w = VM * S::N;
+        while o0 < cols_all {
+            let cols = w.min(cols_all - o0);
             let mut r0 = 0;
             while r0 < n {
                 let rows = RM.min(n - r0);
+                let init = match bias {
+                    Some(bv) => Init::Row(bv[o0..].as_ptr()),
+                    None if load => Init::Load,
+                    None => Init::Zero,
+                };
                 let op = Operands {
-                    a: x[r0 * inp..].as_ptr(),
-                    ars: inp,
+                    a: a[r0 * steps..].as_ptr(),
+                    ars: steps,
                     ass: 1,
-                    b: wt.as_ptr().wrapping_add(o0),
-                    bs: out,
-                    steps: inp,
-                    c: y[r0 * out + o0..].as_mut_ptr(),
-                    crs: out,
-                    init: Init::Row(b[o0..].as_ptr()),
+                    b: b.as_ptr().wrapping_add(o0),
+                    bs: cols_all,
+                    steps,
+                    c: c[r0 * cols_all + o0..].as_mut_ptr(),
+                    crs: cols_all,
+                    init,
                 };
                 // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
                 // and steps are clipped to the matrices); lanes past `cols` are masked.
@@ -448,6 +574,9 @@ mod simd {
             o0 += cols;
         }
     }
+
+    /// Rows per chunk of the weight gradient.
+    const PARAMS_T: usize = 64;
 
     /// Width of the packed block of `wt` columns (at least the widest tile).
     const PACK_W: usize = 48;
@@ -549,24 +678,33 @@ mod simd {
         let mut o0 = 0;
         while o0 < out {
             let cols = w.min(out - o0);
-            let mut k0 = 0;
-            while k0 < inp {
-                let rows = RM.min(inp - k0);
-                let op = Operands {
-                    a: x.as_ptr().wrapping_add(k0),
-                    ars: 1,
-                    ass: inp,
-                    b: dy.as_ptr().wrapping_add(o0),
-                    bs: out,
-                    steps: n,
-                    c: dwt[k0 * out + o0..].as_mut_ptr(),
-                    crs: out,
-                    init: Init::Load,
-                };
-                // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for t < n,
-                // i < rows, j < cols (masked), all in bounds; C is dwt's block.
-                unsafe { block::<S, VM>(rows, cols, op) };
-                k0 += rows;
+            // The rows in chunks of `PARAMS_T`, so that a chunk's block of `dy` (and of `x`)
+            // stays in L1 across the tiles of `k`; each chain continues from the stored
+            // partial sum, chunk after chunk in row order (a store and reload is lossless).
+            let mut t0 = 0;
+            while t0 < n {
+                let steps = PARAMS_T.min(n - t0);
+                let mut k0 = 0;
+                while k0 < inp {
+                    let rows = RM.min(inp - k0);
+                    let op = Operands {
+                        a: x.as_ptr().wrapping_add(t0 * inp + k0),
+                        ars: 1,
+                        ass: inp,
+                        b: dy.as_ptr().wrapping_add(t0 * out + o0),
+                        bs: out,
+                        steps,
+                        c: dwt[k0 * out + o0..].as_mut_ptr(),
+                        crs: out,
+                        init: Init::Load,
+                    };
+                    // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
+                    // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C
+                    // is dwt's block.
+                    unsafe { block::<S, VM>(rows, cols, op) };
+                    k0 += rows;
+                }
+                t0 += steps;
             }
             o0 += cols;
         }
@@ -642,6 +780,53 @@ mod simd {
         accumulate: bool,
     ) {
         unsafe { backward_input::<__m256, 6, 2>(dy, wt, dx, n, inp, out, accumulate) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_input_w_avx512(
+        dy: &[f32],
+        w: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        if n == 0 || inp == 0 {
+            return;
+        }
+        if out == 0 {
+            if !accumulate {
+                dx.fill(0.0);
+            }
+            return;
+        }
+        // dX[n×in] = dY[n×out] · W[out×in]: the forward kernel's shape, chains over `out`.
+        unsafe { nn_rows::<__m512, 8, 3>(dy, w, None, dx, n, out, inp, 0, accumulate) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_input_w_avx2(
+        dy: &[f32],
+        w: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        if n == 0 || inp == 0 {
+            return;
+        }
+        if out == 0 {
+            if !accumulate {
+                dx.fill(0.0);
+            }
+            return;
+        }
+        unsafe { nn_rows::<__m256, 6, 2>(dy, w, None, dx, n, out, inp, 0, accumulate) }
     }
 
     #[target_feature(enable = "avx512f")]

@@ -34,6 +34,12 @@ pub struct Ensemble {
     l2: Vec<f32>,
     steps: u64,
     scratch_rows: usize,
+    /// Optional: every member's weights untransposed (`out × in` per layer, at the layers'
+    /// weight offsets), for input gradients without packing
+    /// ([`Ensemble::with_untransposed_weights`]); empty when not enabled.
+    w_untransposed: Vec<f32>,
+    /// Whether `w_untransposed` matches the parameters.
+    w_untransposed_fresh: bool,
 }
 
 impl fmt::Debug for Ensemble {
@@ -97,7 +103,49 @@ impl Ensemble {
             cursor: vec![0; members],
             steps: 0,
             scratch_rows: rows,
+            w_untransposed: Vec::new(),
+            w_untransposed_fresh: false,
         }
+    }
+
+    /// Keeps a second copy of every member's weights in their untransposed layout, so that
+    /// input gradients ([`Ensemble::backward_routed`] with `dx`) of small row blocks need no
+    /// packing of the weights. Refreshed by [`Ensemble::refresh_untransposed_weights`],
+    /// invalidated by every change of the parameters; a stale copy is never used. Same bits
+    /// either way. Costs [`Ensemble::untransposed_weights_bytes`].
+    pub fn with_untransposed_weights(mut self) -> Ensemble {
+        self.w_untransposed = vec![0.0; self.members * self.shape.n_params];
+        self.w_untransposed_fresh = false;
+        self
+    }
+
+    /// Heap bytes of [`Ensemble::with_untransposed_weights`].
+    pub fn untransposed_weights_bytes(spec: &MlpSpec, members: usize) -> usize {
+        members * spec.param_count() * size_of::<f32>()
+    }
+
+    /// Brings the untransposed copy (if enabled) up to date with the parameters; nothing to
+    /// do when it is fresh already.
+    pub fn refresh_untransposed_weights(&mut self) {
+        if self.w_untransposed.is_empty() || self.w_untransposed_fresh {
+            return;
+        }
+        let np = self.shape.n_params;
+        for e in 0..self.members {
+            for ly in &self.shape.layers {
+                let n = ly.inp * ly.out;
+                let src = &self.arena[e * np + ly.w_off..e * np + ly.w_off + n];
+                let dst = &mut self.w_untransposed[e * np + ly.w_off..e * np + ly.w_off + n];
+                crate::math::gemm::transpose(src, dst, ly.inp, ly.out);
+            }
+        }
+        self.w_untransposed_fresh = true;
+    }
+
+    /// Marks the untransposed copy stale (every mutable access to the parameters does).
+    #[inline]
+    fn params_changed(&mut self) {
+        self.w_untransposed_fresh = false;
     }
 
     /// Heap bytes [`Ensemble::new`] allocates for these arguments, computed without
@@ -321,6 +369,7 @@ impl Ensemble {
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let bounds = &self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
         let perm = &self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        let w_untransposed = self.w_untransposed_fresh.then_some(&self.w_untransposed[..]);
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {
@@ -332,7 +381,21 @@ impl Ensemble {
             }
             let g = if pg { Some(&mut grads[e * np..(e + 1) * np]) } else { None };
             let mode = if dx.is_some() { DxOut::Scratch } else { DxOut::None };
-            backward_rows(&self.shape, acts, &pmv[e * np..(e + 1) * np], g, sl, s.cap, r0, cnt, ga, gb, mode);
+            let w_u = w_untransposed.map(|w| &w[e * np..(e + 1) * np]);
+            backward_rows(
+                &self.shape,
+                acts,
+                &pmv[e * np..(e + 1) * np],
+                w_u,
+                g,
+                sl,
+                s.cap,
+                r0,
+                cnt,
+                ga,
+                gb,
+                mode,
+            );
             if let Some(d) = dx.as_deref_mut() {
                 for (i, &r) in rows.iter().enumerate() {
                     let src = &gb[i * inp..(i + 1) * inp];
@@ -374,6 +437,7 @@ impl Ensemble {
 
     /// One Adam step over every member's parameters (one optimiser, one step count).
     pub fn adam_step(&mut self, cfg: &AdamConfig) {
+        self.params_changed();
         self.steps += 1;
         let step = AdamStep::new(cfg, self.steps);
         let head = self.head_len();
@@ -392,12 +456,14 @@ impl Ensemble {
 
     /// `θ ← τ·θ_online + (1 − τ)·θ` over every member's parameters.
     pub fn polyak_from(&mut self, online: &Ensemble, tau: f64) {
+        self.params_changed();
         assert!(self.shape == online.shape && self.members == online.members, "Ensemble: shapes differ");
         polyak(self.params_mut(), online.params(), tau);
     }
 
     /// Copies every member's parameters from `other` (same shape and member count).
     pub fn copy_params_from(&mut self, other: &Ensemble) {
+        self.params_changed();
         assert!(self.shape == other.shape && self.members == other.members, "Ensemble: shapes differ");
         self.params_mut().copy_from_slice(other.params());
     }
@@ -409,6 +475,7 @@ impl Ensemble {
 
     /// All parameters, mutable.
     pub fn params_mut(&mut self) -> &mut [f32] {
+        self.params_changed();
         let np = self.shape.n_params * self.members;
         &mut self.arena[..np]
     }
@@ -464,6 +531,7 @@ impl Ensemble {
 
     /// The persistent state, mutable.
     pub fn state_mut(&mut self) -> &mut [f32] {
+        self.params_changed();
         let np = self.shape.n_params * self.members;
         &mut self.arena[..3 * np]
     }

@@ -3,7 +3,9 @@
 
 use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
 use super::spec::Shape;
-use crate::math::gemm::{linear_backward_input, linear_backward_params, linear_forward};
+use crate::math::gemm::{
+    linear_backward_input, linear_backward_input_wt, linear_backward_params, linear_forward,
+};
 
 /// The activations of a stack.
 #[derive(Clone, Copy)]
@@ -56,11 +58,14 @@ pub(crate) enum DxOut<'a> {
 /// holds dL/dy (y after the output activation); `ga` and `gb` are scratch buffers of at
 /// least `cnt × shape.max_width` entries. Accumulates into `grads` (a member's gradient
 /// block) when given. With [`DxOut::Scratch`] the input gradient ends in `gb[.. cnt × inputs]`.
+/// `w_untransposed`, when given, holds every layer's weights untransposed (`out × in`) at the
+/// layer's weight offset; the input gradients then come from it without packing (same bits).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
+    w_untransposed: Option<&[f32]>,
     mut grads: Option<&mut [f32]>,
     slot: &[f32],
     cap: usize,
@@ -101,17 +106,20 @@ pub(crate) fn backward_rows(
             let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
             linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
         }
+        let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * ly.out]);
+        let input_grad = |dx: &mut [f32], acc: bool| match w_u {
+            Some(w) => linear_backward_input_wt(dz, w, dx, cnt, ly.inp, ly.out, acc),
+            None => linear_backward_input(dz, wt, dx, cnt, ly.inp, ly.out, acc),
+        };
         if l > 0 {
-            linear_backward_input(dz, wt, &mut b[..cnt * ly.inp], cnt, ly.inp, ly.out, false);
+            input_grad(&mut b[..cnt * ly.inp], false);
             core::mem::swap(&mut a, &mut b);
             in_b = !in_b;
         } else {
             match &mut dx {
                 DxOut::None => {}
-                DxOut::Direct(d, acc) => linear_backward_input(dz, wt, d, cnt, ly.inp, ly.out, *acc),
-                DxOut::Scratch => {
-                    linear_backward_input(dz, wt, &mut b[..cnt * ly.inp], cnt, ly.inp, ly.out, false);
-                }
+                DxOut::Direct(d, acc) => input_grad(d, *acc),
+                DxOut::Scratch => input_grad(&mut b[..cnt * ly.inp], false),
             }
         }
     }
