@@ -517,6 +517,11 @@ impl Config {
                     c.task.cost_limit = f()? as f32;
                     c.pid.cost_limit = c.task.cost_limit as f64;
                 }
+                // Every dimension of the manager's relative subgoal range.
+                "task.subgoal_scale" => {
+                    let v = f()? as f32;
+                    c.task.subgoal_scale.iter_mut().for_each(|s| *s = v);
+                }
                 "manager.period" => c.manager.period = u()?,
                 "manager.train_freq" => c.manager.train_freq = u()?,
                 "manager.reward_scale" => c.manager.reward_scale = f()? as f32,
