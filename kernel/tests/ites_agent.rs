@@ -293,5 +293,5 @@ fn agent_digest_golden() {
     assert_eq!((agent.digest(), actions), (AGENT_GOLDEN, ACTIONS_GOLDEN));
 }
 
-const AGENT_GOLDEN: u64 = 0x4c79_7144_39bc_8772;
-const ACTIONS_GOLDEN: u64 = 0xc526_61f3_99d3_df01;
+const AGENT_GOLDEN: u64 = 0xf42c_86ce_c1fa_663c;
+const ACTIONS_GOLDEN: u64 = 0xe3a7_56da_f20b_985e;

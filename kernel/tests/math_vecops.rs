@@ -286,3 +286,44 @@ fn dot_and_sum_follow_the_documented_order() {
     vecops::fill(&mut v, 2.5);
     assert_eq!(v, [2.5; 5]);
 }
+
+/// The world model's NLL row kernel: every path equals the scalar path bit for bit (tails
+/// included, raw values across both softplus thresholds), and the scalar path equals the
+/// formula written out with the scalar functions of `nn::loss`.
+#[test]
+fn gaussian_nll_row_matches_scalar_bits_and_the_formula() {
+    let mut rng = Rng::stream(8, "vecops.nll");
+    for d in [1, 2, 15, 16, 17, 30, 33, 72] {
+        let mu: Vec<f32> = (0..d).map(|_| rng.range_f32(-2.0, 2.0)).collect();
+        let raw: Vec<f32> = (0..d).map(|_| rng.range_f32(-30.0, 30.0)).collect();
+        let y: Vec<f32> = (0..d).map(|_| rng.range_f32(-2.0, 2.0)).collect();
+        let max_lv: Vec<f32> = (0..d).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let min_lv: Vec<f32> = (0..d).map(|_| rng.range_f32(-12.0, -8.0)).collect();
+        let k = 1.0 / (7 * d) as f32;
+        let run = |p: Path| {
+            let (mut gm, mut gr, mut e, mut lv) = (vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d]);
+            vecops::gaussian_nll_row_with(
+                p, &mu, &raw, &y, &max_lv, &min_lv, k, &mut gm, &mut gr, &mut e, &mut lv,
+            )
+            .unwrap();
+            [gm, gr, e, lv]
+        };
+        let want = run(Path::Scalar);
+        for &p in available_paths() {
+            let got = run(p);
+            for (w, g) in want.iter().zip(&got) {
+                assert!(bits(w) == bits(g), "gaussian_nll_row on {p:?}, d {d}");
+            }
+        }
+        for j in 0..d {
+            let (lv, dlv) = ites::nn::loss::soft_bounded_logvar(raw[j], max_lv[j], min_lv[j]);
+            let iv = vecops::exp_f32(-lv);
+            let diff = mu[j] - y[j];
+            let e = diff * diff * iv;
+            assert_eq!(want[3][j].to_bits(), lv.to_bits(), "lv, d {d}, j {j}");
+            assert_eq!(want[2][j].to_bits(), e.to_bits(), "e, d {d}, j {j}");
+            assert_eq!(want[0][j].to_bits(), (2.0 * diff * iv * k).to_bits(), "dμ, d {d}, j {j}");
+            assert_eq!(want[1][j].to_bits(), ((1.0 - e) * dlv * k).to_bits(), "draw, d {d}, j {j}");
+        }
+    }
+}

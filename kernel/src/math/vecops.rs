@@ -372,11 +372,13 @@ macro_rules! kernel {
     ) => {
         $(#[$doc])*
         #[inline]
+        #[allow(clippy::too_many_arguments)]
         pub fn $name($($arg: $ty),*) -> $ret {
             dispatch_fns::$name(best_path(), $($arg),*)
         }
 
         #[doc = concat!("[`", stringify!($name), "`] on an explicit path.")]
+        #[allow(clippy::too_many_arguments)]
         pub fn $with(path: Path, $($arg: $ty),*) -> Result<$ret, PathUnavailable> {
             path.check()?;
             Ok(dispatch_fns::$name(path, $($arg),*))
@@ -387,18 +389,21 @@ macro_rules! kernel {
             use super::*;
 
             #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
             pub(super) fn generic<$S: Lanes>($($arg: $ty),*) -> $ret {
                 $body
             }
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f")]
+            #[allow(clippy::too_many_arguments)]
             pub(super) unsafe fn avx512($($arg: $ty),*) -> $ret {
                 generic::<std::arch::x86_64::__m512>($($arg),*)
             }
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
             pub(super) unsafe fn avx2($($arg: $ty),*) -> $ret {
                 generic::<std::arch::x86_64::__m256>($($arg),*)
             }
@@ -413,6 +418,7 @@ mod dispatch_fns {
     macro_rules! dispatch {
         ($($name:ident ($($arg:ident : $ty:ty),*) -> $ret:ty;)*) => {$(
             #[inline]
+            #[allow(clippy::too_many_arguments)]
             pub(super) fn $name(path: Path, $($arg: $ty),*) -> $ret {
                 match path {
                     // SAFETY: callers pass a supported path.
@@ -447,6 +453,8 @@ mod dispatch_fns {
         scale(a: f32, x: &mut [f32]) -> ();
         dot(x: &[f32], y: &[f32]) -> f32;
         sum(x: &[f32]) -> f32;
+        gaussian_nll_row(mu: &[f32], raw: &[f32], y: &[f32], max_lv: &[f32], min_lv: &[f32], k: f32,
+            gmu: &mut [f32], graw: &mut [f32], e_out: &mut [f32], lv_out: &mut [f32]) -> ();
     }
 }
 
@@ -555,6 +563,89 @@ kernel!(
 kernel!(
     /// `Σ x[i]` in the fixed order of the module docs (16 addition chains, then a fixed tree).
     sum, sum_with, (x: &[f32]) -> f32, |S| reduce::<S, false>(x, x)
+);
+
+/// PyTorch's softplus with threshold 20: `x` above 20, else [`softplus_f32`]'s formula.
+#[inline(always)]
+fn softplus_t20_v<S: Lanes>(x: S) -> S {
+    S::select(S::gt(x, S::splat(20.0)), x, softplus_v(x))
+}
+
+/// The derivative of [`softplus_t20_v`]: `1` above 20, else `z/(z + 1)` with `z = exp(x)`.
+#[inline(always)]
+fn softplus_t20_grad_v<S: Lanes>(x: S) -> S {
+    let z = exp_v(x);
+    S::select(S::gt(x, S::splat(20.0)), S::splat(1.0), S::div(z, S::add(z, S::splat(1.0))))
+}
+
+/// One lane-block of [`gaussian_nll_row`] at offset `i` (`MASKED`: only the lanes of `m`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn nll_block<S: Lanes, const MASKED: bool>(
+    i: usize,
+    m: S::M,
+    mu: &[f32],
+    raw: &[f32],
+    y: &[f32],
+    max_lv: &[f32],
+    min_lv: &[f32],
+    k: f32,
+    gmu: &mut [f32],
+    graw: &mut [f32],
+    e_out: &mut [f32],
+    lv_out: &mut [f32],
+) {
+    // SAFETY (for every access): the caller guarantees lanes selected by `m` (all lanes
+    // unless MASKED) at offset `i` are in bounds of every slice.
+    unsafe {
+        let ld = |p: *const f32| if MASKED { S::load_m(p.add(i), m) } else { S::load(p.add(i)) };
+        let (mx, mn) = (ld(max_lv.as_ptr()), ld(min_lv.as_ptr()));
+        let a = S::sub(mx, ld(raw.as_ptr()));
+        let lv1 = S::sub(mx, softplus_t20_v(a));
+        let b = S::sub(lv1, mn);
+        let lv = S::add(mn, softplus_t20_v(b));
+        let dlv = S::mul(softplus_t20_grad_v(b), softplus_t20_grad_v(a));
+        let iv = exp_v(S::neg(lv));
+        let diff = S::sub(ld(mu.as_ptr()), ld(y.as_ptr()));
+        let e = S::mul(S::mul(diff, diff), iv);
+        let kv = S::splat(k);
+        let g_mu = S::mul(S::mul(S::mul(S::splat(2.0), diff), iv), kv);
+        let g_raw = S::mul(S::mul(S::sub(S::splat(1.0), e), dlv), kv);
+        let st = |p: *mut f32, v: S| if MASKED { S::store_m(p.add(i), m, v) } else { S::store(p.add(i), v) };
+        st(gmu.as_mut_ptr(), g_mu);
+        st(graw.as_mut_ptr(), g_raw);
+        st(e_out.as_mut_ptr(), e);
+        st(lv_out.as_mut_ptr(), lv);
+    }
+}
+
+kernel!(
+    /// One row of the world model's Gaussian negative log-likelihood
+    /// ([`crate::nn::loss::gaussian_nll`]), elementwise over the `d` outputs: with
+    /// `a = max_lv − raw`, `lv = min_lv + sp(max_lv − sp(a) − min_lv)` (`sp` = softplus
+    /// with threshold 20), `iv = exp(−lv)`, `diff = μ − y`, `e = diff²·iv`, writes
+    /// `gmu = 2·diff·iv·k`, `graw = (1 − e)·sp′(b)·sp′(a)·k`, `e_out = e`, `lv_out = lv`.
+    /// Every slice has `d` entries.
+    gaussian_nll_row, gaussian_nll_row_with,
+    (mu: &[f32], raw: &[f32], y: &[f32], max_lv: &[f32], min_lv: &[f32], k: f32,
+     gmu: &mut [f32], graw: &mut [f32], e_out: &mut [f32], lv_out: &mut [f32]) -> (), |S| {
+        let d = mu.len();
+        for (what, l) in [("raw", raw.len()), ("y", y.len()), ("max_lv", max_lv.len()),
+            ("min_lv", min_lv.len()), ("gmu", gmu.len()), ("graw", graw.len()),
+            ("e_out", e_out.len()), ("lv_out", lv_out.len())] {
+            same_len(d, l, what);
+        }
+        let mut i = 0;
+        while i + S::N <= d {
+            // SAFETY: i + N <= d, the length of every slice.
+            unsafe { nll_block::<S, false>(i, S::first(S::N), mu, raw, y, max_lv, min_lv, k, gmu, graw, e_out, lv_out) };
+            i += S::N;
+        }
+        if i < d {
+            // SAFETY: the mask selects the d − i lanes left, in bounds.
+            unsafe { nll_block::<S, true>(i, S::first(d - i), mu, raw, y, max_lv, min_lv, k, gmu, graw, e_out, lv_out) };
+        }
+    }
 );
 
 /// `v[i] = value` for every `i`.

@@ -10,6 +10,7 @@
 //! loss on each group's sub-slices.
 
 use super::activation::{sigmoid, softplus, softplus_grad};
+use crate::math::vecops;
 
 #[track_caller]
 fn check3(pred: usize, target: usize, grad: usize, what: &str) {
@@ -117,7 +118,9 @@ pub fn soft_bounded_logvar(raw: f32, max_lv: f32, min_lv: f32) -> (f32, f32) {
 /// is `n × d`; `max_lv`, `min_lv` have `d` entries (frozen bounds). With `lv` from
 /// [`soft_bounded_logvar`], the loss is
 /// `mean_{n,d}((μ − y)²·e^{−lv}) + mean_{n,d}(lv)` and `grad` (`n × 2d`, laid out as `out`)
-/// receives dL/dμ and dL/draw.
+/// receives dL/dμ and dL/draw. The elementwise part runs vectorised
+/// ([`vecops::gaussian_nll_row`], `e^{−lv}` by [`vecops::exp`]); the loss is summed in `f64`
+/// in row-major order.
 pub fn gaussian_nll(
     out: &[f32],
     target: &[f32],
@@ -148,17 +151,33 @@ pub fn gaussian_nll(
     }
     let k = inv(n * d);
     let mut sum = 0.0f64;
+    // Per-element terms from the vectorised kernel, in chunks of a fixed stack buffer.
+    const CHUNK: usize = 64;
+    let mut e = [0.0f32; CHUNK];
+    let mut lv = [0.0f32; CHUNK];
     for ((o, y), g) in out.chunks_exact(2 * d).zip(target.chunks_exact(d)).zip(grad.chunks_exact_mut(2 * d)) {
         let (mu, raw) = o.split_at(d);
         let (gmu, graw) = g.split_at_mut(d);
-        for j in 0..d {
-            let (lv, dlv) = soft_bounded_logvar(raw[j], max_lv[j], min_lv[j]);
-            let iv = libm::expf(-lv);
-            let diff = mu[j] - y[j];
-            let e = diff * diff * iv;
-            sum += e as f64 + lv as f64;
-            gmu[j] = 2.0 * diff * iv * k;
-            graw[j] = (1.0 - e) * dlv * k;
+        let mut j0 = 0;
+        while j0 < d {
+            let m = CHUNK.min(d - j0);
+            let r = j0..j0 + m;
+            vecops::gaussian_nll_row(
+                &mu[r.clone()],
+                &raw[r.clone()],
+                &y[r.clone()],
+                &max_lv[r.clone()],
+                &min_lv[r.clone()],
+                k,
+                &mut gmu[r.clone()],
+                &mut graw[r],
+                &mut e[..m],
+                &mut lv[..m],
+            );
+            for j in 0..m {
+                sum += e[j] as f64 + lv[j] as f64;
+            }
+            j0 += m;
         }
     }
     (sum / (n * d) as f64) as f32

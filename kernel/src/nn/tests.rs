@@ -165,7 +165,7 @@ fn train_digests() -> (u64, u64) {
 fn golden_training_digests() {
     let (a, b) = train_digests();
     assert_eq!((a, b), train_digests(), "not reproducible within a run");
-    assert_eq!((a, b), (0x70ec_b821_30dd_1b78, 0x591d_b058_1e41_e4cc), "digests {a:#018x} {b:#018x}");
+    assert_eq!((a, b), (0x70ec_b821_30dd_1b78, 0x28e7_3cfb_4fd8_8d5e), "digests {a:#018x} {b:#018x}");
 }
 
 /// Adam and Polyak give the same bits on every available SIMD path (odd lengths, so the
