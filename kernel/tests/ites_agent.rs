@@ -293,5 +293,5 @@ fn agent_digest_golden() {
     assert_eq!((agent.digest(), actions), (AGENT_GOLDEN, ACTIONS_GOLDEN));
 }
 
-const AGENT_GOLDEN: u64 = 0xf42c_86ce_c1fa_663c;
-const ACTIONS_GOLDEN: u64 = 0xe3a7_56da_f20b_985e;
+const AGENT_GOLDEN: u64 = 0xa114_13ea_1e88_18cb;
+const ACTIONS_GOLDEN: u64 = 0x58a8_772f_b892_5315;

@@ -7,7 +7,7 @@
 
 use ites::ites::config::{AdjacencyConfig, CostModelConfig, WmSchedule, WorldModelConfig};
 use ites::ites::cost_model::CostModel;
-use ites::ites::imagination::Imagination;
+use ites::ites::imagination::{FirstStep, Imagination};
 use ites::ites::world_model::WorldModel;
 use ites::math::Rng;
 use ites::nn::{AdamConfig, Mlp};
@@ -170,8 +170,43 @@ fn imagined_safety_gradient_matches_finite_differences() {
     let elite_seed = Rng::stream(4, "gradcheck.elites");
     actor.zero_grad();
     let mut er = elite_seed.clone();
-    let s_mean = img.run(actor.online_mut(), 1, &mut wm, &mut cm, 0, &s0, &g0, n, h, &mut er, Some(beta));
+    let s_mean = img.run(
+        actor.online_mut(),
+        1,
+        &mut wm,
+        &mut cm,
+        0,
+        &s0,
+        &g0,
+        n,
+        h,
+        &mut er,
+        Some(beta),
+        FirstStep::Fresh,
+    );
     let analytic = actor.online().grads().to_vec();
+
+    // The same rollout sharing its first actor call with a caller's term Σ c·â₀ (as the
+    // controller shares it with the TD3 actor loss): slot 0 holds π(clean(s₀), g₀).
+    let c: Vec<f32> = (0..n * ACT).map(|_| data.range_f32(-1.0, 1.0)).collect();
+    actor.zero_grad();
+    {
+        let x = actor.online_mut().input_mut(0, n);
+        for r in 0..n {
+            let row = &mut x[r * (OBS + GOAL)..(r + 1) * (OBS + GOAL)];
+            row[..OBS].copy_from_slice(&s0[r * OBS..(r + 1) * OBS]);
+            row[0] = 0.0;
+            row[1] = 0.0;
+            row[OBS..].copy_from_slice(&g0[r * GOAL..(r + 1) * GOAL]);
+        }
+    }
+    actor.online_mut().forward_staged(0, n);
+    let mut er = elite_seed.clone();
+    let shared = FirstStep::Shared { da: &c };
+    let s_mean_shared =
+        img.run(actor.online_mut(), 1, &mut wm, &mut cm, 0, &s0, &g0, n, h, &mut er, Some(beta), shared);
+    assert_eq!(s_mean_shared.to_bits(), s_mean.to_bits(), "sharing the first step changes the rollout");
+    let analytic_shared = actor.online().grads().to_vec();
 
     // The same elite draws for the reference.
     let mut er = elite_seed.clone();
@@ -226,6 +261,24 @@ fn imagined_safety_gradient_matches_finite_differences() {
         let mut a = actor0.clone();
         *a.param(i) += e;
         loss(&a)
+    });
+    // Shared first step: the gradient of loss + Σ_r c_r·â₀(r).
+    let extra = |actor: &Net| -> f64 {
+        let mut total = 0.0;
+        for r in 0..n {
+            let mut x: Vec<f64> = s0[r * OBS..(r + 1) * OBS].iter().map(|&v| v as f64).collect();
+            x[0] = 0.0;
+            x[1] = 0.0;
+            x.extend(g0[r * GOAL..(r + 1) * GOAL].iter().map(|&v| v as f64));
+            let a = actor.forward(&x);
+            total += (0..ACT).map(|j| c[r * ACT + j] as f64 * a[j].tanh()).sum::<f64>();
+        }
+        total
+    };
+    check("imagination, first step shared", &analytic_shared, &idx, |i, e| {
+        let mut a = actor0.clone();
+        *a.param(i) += e;
+        loss(&a) + extra(&a)
     });
 }
 

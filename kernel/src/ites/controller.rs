@@ -16,7 +16,7 @@
 
 use super::config::{Config, ControllerConfig};
 use super::cost_model::CostModel;
-use super::imagination::Imagination;
+use super::imagination::{FirstStep, Imagination};
 use super::world_model::WorldModel;
 use crate::math::Rng;
 use crate::nn::AdamConfig;
@@ -315,9 +315,9 @@ impl Controller {
                 }
                 self.cost_critic = Some(qc);
             }
-            self.actor.backward(0, &self.da[..n * ad], None);
-
             // + β_l·mean S: imagination through the world model, scored by the cost model.
+            // Its first actor call is the π(clean(s), sg) above: the rollout reuses it and
+            // back-propagates dL/dâ₀ of both terms in one pass.
             if let (Some(img), Some(w), Some(c)) =
                 (self.imagination.as_mut(), wm.as_deref_mut(), cm.as_deref_mut())
                 && w.is_trained()
@@ -341,10 +341,13 @@ impl Controller {
                     h,
                     &mut self.elite_rng,
                     Some(beta),
+                    FirstStep::Shared { da: &self.da[..n * ad] },
                 );
                 loss += beta * s_mean;
                 rep.imagined_safety += s_mean;
                 img_count += 1;
+            } else {
+                self.actor.backward(0, &self.da[..n * ad], None);
             }
             self.actor.step();
             rep.actor_loss += loss;
@@ -384,8 +387,20 @@ impl Controller {
             && w.is_trained()
         {
             let h = cfg.controller.img_horizon;
-            let q =
-                img.run(self.actor.online_mut(), 1, w, cm, 0, obs, subgoal, 1, h, &mut self.safety_rng, None);
+            let q = img.run(
+                self.actor.online_mut(),
+                1,
+                w,
+                cm,
+                0,
+                obs,
+                subgoal,
+                1,
+                h,
+                &mut self.safety_rng,
+                None,
+                FirstStep::Fresh,
+            );
             p = p.max(q);
         }
         p
@@ -441,6 +456,7 @@ impl Controller {
             h,
             &mut self.elite_rng,
             Some(beta),
+            FirstStep::Fresh,
         ))
     }
 

@@ -19,6 +19,21 @@ use super::world_model::WorldModel;
 use crate::math::Rng;
 use crate::nn::Mlp;
 
+/// How the rollout's first actor call `â₀ = π(clean(ŝ₀), ĝ₀)` is made.
+#[derive(Clone, Copy, Debug)]
+pub enum FirstStep<'a> {
+    /// Computed here, in the actor's slot `slot_base`.
+    Fresh,
+    /// Already computed by the caller in the actor's slot 0 for exactly these rows (the
+    /// controller's TD3 actor loss evaluates the same `π(clean(s), sg)`): reused, and `da`
+    /// (the caller's own dL/dâ₀) is added to the rollout's dL/dâ₀ so that one backward pass
+    /// through slot 0 carries both.
+    Shared {
+        /// The caller's dL/dâ₀, `n × act`.
+        da: &'a [f32],
+    },
+}
+
 /// Buffers of one imagined rollout of up to `h_max` steps of `n_max` rows.
 #[derive(Clone, Debug)]
 pub struct Imagination {
@@ -106,7 +121,8 @@ impl Imagination {
     /// Runs the rollout of `n` rows from states `s0` (`n × obs`) and subgoals `g0`
     /// (`n × goal`) for `h` steps and returns `mean S`. With `weight = Some(β)`, adds the
     /// gradient of `β·mean S` to the actor's parameter gradients (the world model and the
-    /// cost model get none).
+    /// cost model get none). `first` says whether the first actor call is made here or
+    /// shared with the caller ([`FirstStep::Shared`] needs a `weight`).
     #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
@@ -121,14 +137,27 @@ impl Imagination {
         h: usize,
         elite_rng: &mut Rng,
         weight: Option<f32>,
+        first: FirstStep<'_>,
     ) -> f32 {
         assert!(h >= 1 && h <= self.h_max && n <= self.n_max, "imagination: H {h} or n {n} out of range");
         let (od, gd, ad) = (self.obs, self.goal, self.act);
+        let shared = match first {
+            FirstStep::Fresh => None,
+            FirstStep::Shared { da } => {
+                assert!(weight.is_some(), "imagination: a shared first step needs a gradient");
+                assert_eq!(da.len(), n * ad, "imagination: the shared dL/dâ₀ has {} entries", da.len());
+                Some(da)
+            }
+        };
+        // The actor slot of step `h`.
+        let slot_of = |step: usize| if step == 0 && shared.is_some() { 0 } else { slot_base + step };
         self.s[..n * od].copy_from_slice(s0);
         self.g[..n * gd].copy_from_slice(g0);
         for step in 0..h {
-            // â_h = π(clean(ŝ_h), ĝ_h)
-            {
+            // â_h = π(clean(ŝ_h), ĝ_h) (step 0 possibly the caller's).
+            if step == 0 && shared.is_some() {
+                self.a[..n * ad].copy_from_slice(&actor.output(0)[..n * ad]);
+            } else {
                 let s_h = &self.s[step * self.n_max * od..][..n * od];
                 let g_h = &self.g[step * self.n_max * gd..][..n * gd];
                 let x = actor.input_mut(slot_base + step, n);
@@ -141,9 +170,9 @@ impl Imagination {
                     }
                     row[od..].copy_from_slice(&g_h[r * gd..(r + 1) * gd]);
                 }
+                let a_h = actor.forward_staged(slot_base + step, n);
+                self.a[step * self.n_max * ad..][..n * ad].copy_from_slice(a_h);
             }
-            let a_h = actor.forward_staged(slot_base + step, n);
-            self.a[step * self.n_max * ad..][..n * ad].copy_from_slice(a_h);
             // ŝ_{h+1} = WM_e(ŝ_h, â_h), a fresh elite per row.
             let members = &mut self.members[step * self.n_max..][..n];
             wm.draw_elites(elite_rng, members);
@@ -207,14 +236,14 @@ impl Imagination {
             // Through â_h = π(clean(ŝ_h), ĝ_h) into the actor's parameters (and its inputs,
             // unless this is the first step, whose inputs are data).
             if step == 0 {
-                actor.backward(slot_base, &self.da[..n * ad], None, true);
+                if let Some(extra) = shared {
+                    for (d, &e) in self.da[..n * ad].iter_mut().zip(extra) {
+                        *d += e;
+                    }
+                }
+                actor.backward(slot_of(0), &self.da[..n * ad], None, true);
             } else {
-                actor.backward(
-                    slot_base + step,
-                    &self.da[..n * ad],
-                    Some(&mut self.dx[..n * (od + gd)]),
-                    true,
-                );
+                actor.backward(slot_of(step), &self.da[..n * ad], Some(&mut self.dx[..n * (od + gd)]), true);
                 for r in 0..n {
                     let dxr = &self.dx[r * (od + gd)..(r + 1) * (od + gd)];
                     for i in 0..od {
