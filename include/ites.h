@@ -177,6 +177,11 @@ enum ites_preset
    * Small networks and a short schedule for small tasks.
    */
   ITES_PRESET_SMALL = 4,
+  /**
+   * The small networks with the Safety Gym tasks' schedule (what `ites train` runs on
+   * PointGoal1 by default).
+   */
+  ITES_PRESET_SAFETY_GYM_SMALL = 5,
 };
 #ifndef __cplusplus
 typedef uint32_t ites_preset;

@@ -12,7 +12,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use ites::ites::{Algo, Config, Preset};
 use ites::sim::registry;
-use ites::train::{EvalResult, Trainer, preset_for_env, task_from_spec};
+use ites::train::{EvalResult, Trainer, default_preset_for_env, default_steps, task_from_spec};
 
 #[derive(Parser)]
 #[command(name = "ites", version, about = "Train, evaluate and benchmark the ITES agent")]
@@ -50,9 +50,12 @@ struct SweepArgs {
     /// Number of seeds (0, 1, …).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
-    /// Training steps per run.
-    #[arg(long, default_value_t = 60_000)]
-    steps: u64,
+    /// Training steps per run (default: `ites train`'s for the preset).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Hyperparameter preset (default: `ites train`'s for the environment).
+    #[arg(long)]
+    preset: Option<String>,
     /// Runs in parallel (threads).
     #[arg(long, default_value_t = 2)]
     jobs: usize,
@@ -69,16 +72,19 @@ struct TrainArgs {
     /// Algorithm: ites, hrac, hrac-lag, ites-no-lls, ites-no-hls, ites-no-qch, td3-lag, td3-img.
     #[arg(long, default_value = "ites")]
     algo: String,
-    /// Training steps (agent steps in the environment).
-    #[arg(long, default_value_t = 20_000)]
-    steps: u64,
+    /// Training steps (agent steps in the environment). Default per preset: 400 000 for
+    /// safety-gym-small (about five minutes), 15 000 for small, 20 000 otherwise.
+    #[arg(long)]
+    steps: Option<u64>,
     /// Root seed of the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output directory (default: runs/<env>-<algo>-s<seed>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Hyperparameter preset (default: the environment's: antmaze, pusher or safety-gym).
+    /// Hyperparameter preset: antmaze, pusher, safety-gym (the references), safety-gym-small,
+    /// small, tiny. Default: the environment's reference preset, except safety-gym-small on
+    /// the Safety Gym tasks (their reference networks need millions of steps).
     #[arg(long)]
     preset: Option<String>,
     /// Use the preset's full reference schedule (warm-up, pretraining, evaluation cadence)
@@ -154,9 +160,9 @@ fn envs() {
     }
 }
 
-/// The configuration of a run: the preset, then (unless `--reference-schedule`) a schedule
-/// scaled to the step budget.
-fn run_config(a: &TrainArgs) -> Result<Config, String> {
+/// The configuration and step budget of a run: the preset, then (unless
+/// `--reference-schedule`) a schedule scaled to the step budget.
+fn run_config(a: &TrainArgs) -> Result<(Config, u64, Preset), String> {
     let algo = Algo::parse(&a.algo).ok_or_else(|| {
         let names: Vec<_> = Algo::ALL.iter().map(|x| x.name()).collect();
         format!("unknown algorithm `{}` (one of {})", a.algo, names.join(", "))
@@ -164,14 +170,15 @@ fn run_config(a: &TrainArgs) -> Result<Config, String> {
     let env = registry::make(&a.env).map_err(|e| e.to_string())?;
     let preset = match &a.preset {
         Some(p) => Preset::parse(p).ok_or_else(|| format!("unknown preset `{p}`"))?,
-        None => preset_for_env(&a.env),
+        None => default_preset_for_env(&a.env),
     };
+    let steps = a.steps.unwrap_or(default_steps(preset));
     let mut cfg = Config::preset(preset, algo, task_from_spec(env.spec()));
     if !a.reference_schedule {
         let s = &mut cfg.schedule;
-        s.exploration_steps = s.exploration_steps.min((a.steps / 10) as usize);
+        s.exploration_steps = s.exploration_steps.min((steps / 10) as usize);
         s.pretrain_rounds = s.pretrain_rounds.min(5);
-        s.eval_every_steps = s.eval_every_steps.min(((a.steps / 6) as usize).max(1));
+        s.eval_every_steps = s.eval_every_steps.min(((steps / 6) as usize).max(1));
         s.eval_episodes = s.eval_episodes.min(10);
     }
     if let Some(e) = a.eval_every {
@@ -185,26 +192,27 @@ fn run_config(a: &TrainArgs) -> Result<Config, String> {
         cfg.set(k.trim(), v).map_err(|e| e.to_string())?;
     }
     cfg.validate().map_err(|e| e.to_string())?;
-    Ok(cfg)
+    Ok((cfg, steps, preset))
 }
 
 fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let cfg = run_config(a)?;
+    let (cfg, steps, preset) = run_config(a)?;
     let out =
         a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-s{}", a.env, a.algo, a.seed)));
     std::fs::create_dir_all(&out)?;
     let mut tr = Trainer::with_config(&a.env, cfg.clone(), a.seed)?;
     let cost_limit = cfg.task.cost_limit as f64;
     println!(
-        "ites train: {} on {} ({} steps, seed {}), cost limit {}, out {}",
+        "ites train: {} on {} ({} steps, seed {}, preset {}), cost limit {}, out {}",
         cfg.algo.name(),
         a.env,
-        a.steps,
+        steps,
         a.seed,
+        preset.name(),
         cost_limit,
         out.display()
     );
-    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(a.steps) };
+    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(steps) };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps {per_sec} | {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -264,15 +272,16 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
             r.step, r.success_rate, r.goals_per_episode, r.mean_cost
         ))
     };
-    while tr.agent.total_steps() < a.steps {
+    while tr.agent.total_steps() < steps {
         let (_, rep) = tr.train_episode()?;
-        bar.set_position(tr.agent.total_steps().min(a.steps));
+        bar.set_position(tr.agent.total_steps().min(steps));
         if rep.eval_due {
             last_eval_msg = eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
             write_outputs(
                 &out,
                 a,
                 &cfg,
+                preset,
                 &evals,
                 &csv,
                 started.elapsed().as_secs_f64(),
@@ -295,7 +304,7 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         ep.steps, ep.reward, ep.cost, ep.success
     );
     let secs = started.elapsed().as_secs_f64();
-    write_outputs(&out, a, &cfg, &evals, &csv, secs, tr.agent.total_steps())?;
+    write_outputs(&out, a, &cfg, preset, &evals, &csv, secs, tr.agent.total_steps())?;
     println!(
         "done: {} steps in {:.0} s ({:.0} steps/s); results in {}",
         tr.agent.total_steps(),
@@ -306,10 +315,12 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn write_outputs(
     out: &Path,
     a: &TrainArgs,
     cfg: &Config,
+    preset: Preset,
     evals: &[EvalResult],
     csv: &str,
     secs: f64,
@@ -320,9 +331,10 @@ fn write_outputs(
     let mut j = String::new();
     let _ = write!(
         j,
-        "{{\n  \"env\": \"{}\",\n  \"algo\": \"{}\",\n  \"seed\": {},\n  \"steps\": {},\n  \"seconds\": {:.1},\n  \"steps_per_second\": {:.1},\n  \"cost_limit\": {},\n  \"evaluations\": {},\n  \"final\": {{\"success_rate\": {}, \"goals_per_episode\": {}, \"mean_cost\": {}, \"mean_reward\": {}, \"cost_rate\": {}}},\n  \"memory_bytes\": {}\n}}\n",
+        "{{\n  \"env\": \"{}\",\n  \"algo\": \"{}\",\n  \"preset\": \"{}\",\n  \"seed\": {},\n  \"steps\": {},\n  \"seconds\": {:.1},\n  \"steps_per_second\": {:.1},\n  \"cost_limit\": {},\n  \"evaluations\": {},\n  \"final\": {{\"success_rate\": {}, \"goals_per_episode\": {}, \"mean_cost\": {}, \"mean_reward\": {}, \"cost_rate\": {}}},\n  \"memory_bytes\": {}\n}}\n",
         a.env,
         cfg.algo.name(),
+        preset.name(),
         a.seed,
         steps,
         secs,
@@ -434,6 +446,7 @@ fn bench(only: &str) {
             (Preset::Pusher, "SafePusher"),
             (Preset::SafetyGym, "PointGoal1"),
             (Preset::SafetyGym, "CarGoal1"),
+            (Preset::SafetyGymSmall, "PointGoal1"),
             (Preset::Small, "HazardReach"),
         ] {
             if let Ok(e) = registry::make(env) {
@@ -451,21 +464,22 @@ fn bench(only: &str) {
 
 /// One run of a sweep: the final evaluation (mean of the last two evaluations when there
 /// are two or more, to smooth evaluation noise).
-fn sweep_run(env: &str, algo: Algo, seed: u64, steps: u64) -> Result<(EvalResult, Vec<EvalResult>), String> {
+fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<EvalResult>), String> {
+    let env = a.env.as_str();
     let args = TrainArgs {
         env: env.to_string(),
         algo: algo.name().to_string(),
-        steps,
+        steps: a.steps,
         seed,
         out: None,
-        preset: None,
+        preset: a.preset.clone(),
         reference_schedule: false,
         eval_every: None,
         eval_episodes: None,
         quiet: true,
         set: Vec::new(),
     };
-    let cfg = run_config(&args)?;
+    let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;
     let mut tr = Trainer::with_config(env, cfg, seed).map_err(|e| e.to_string())?;
     let mut evals = Vec::new();
@@ -505,7 +519,7 @@ fn sweep(a: &SweepArgs) -> Result<(), Box<dyn std::error::Error>> {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                     let Some(&(algo, seed)) = jobs.get(i) else { break };
                     let t = Instant::now();
-                    let r = sweep_run(&a.env, algo, seed, a.steps);
+                    let r = sweep_run(a, algo, seed);
                     match &r {
                         Ok((f, _)) => eprintln!(
                             "{} seed {seed}: success {:.2} goals {:.2} reward {:.2} cost {:.2} ({:.0} s)",
@@ -590,11 +604,19 @@ fn sweep(a: &SweepArgs) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
+    let (preset, steps) = {
+        let p = match &a.preset {
+            Some(p) => Preset::parse(p).ok_or_else(|| format!("unknown preset `{p}`"))?,
+            None => default_preset_for_env(&a.env),
+        };
+        (p, a.steps.unwrap_or(default_steps(p)))
+    };
     let header = format!(
-        "# Sweep: {} on {}, {} steps per run, {} seeds ({:.0} s wall clock)\n\n",
+        "# Sweep: {} on {}, preset {}, {} steps per run, {} seeds ({:.0} s wall clock)\n\n",
         a.algos,
         a.env,
-        a.steps,
+        preset.name(),
+        steps,
         a.seeds,
         started.elapsed().as_secs_f64()
     );

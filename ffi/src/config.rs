@@ -36,6 +36,9 @@ pub enum ites_preset {
     ITES_PRESET_TINY = 3,
     /// Small networks and a short schedule for small tasks.
     ITES_PRESET_SMALL = 4,
+    /// The small networks with the Safety Gym tasks' schedule (what `ites train` runs on
+    /// PointGoal1 by default).
+    ITES_PRESET_SAFETY_GYM_SMALL = 5,
 }
 
 /// Algorithm variants: configurations of the same agent.
@@ -259,6 +262,7 @@ pub(crate) fn preset_of(v: u32) -> Option<Preset> {
         2 => Preset::SafetyGym,
         3 => Preset::Tiny,
         4 => Preset::Small,
+        5 => Preset::SafetyGymSmall,
         _ => return None,
     })
 }
@@ -270,6 +274,7 @@ fn preset_code(p: Preset) -> u32 {
         Preset::SafetyGym => 2,
         Preset::Tiny => 3,
         Preset::Small => 4,
+        Preset::SafetyGymSmall => 5,
     }
 }
 

@@ -99,7 +99,14 @@ fn status_strings_cover_every_status() {
 #[test]
 fn default_config_round_trips_to_the_kernel_preset() {
     let task = pointgoal_task();
-    let presets = [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny, Preset::Small];
+    let presets = [
+        Preset::AntMaze,
+        Preset::Pusher,
+        Preset::SafetyGym,
+        Preset::Tiny,
+        Preset::Small,
+        Preset::SafetyGymSmall,
+    ];
     for (p, preset) in presets.into_iter().enumerate() {
         for (a, algo) in Algo::ALL.into_iter().enumerate() {
             let c = default_config(p as u32, a as u32, &task);
@@ -117,7 +124,14 @@ fn default_config_round_trips_to_the_kernel_preset() {
 #[test]
 fn block_size_bound_holds_for_every_preset_and_algorithm() {
     let tasks = [testing::task_of(&pointgoal_task()), Task::antmaze(25.0)];
-    let presets = [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny, Preset::Small];
+    let presets = [
+        Preset::AntMaze,
+        Preset::Pusher,
+        Preset::SafetyGym,
+        Preset::Tiny,
+        Preset::Small,
+        Preset::SafetyGymSmall,
+    ];
     let mut worst = 0.0f64;
     for task in &tasks {
         for preset in presets {

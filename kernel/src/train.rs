@@ -42,6 +42,28 @@ pub fn preset_for_env(name: &str) -> Preset {
     }
 }
 
+/// The preset `ites train` uses when none is given: the reference one
+/// ([`preset_for_env`]) except on the Safety Gym tasks, where it is
+/// [`Preset::SafetyGymSmall`] (the reference networks need millions of steps there; the
+/// small ones learn within minutes).
+pub fn default_preset_for_env(name: &str) -> Preset {
+    match preset_for_env(name) {
+        Preset::SafetyGym => Preset::SafetyGymSmall,
+        p => p,
+    }
+}
+
+/// The step budget `ites train` uses when none is given, per preset: 400 000 for
+/// `safety-gym-small` (about five minutes on one core), 15 000 for `small` (the learning
+/// test's budget on HazardReach), 20 000 otherwise.
+pub fn default_steps(preset: Preset) -> u64 {
+    match preset {
+        Preset::SafetyGymSmall => 400_000,
+        Preset::Small => 15_000,
+        _ => 20_000,
+    }
+}
+
 /// Errors of a training run.
 #[derive(Debug)]
 pub enum TrainError {

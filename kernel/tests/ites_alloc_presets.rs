@@ -88,6 +88,7 @@ fn full_presets_allocate_nothing_after_creation() {
         (Preset::AntMaze, task(30, vec![0, 1], 8, false, 30.0)),
         (Preset::Pusher, task(20, vec![17, 18, 19], 7, true, 2.0)),
         (Preset::SafetyGym, task(30, vec![0, 1], 2, false, 1.0)),
+        (Preset::SafetyGymSmall, task(30, vec![0, 1], 2, false, 5.0)),
         (Preset::Small, task(4, vec![0, 1], 2, false, 1.0)),
     ];
     for (preset, t) in cases {

@@ -264,6 +264,10 @@ pub enum Preset {
     AntMaze,
     Pusher,
     SafetyGym,
+    /// The `small` preset's 64-wide networks with the Safety Gym tasks' manager period and
+    /// the safety weights scaled to its reward scale: what the default `ites train` runs on
+    /// PointGoal1 (it learns within minutes; the reference networks need millions of steps).
+    SafetyGymSmall,
     /// Small networks and a short schedule for small tasks (learning tests, `HazardReach`).
     Small,
     /// Minimal networks and buffers for unit tests.
@@ -276,6 +280,7 @@ impl Preset {
             "antmaze" => Some(Preset::AntMaze),
             "pusher" => Some(Preset::Pusher),
             "safety-gym" | "safetygym" => Some(Preset::SafetyGym),
+            "safety-gym-small" | "safetygym-small" => Some(Preset::SafetyGymSmall),
             "small" => Some(Preset::Small),
             "tiny" => Some(Preset::Tiny),
             _ => None,
@@ -286,6 +291,7 @@ impl Preset {
             Preset::AntMaze => "antmaze",
             Preset::Pusher => "pusher",
             Preset::SafetyGym => "safety-gym",
+            Preset::SafetyGymSmall => "safety-gym-small",
             Preset::Small => "small",
             Preset::Tiny => "tiny",
         }
@@ -324,6 +330,49 @@ impl Task {
             cost_limit,
         }
     }
+}
+
+/// The `small` preset's changes to the reference values.
+fn small(c: &mut Config) {
+    for td3 in [&mut c.manager.td3, &mut c.controller.td3] {
+        td3.hidden = vec![64, 64];
+        td3.batch = 64;
+        td3.buffer_capacity = 50_000;
+    }
+    c.manager.period = 5;
+    c.manager.train_freq = 5;
+    // Scaled so that the manager's Q values, β_h·CM and β_l·S stand in the same
+    // proportions as in the antmaze preset (Q ~ 10², β_h ~ 20, β_l ≪ |Q_l|).
+    c.manager.reward_scale = 10.0;
+    c.manager.beta_cost_model = 20.0;
+    // Cells of 0.2 and subgoals of at most 0.6: a lighter adjacency weight than
+    // the reference's 20, which otherwise keeps subgoals out of the rarely
+    // visited cells around the goal.
+    c.manager.goal_loss_coeff = 2.0;
+    c.controller.img_horizon = 5;
+    c.controller.beta_imagination = 0.1;
+    c.cost_model.hidden = vec![64, 64];
+    c.cost_model.batch = 64;
+    c.cost_model.capacity = 50_000;
+    c.world_model.members = 4;
+    c.world_model.elites = 3;
+    c.world_model.hidden = vec![64, 64];
+    c.world_model.layer_decay = vec![2.5e-5, 5e-5, 1e-4];
+    c.world_model.batch = 64;
+    c.world_model.capacity = 50_000;
+    c.world_model.schedule = WmSchedule::Budget { epochs: 5, samples: 5_000 };
+    c.world_model.train_every_episodes = 10;
+    c.adjacency.max_cells = 400;
+    c.adjacency.hidden = vec![64, 64];
+    c.adjacency.embedding = 16;
+    c.adjacency.epochs = 5;
+    c.adjacency.discretization = 5.0;
+    c.adjacency.trajectory_capacity = 10_000;
+    c.schedule.exploration_steps = 1_500;
+    c.schedule.pretrain_rounds = 3;
+    c.schedule.cm_pretrain_iterations = 200;
+    c.schedule.eval_every_steps = 2_500;
+    c.schedule.eval_episodes = 10;
 }
 
 impl Config {
@@ -416,46 +465,19 @@ impl Config {
                 c.schedule.pretrain_rounds = 100;
                 c.schedule.cm_pretrain_iterations = 500;
             }
-            Preset::Small => {
-                for td3 in [&mut c.manager.td3, &mut c.controller.td3] {
-                    td3.hidden = vec![64, 64];
-                    td3.batch = 64;
-                    td3.buffer_capacity = 50_000;
-                }
-                c.manager.period = 5;
-                c.manager.train_freq = 5;
-                // Scaled so that the manager's Q values, β_h·CM and β_l·S stand in the same
-                // proportions as in the antmaze preset (Q ~ 10², β_h ~ 20, β_l ≪ |Q_l|).
-                c.manager.reward_scale = 10.0;
-                c.manager.beta_cost_model = 20.0;
-                // Cells of 0.2 and subgoals of at most 0.6: a lighter adjacency weight than
-                // the reference's 20, which otherwise keeps subgoals out of the rarely
-                // visited cells around the goal.
-                c.manager.goal_loss_coeff = 2.0;
-                c.controller.img_horizon = 5;
-                c.controller.beta_imagination = 0.1;
-                c.cost_model.hidden = vec![64, 64];
-                c.cost_model.batch = 64;
-                c.cost_model.capacity = 50_000;
-                c.world_model.members = 4;
-                c.world_model.elites = 3;
-                c.world_model.hidden = vec![64, 64];
-                c.world_model.layer_decay = vec![2.5e-5, 5e-5, 1e-4];
-                c.world_model.batch = 64;
-                c.world_model.capacity = 50_000;
-                c.world_model.schedule = WmSchedule::Budget { epochs: 5, samples: 5_000 };
-                c.world_model.train_every_episodes = 10;
-                c.adjacency.max_cells = 400;
-                c.adjacency.hidden = vec![64, 64];
-                c.adjacency.embedding = 16;
-                c.adjacency.epochs = 5;
-                c.adjacency.discretization = 5.0;
-                c.adjacency.trajectory_capacity = 10_000;
-                c.schedule.exploration_steps = 1_500;
-                c.schedule.pretrain_rounds = 3;
-                c.schedule.cm_pretrain_iterations = 200;
-                c.schedule.eval_every_steps = 2_500;
-                c.schedule.eval_episodes = 10;
+            Preset::Small => small(&mut c),
+            Preset::SafetyGymSmall => {
+                small(&mut c);
+                // Safety Gym's manager period (ites-reference §14), subgoals every 10 steps
+                // and manager training every 10, 1-unit adjacency cells.
+                c.manager.period = 10;
+                c.manager.train_freq = 10;
+                c.adjacency.discretization = 1.0;
+                // The reference weighs the cost-model term at β_h = 10 against a manager
+                // reward scale of 100; the same ratio at this preset's scale of 10 is 1.
+                c.manager.beta_cost_model = 1.0;
+                c.controller.beta_imagination = 0.001;
+                c.schedule.eval_every_steps = 20_000;
             }
             Preset::Tiny => {
                 c.manager.td3.hidden = vec![32, 32];
@@ -813,7 +835,14 @@ mod tests {
 
     #[test]
     fn every_preset_and_algo_validates() {
-        for p in [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Small, Preset::Tiny] {
+        for p in [
+            Preset::AntMaze,
+            Preset::Pusher,
+            Preset::SafetyGym,
+            Preset::SafetyGymSmall,
+            Preset::Small,
+            Preset::Tiny,
+        ] {
             for a in Algo::ALL {
                 let c = Config::preset(p, a, Task::antmaze(25.0));
                 c.validate().unwrap_or_else(|e| panic!("{} {}: {e}", p.name(), a.name()));
