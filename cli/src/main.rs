@@ -24,7 +24,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train an agent in a built-in environment (with no arguments: ITES on PointGoal1 with
-    /// a budget that shows learning within about 15 minutes on 2 cores).
+    /// the safety-gym-small preset, 400 000 steps: learning shows within about five minutes
+    /// on one core).
     Train(TrainArgs),
     /// List the built-in environments with their sizes.
     Envs,
