@@ -110,9 +110,123 @@ fn crc_bitwise(bytes: &[u8]) -> u32 {
     !c
 }
 
-/// Decodes an 8-bit RGB PNG made of stored deflate blocks, checking every CRC, the zlib
-/// header, the block lengths and the Adler-32. Returns (width, height, rgb bytes).
-fn decode_stored_png(png: &[u8]) -> (usize, usize, Vec<u8>) {
+/// Inflates a zlib stream made of stored and fixed-Huffman deflate blocks (what our encoders
+/// write), checking the header, the block framing and the Adler-32.
+fn inflate(z: &[u8]) -> Vec<u8> {
+    // zlib header: deflate, valid check bits, no preset dictionary.
+    assert_eq!(z[0] & 0x0F, 8);
+    assert_eq!((z[0] as u32 * 256 + z[1] as u32) % 31, 0);
+    assert_eq!(z[1] & 0x20, 0);
+    let mut pos = 16usize; // bit position
+    let bit = |pos: &mut usize| -> u32 {
+        let b = (z[*pos / 8] >> (*pos % 8)) & 1;
+        *pos += 1;
+        b as u32
+    };
+    let bits = |pos: &mut usize, n: u32| -> u32 { (0..n).fold(0, |v, k| v | bit(pos) << k) };
+    let huff = |pos: &mut usize, n: u32| -> u32 { (0..n).fold(0, |v, _| (v << 1) | bit(pos)) };
+    const LEN: [(usize, u32); 29] = [
+        (3, 0),
+        (4, 0),
+        (5, 0),
+        (6, 0),
+        (7, 0),
+        (8, 0),
+        (9, 0),
+        (10, 0),
+        (11, 1),
+        (13, 1),
+        (15, 1),
+        (17, 1),
+        (19, 2),
+        (23, 2),
+        (27, 2),
+        (31, 2),
+        (35, 3),
+        (43, 3),
+        (51, 3),
+        (59, 3),
+        (67, 4),
+        (83, 4),
+        (99, 4),
+        (115, 4),
+        (131, 5),
+        (163, 5),
+        (195, 5),
+        (227, 5),
+        (258, 0),
+    ];
+    let dist = |code: usize| -> (usize, u32) {
+        if code < 4 {
+            (code + 1, 0)
+        } else {
+            let e = (code as u32 - 2) / 2;
+            ((1 << (e + 1)) + 1 + ((code & 1) << e), e)
+        }
+    };
+    let mut out = Vec::new();
+    loop {
+        let last = bit(&mut pos);
+        let kind = bits(&mut pos, 2);
+        match kind {
+            0 => {
+                pos = pos.div_ceil(8) * 8;
+                let p = pos / 8;
+                let len = u16::from_le_bytes([z[p], z[p + 1]]);
+                let nlen = u16::from_le_bytes([z[p + 2], z[p + 3]]);
+                assert_eq!(len, !nlen, "stored block length");
+                out.extend_from_slice(&z[p + 4..p + 4 + len as usize]);
+                pos = (p + 4 + len as usize) * 8;
+            }
+            1 => loop {
+                let mut c = huff(&mut pos, 7);
+                let sym = if c <= 0x17 {
+                    256 + c
+                } else {
+                    c = (c << 1) | bit(&mut pos);
+                    if (0x30..=0xBF).contains(&c) {
+                        c - 0x30
+                    } else if (0xC0..=0xC7).contains(&c) {
+                        280 + c - 0xC0
+                    } else {
+                        c = (c << 1) | bit(&mut pos);
+                        assert!((0x190..=0x1FF).contains(&c), "bad literal code");
+                        144 + c - 0x190
+                    }
+                };
+                match sym {
+                    0..=255 => out.push(sym as u8),
+                    256 => break,
+                    _ => {
+                        let (lb, le) = LEN[(sym - 257) as usize];
+                        let len = lb + bits(&mut pos, le) as usize;
+                        let dc = huff(&mut pos, 5) as usize;
+                        assert!(dc < 30, "bad distance code");
+                        let (db, de) = dist(dc);
+                        let d = db + bits(&mut pos, de) as usize;
+                        assert!(d <= out.len() && d <= 32_768, "distance {d} beyond the output");
+                        for _ in 0..len {
+                            out.push(out[out.len() - d]);
+                        }
+                    }
+                }
+            },
+            _ => panic!("unexpected block type {kind}"),
+        }
+        if last == 1 {
+            break;
+        }
+    }
+    let p = pos.div_ceil(8);
+    let be = u32::from_be_bytes([z[p], z[p + 1], z[p + 2], z[p + 3]]);
+    assert_eq!(be, own_adler(&out), "Adler-32");
+    assert_eq!(p + 4, z.len(), "trailing bytes");
+    out
+}
+
+/// Decodes an 8-bit RGB PNG as our encoder writes it, checking every CRC and the zlib
+/// stream. Returns (width, height, rgb bytes).
+fn decode_png(png: &[u8]) -> (usize, usize, Vec<u8>) {
     assert_eq!(&png[..8], &[0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A], "signature");
     let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
     let mut i = 8;
@@ -142,26 +256,7 @@ fn decode_stored_png(png: &[u8]) -> (usize, usize, Vec<u8>) {
     assert_eq!(i, png.len());
     assert_eq!(kinds.first().map(|k| &k[..]), Some(&b"IHDR"[..]));
     assert_eq!(kinds.last().map(|k| &k[..]), Some(&b"IEND"[..]));
-    // zlib header: deflate, valid check bits, no preset dictionary.
-    assert_eq!(idat[0] & 0x0F, 8);
-    assert_eq!((idat[0] as u32 * 256 + idat[1] as u32) % 31, 0);
-    assert_eq!(idat[1] & 0x20, 0);
-    let mut p = 2;
-    let mut raw = Vec::new();
-    loop {
-        let head = idat[p];
-        assert_eq!(head & 0x06, 0, "stored block");
-        let len = u16::from_le_bytes([idat[p + 1], idat[p + 2]]);
-        let nlen = u16::from_le_bytes([idat[p + 3], idat[p + 4]]);
-        assert_eq!(len, !nlen);
-        raw.extend_from_slice(&idat[p + 5..p + 5 + len as usize]);
-        p += 5 + len as usize;
-        if head & 1 == 1 {
-            break;
-        }
-    }
-    assert_eq!(be(&idat[p..]), own_adler(&raw), "Adler-32");
-    assert_eq!(p + 4, idat.len());
+    let raw = inflate(&idat);
     // Scanlines: filter byte 0, then the row.
     assert_eq!(raw.len(), h * (3 * w + 1));
     let mut rgb = Vec::with_capacity(w * h * 3);
@@ -192,19 +287,45 @@ fn checksums_match_known_values() {
     assert_eq!(crc32(&long), crc_bitwise(&long));
 }
 
+/// Both zlib writers inflate back to their input: empty, tiny, random (incompressible),
+/// long runs, and periodic data with matches at every distance code.
+#[test]
+fn zlib_streams_inflate_to_their_input() {
+    let mut cases: Vec<Vec<u8>> = vec![vec![], vec![7], vec![1, 2], vec![0; 100_000]];
+    let mut x = 12345u32;
+    cases.push(
+        (0..70_000)
+            .map(|_| {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                (x >> 24) as u8
+            })
+            .collect(),
+    );
+    for period in [1usize, 2, 3, 5, 17, 255, 1000, 4097, 20_000, 32_768, 40_000] {
+        cases.push((0..120_000).map(|i| ((i % period) * 31 % 251) as u8).collect());
+    }
+    for raw in &cases {
+        assert_eq!(&inflate(&render::zlib_stored(raw)), raw, "stored, {} bytes", raw.len());
+        assert_eq!(&inflate(&render::zlib_fixed(raw)), raw, "fixed, {} bytes", raw.len());
+    }
+    // Runs compress: 100 000 zeros take well under a kilobyte.
+    assert!(render::zlib_fixed(&cases[3]).len() < 1000);
+}
+
 #[test]
 fn png_is_valid_and_decodes_to_the_image() {
-    // 300 × 150 px: 135 150 raw bytes, so three stored blocks.
     let traj = [[0.5, 0.5], [5.0, 4.5], [9.5, 0.5]];
     let img = render::render(&known_scene(), &traj, 300);
     let png = render::encode_png(&img);
-    let (w, h, rgb) = decode_stored_png(&png);
+    let (w, h, rgb) = decode_png(&png);
     assert_eq!((w, h), (300, 150));
     assert_eq!(rgb, img.data());
+    // Mostly flat colour: far smaller than the 135 150 raw bytes.
+    assert!(png.len() < 135_150 / 10, "PNG of {} bytes", png.len());
     assert_eq!(render::render_png(&known_scene(), &traj, 300), png);
     // A 1 × 1 image still makes a valid file.
     let tiny = Image::new(1, 1, Rgb(1, 2, 3));
-    let (w, h, rgb) = decode_stored_png(&render::encode_png(&tiny));
+    let (w, h, rgb) = decode_png(&render::encode_png(&tiny));
     assert_eq!((w, h, rgb), (1, 1, vec![1, 2, 3]));
     // write_png writes the same bytes.
     let path = std::env::temp_dir().join(format!("ites-sim-render-{}.png", std::process::id()));

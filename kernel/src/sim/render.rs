@@ -4,7 +4,8 @@
 //! renderer rasterises it into an RGB [`Image`] (anti-aliased filled rectangles and
 //! circles, alpha-blended where the kind is translucent, polylines of a given width for
 //! trajectories, start and end markers) and encodes it as PNG with its own minimal encoder
-//! (zlib with stored deflate blocks, CRC-32 and Adler-32; no dependencies).
+//! (zlib: one fixed-Huffman deflate block with greedy LZ77 matching, CRC-32 and Adler-32; no
+//! dependencies).
 //!
 //! World y points up in the picture. Rendering allocates (the image); it is not meant for
 //! per-step paths.
@@ -443,6 +444,169 @@ pub fn zlib_stored(raw: &[u8]) -> Vec<u8> {
     out
 }
 
+/// Deflate's lengths 3…258: (base, extra bits) per length code 257…285.
+const LEN_BASE: [(u16, u8); 29] = [
+    (3, 0),
+    (4, 0),
+    (5, 0),
+    (6, 0),
+    (7, 0),
+    (8, 0),
+    (9, 0),
+    (10, 0),
+    (11, 1),
+    (13, 1),
+    (15, 1),
+    (17, 1),
+    (19, 2),
+    (23, 2),
+    (27, 2),
+    (31, 2),
+    (35, 3),
+    (43, 3),
+    (51, 3),
+    (59, 3),
+    (67, 4),
+    (83, 4),
+    (99, 4),
+    (115, 4),
+    (131, 5),
+    (163, 5),
+    (195, 5),
+    (227, 5),
+    (258, 0),
+];
+/// Deflate's distances 1…32 768: (base, extra bits) per distance code 0…29.
+const DIST_BASE: [(u16, u8); 30] = [
+    (1, 0),
+    (2, 0),
+    (3, 0),
+    (4, 0),
+    (5, 1),
+    (7, 1),
+    (9, 2),
+    (13, 2),
+    (17, 3),
+    (25, 3),
+    (33, 4),
+    (49, 4),
+    (65, 5),
+    (97, 5),
+    (129, 6),
+    (193, 6),
+    (257, 7),
+    (385, 7),
+    (513, 8),
+    (769, 8),
+    (1025, 9),
+    (1537, 9),
+    (2049, 10),
+    (3073, 10),
+    (4097, 11),
+    (6145, 11),
+    (8193, 12),
+    (12289, 12),
+    (16385, 13),
+    (24577, 13),
+];
+
+/// Deflate's bit order: values LSB first; Huffman codes MSB first.
+struct Bits {
+    out: Vec<u8>,
+    acc: u64,
+    n: u32,
+}
+
+impl Bits {
+    fn put(&mut self, value: u32, bits: u32) {
+        self.acc |= (value as u64) << self.n;
+        self.n += bits;
+        while self.n >= 8 {
+            self.out.push(self.acc as u8);
+            self.acc >>= 8;
+            self.n -= 8;
+        }
+    }
+    /// A Huffman code of `bits` bits, most significant bit first.
+    fn code(&mut self, code: u32, bits: u32) {
+        self.put(code.reverse_bits() >> (32 - bits), bits);
+    }
+    /// The fixed literal/length code of symbol `sym` (0…287).
+    fn lit(&mut self, sym: u32) {
+        match sym {
+            0..=143 => self.code(0x30 + sym, 8),
+            144..=255 => self.code(0x190 + sym - 144, 9),
+            256..=279 => self.code(sym - 256, 7),
+            _ => self.code(0xC0 + sym - 280, 8),
+        }
+    }
+    fn finish(mut self) -> Vec<u8> {
+        if self.n > 0 {
+            self.out.push(self.acc as u8);
+        }
+        self.out
+    }
+}
+
+/// A zlib stream of `raw`: one final deflate block with the fixed Huffman codes, matches
+/// found greedily through a hash of the next three bytes (window 32 KiB, lengths 3…258).
+/// Deterministic (no dependence on anything but `raw`).
+pub fn zlib_fixed(raw: &[u8]) -> Vec<u8> {
+    const WINDOW: usize = 32_768;
+    const HASH_BITS: u32 = 15;
+    let mut bits = Bits { out: Vec::with_capacity(raw.len() / 8 + 64), acc: 0, n: 0 };
+    bits.out.extend_from_slice(&[0x78, 0x01]);
+    bits.put(1, 1); // BFINAL
+    bits.put(1, 2); // BTYPE = 01, fixed Huffman
+    let hash = |i: usize| {
+        let v = (raw[i] as u32) | (raw[i + 1] as u32) << 8 | (raw[i + 2] as u32) << 16;
+        (v.wrapping_mul(0x9E37_79B1) >> (32 - HASH_BITS)) as usize
+    };
+    let mut head = vec![usize::MAX; 1 << HASH_BITS];
+    let mut i = 0;
+    while i < raw.len() {
+        let mut best = (0usize, 0usize);
+        if i + 3 <= raw.len() {
+            let h = hash(i);
+            let cand = head[h];
+            head[h] = i;
+            if cand != usize::MAX && i - cand <= WINDOW {
+                let max = (raw.len() - i).min(258);
+                let mut l = 0;
+                while l < max && raw[cand + l] == raw[i + l] {
+                    l += 1;
+                }
+                if l >= 3 {
+                    best = (l, i - cand);
+                }
+            }
+        }
+        let (len, dist) = best;
+        if len == 0 {
+            bits.lit(raw[i] as u32);
+            i += 1;
+            continue;
+        }
+        let lc = LEN_BASE.iter().rposition(|&(b, _)| b as usize <= len).unwrap_or(0);
+        let (lb, le) = LEN_BASE[lc];
+        bits.lit(257 + lc as u32);
+        bits.put((len - lb as usize) as u32, le as u32);
+        let dc = DIST_BASE.iter().rposition(|&(b, _)| b as usize <= dist).unwrap_or(0);
+        let (db, de) = DIST_BASE[dc];
+        bits.code(dc as u32, 5);
+        bits.put((dist - db as usize) as u32, de as u32);
+        // Register the positions inside the match too (so long runs keep finding themselves).
+        for k in i + 1..(i + len).min(raw.len().saturating_sub(2)) {
+            head[hash(k)] = k;
+        }
+        i += len;
+    }
+    bits.lit(256); // end of block
+    let mut out = bits.finish();
+    out.extend_from_slice(&adler32(raw).to_be_bytes());
+    out
+}
+
 fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
     out.extend_from_slice(&(data.len() as u32).to_be_bytes());
     out.extend_from_slice(kind);
@@ -451,7 +615,7 @@ fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
     out.extend_from_slice(&crc.to_be_bytes());
 }
 
-/// Encodes an image as an 8-bit RGB PNG (no filtering, stored deflate).
+/// Encodes an image as an 8-bit RGB PNG (no filtering, [`zlib_fixed`] compression).
 pub fn encode_png(img: &Image) -> Vec<u8> {
     let row = img.width * 3;
     let mut raw = Vec::with_capacity((row + 1) * img.height);
@@ -459,7 +623,7 @@ pub fn encode_png(img: &Image) -> Vec<u8> {
         raw.push(0); // filter type None
         raw.extend_from_slice(&img.data[y * row..(y + 1) * row]);
     }
-    let z = zlib_stored(&raw);
+    let z = zlib_fixed(&raw);
     let mut out = Vec::with_capacity(z.len() + 64);
     out.extend_from_slice(&[0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1A, b'\n']);
     let mut ihdr = [0u8; 13];
