@@ -23,7 +23,7 @@ fn bits(v: &[f32]) -> Vec<u32> {
 
 /// The kernels on `path` from the same inputs: `[y, dx, dx (accumulated), dwt, db, dx and
 /// dx (accumulated) from the untransposed weights]`.
-fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>; 7] {
+fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>; 9] {
     let mut rng = Rng::stream_indexed(seed, "gemm.case", (n * 1_000_000 + inp * 1000 + out) as u64);
     let x = random(&mut rng, n * inp);
     let wt = random(&mut rng, inp * out);
@@ -48,7 +48,11 @@ fn run_all(path: Path, seed: u64, n: usize, inp: usize, out: usize) -> [Vec<f32>
     gemm::linear_backward_input_wt_with(path, &dy, &w, &mut dx_w, n, inp, out, false).unwrap();
     let mut dx_w_acc = dx0.clone();
     gemm::linear_backward_input_wt_with(path, &dy, &w, &mut dx_w_acc, n, inp, out, true).unwrap();
-    [y, dx, dx_acc, dwt, db, dx_w, dx_w_acc]
+    // Overwriting weight gradient, from garbage (it must not read it).
+    let mut dwt_set = vec![f32::NAN; inp * out];
+    let mut db_set = vec![f32::NAN; out];
+    gemm::linear_backward_params_set_with(path, &dy, &x, &mut dwt_set, &mut db_set, n, inp, out).unwrap();
+    [y, dx, dx_acc, dwt, db, dx_w, dx_w_acc, dwt_set, db_set]
 }
 
 fn compare_paths(n: usize, inp: usize, out: usize) {
@@ -61,7 +65,23 @@ fn compare_paths(n: usize, inp: usize, out: usize) {
         "db",
         "backward_input_wt",
         "backward_input_wt(accumulate)",
+        "dwt (set)",
+        "db (set)",
     ];
+    // Overwriting equals zeroing then accumulating.
+    {
+        let mut rng = Rng::stream_indexed(1, "gemm.case", (n * 1_000_000 + inp * 1000 + out) as u64);
+        let x = random(&mut rng, n * inp);
+        let _wt = random(&mut rng, inp * out);
+        let _b = random(&mut rng, out);
+        let dy = random(&mut rng, n * out);
+        let (mut dwt0, mut db0) = (vec![0.0f32; inp * out], vec![0.0f32; out]);
+        gemm::linear_backward_params_with(Path::Scalar, &dy, &x, &mut dwt0, &mut db0, n, inp, out).unwrap();
+        assert!(
+            bits(&dwt0) == bits(&reference[7]) && bits(&db0) == bits(&reference[8]),
+            "set ≠ zero + accumulate"
+        );
+    }
     // The untransposed-weights kernel runs the same chains as the packed one.
     assert!(
         bits(&reference[1]) == bits(&reference[5]),

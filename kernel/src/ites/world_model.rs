@@ -590,8 +590,7 @@ impl WorldModel {
                 &mut self.grad[e * w..(e + 1) * w],
             ) as f64;
         }
-        self.ens.zero_grad();
-        self.ens.backward_routed(0, &self.grad[..rows * 2 * d], None, true);
+        self.ens.backward_routed_set_grads(0, &self.grad[..rows * 2 * d]);
         self.ens.adam_step(&self.adam);
         self.x = x;
         self.y = y;

@@ -151,6 +151,38 @@ pub fn linear_backward_params(
     backward_params_on(best_path(), dy, x, dwt, db, n, inp, out);
 }
 
+/// [`linear_backward_params`] into zeroed gradients, without reading them: `dwt = Xᵀ·dY`,
+/// `db = Σ_rows dY` (the same chains from `+0`, so the same bits as zeroing `dwt` and `db`
+/// and then accumulating).
+pub fn linear_backward_params_set(
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) {
+    backward_params_set_on(best_path(), dy, x, dwt, db, n, inp, out);
+}
+
+/// [`linear_backward_params_set`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_params_set_with(
+    path: Path,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    backward_params_set_on(path, dy, x, dwt, db, n, inp, out);
+    Ok(())
+}
+
 /// [`linear_backward_params`] on an explicit path.
 #[allow(clippy::too_many_arguments)]
 pub fn linear_backward_params_with(
@@ -259,6 +291,36 @@ fn backward_params_on(
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => unsafe { simd::backward_params_avx2(dy, x, dwt, db, n, inp, out) },
         _ => scalar::backward_params(dy, x, dwt, db, n, inp, out),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[track_caller]
+fn backward_params_set_on(
+    path: Path,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) {
+    check(dy.len(), n * out, "dy");
+    check(x.len(), n * inp, "x");
+    check(dwt.len(), inp * out, "dwt");
+    check(db.len(), out, "db");
+    match path {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { simd::backward_params_set_avx512(dy, x, dwt, db, n, inp, out) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { simd::backward_params_set_avx2(dy, x, dwt, db, n, inp, out) },
+        _ => {
+            dwt.fill(0.0);
+            db.fill(0.0);
+            scalar::backward_params(dy, x, dwt, db, n, inp, out)
+        }
     }
 }
 
@@ -665,7 +727,7 @@ mod simd {
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn backward_params<S: Lanes, const RM: usize, const VM: usize>(
+    unsafe fn backward_params<S: Lanes, const RM: usize, const VM: usize, const SET: bool>(
         dy: &[f32],
         x: &[f32],
         dwt: &mut [f32],
@@ -674,6 +736,11 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
+        if SET && n == 0 {
+            dwt.fill(0.0);
+            db.fill(0.0);
+            return;
+        }
         let w = VM * S::N;
         let mut o0 = 0;
         while o0 < out {
@@ -696,7 +763,8 @@ mod simd {
                         steps,
                         c: dwt[k0 * out + o0..].as_mut_ptr(),
                         crs: out,
-                        init: Init::Load,
+                        // Overwriting: the first chunk's chains start from +0.
+                        init: if SET && t0 == 0 { Init::Zero } else { Init::Load },
                     };
                     // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
                     // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C
@@ -715,7 +783,7 @@ mod simd {
             let m = S::first(cols);
             // SAFETY: the lanes selected by `m` are db[o0..o0+cols] and dy[r][o0..o0+cols].
             unsafe {
-                let mut acc = S::load_m(db.as_ptr().add(o0), m);
+                let mut acc = if SET { S::zero() } else { S::load_m(db.as_ptr().add(o0), m) };
                 for r in 0..n {
                     acc = S::add(acc, S::load_m(dy.as_ptr().add(r * out + o0), m));
                 }
@@ -840,7 +908,7 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { backward_params::<__m512, 8, 3>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m512, 8, 3, false>(dy, x, dwt, db, n, inp, out) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -854,6 +922,34 @@ mod simd {
         inp: usize,
         out: usize,
     ) {
-        unsafe { backward_params::<__m256, 6, 2>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m256, 6, 2, false>(dy, x, dwt, db, n, inp, out) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_params_set_avx512(
+        dy: &[f32],
+        x: &[f32],
+        dwt: &mut [f32],
+        db: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { backward_params::<__m512, 8, 3, true>(dy, x, dwt, db, n, inp, out) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn backward_params_set_avx2(
+        dy: &[f32],
+        x: &[f32],
+        dwt: &mut [f32],
+        db: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) {
+        unsafe { backward_params::<__m256, 6, 2, true>(dy, x, dwt, db, n, inp, out) }
     }
 }

@@ -328,15 +328,31 @@ impl Ensemble {
     /// Writes dL/dx (`rows × inputs`, original order) to `dx` when given. As for
     /// [`super::Mlp::backward`], work nobody reads is skipped.
     pub fn backward_routed(&mut self, slot: usize, dy: &[f32], dx: Option<&mut [f32]>, param_grads: bool) {
-        self.backward_impl(slot, dy, dx, false, param_grads);
+        self.backward_impl(slot, dy, dx, false, param_grads, false);
     }
 
     /// Like [`Ensemble::backward_routed`], but **adds** dL/dx to `dx`.
     pub fn backward_routed_add(&mut self, slot: usize, dy: &[f32], dx: &mut [f32], param_grads: bool) {
-        self.backward_impl(slot, dy, Some(dx), true, param_grads);
+        self.backward_impl(slot, dy, Some(dx), true, param_grads, false);
     }
 
-    fn backward_impl(&mut self, slot: usize, dy: &[f32], mut dx: Option<&mut [f32]>, acc: bool, pg: bool) {
+    /// Like [`Ensemble::backward_routed`] with parameter gradients and no input gradient,
+    /// but **overwriting** every member's gradients (a member that received no rows gets
+    /// zeros): the bits of [`Ensemble::zero_grad`] followed by an accumulating backward,
+    /// without the extra pass over the gradients.
+    pub fn backward_routed_set_grads(&mut self, slot: usize, dy: &[f32]) {
+        self.backward_impl(slot, dy, None, false, true, true);
+    }
+
+    fn backward_impl(
+        &mut self,
+        slot: usize,
+        dy: &[f32],
+        mut dx: Option<&mut [f32]>,
+        acc: bool,
+        pg: bool,
+        set: bool,
+    ) {
         let s = self.slot(slot);
         assert!(s.rows != NO_ROWS, "Ensemble::backward: slot {slot} has no forward pass");
         let n = s.rows;
@@ -373,6 +389,9 @@ impl Ensemble {
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {
+                if set {
+                    grads[e * np..(e + 1) * np].fill(0.0);
+                }
                 continue;
             }
             let rows = &perm[r0..r0 + cnt];
@@ -388,6 +407,7 @@ impl Ensemble {
                 &pmv[e * np..(e + 1) * np],
                 w_u,
                 g,
+                set,
                 sl,
                 s.cap,
                 r0,

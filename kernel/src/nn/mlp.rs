@@ -298,7 +298,7 @@ impl Mlp {
         ga[..n * out].copy_from_slice(dy);
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let grads = if param_grads { Some(grads) } else { None };
-        backward_rows(&self.shape, acts, &pmv[..np], None, grads, sl, s.cap, 0, n, ga, gb, dx);
+        backward_rows(&self.shape, acts, &pmv[..np], None, grads, false, sl, s.cap, 0, n, ga, gb, dx);
     }
 
     /// Sets every gradient to zero.

@@ -4,7 +4,8 @@
 use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
 use super::spec::Shape;
 use crate::math::gemm::{
-    linear_backward_input, linear_backward_input_wt, linear_backward_params, linear_forward,
+    linear_backward_input, linear_backward_input_wt, linear_backward_params, linear_backward_params_set,
+    linear_forward,
 };
 
 /// The activations of a stack.
@@ -60,6 +61,8 @@ pub(crate) enum DxOut<'a> {
 /// block) when given. With [`DxOut::Scratch`] the input gradient ends in `gb[.. cnt × inputs]`.
 /// `w_untransposed`, when given, holds every layer's weights untransposed (`out × in`) at the
 /// layer's weight offset; the input gradients then come from it without packing (same bits).
+/// With `set_grads`, `grads` is overwritten instead of accumulated into (the same bits as
+/// zeroing it first).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_rows(
     shape: &Shape,
@@ -67,6 +70,7 @@ pub(crate) fn backward_rows(
     params: &[f32],
     w_untransposed: Option<&[f32]>,
     mut grads: Option<&mut [f32]>,
+    set_grads: bool,
     slot: &[f32],
     cap: usize,
     r0: usize,
@@ -104,7 +108,11 @@ pub(crate) fn backward_rows(
             let xb = cap * ly.col_in;
             let x = &slot[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
             let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
-            linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+            if set_grads {
+                linear_backward_params_set(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+            } else {
+                linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+            }
         }
         let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * ly.out]);
         let input_grad = |dx: &mut [f32], acc: bool| match w_u {
