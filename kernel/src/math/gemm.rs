@@ -725,6 +725,33 @@ mod simd {
         }
     }
 
+    /// `dX[n×in] = dY[n×out] · W[out×in]` from the untransposed weights: the forward
+    /// kernel's shape, chains over `out`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn backward_input_w<S: Lanes, const RM: usize, const VM: usize>(
+        dy: &[f32],
+        w: &[f32],
+        dx: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        accumulate: bool,
+    ) {
+        if n == 0 || inp == 0 {
+            return;
+        }
+        if out == 0 {
+            if !accumulate {
+                dx.fill(0.0);
+            }
+            return;
+        }
+        // SAFETY: the caller checked the slice lengths (`dy` n × out, `w` out × inp, `dx`
+        // n × inp).
+        unsafe { nn_rows::<S, RM, VM>(dy, w, None, dx, n, out, inp, 0, accumulate) }
+    }
+
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn backward_params<S: Lanes, const RM: usize, const VM: usize, const SET: bool>(
@@ -861,17 +888,7 @@ mod simd {
         out: usize,
         accumulate: bool,
     ) {
-        if n == 0 || inp == 0 {
-            return;
-        }
-        if out == 0 {
-            if !accumulate {
-                dx.fill(0.0);
-            }
-            return;
-        }
-        // dX[n×in] = dY[n×out] · W[out×in]: the forward kernel's shape, chains over `out`.
-        unsafe { nn_rows::<__m512, 8, 3>(dy, w, None, dx, n, out, inp, 0, accumulate) }
+        unsafe { backward_input_w::<__m512, 8, 3>(dy, w, dx, n, inp, out, accumulate) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -885,16 +902,7 @@ mod simd {
         out: usize,
         accumulate: bool,
     ) {
-        if n == 0 || inp == 0 {
-            return;
-        }
-        if out == 0 {
-            if !accumulate {
-                dx.fill(0.0);
-            }
-            return;
-        }
-        unsafe { nn_rows::<__m256, 6, 2>(dy, w, None, dx, n, out, inp, 0, accumulate) }
+        unsafe { backward_input_w::<__m256, 6, 2>(dy, w, dx, n, inp, out, accumulate) }
     }
 
     #[target_feature(enable = "avx512f")]
