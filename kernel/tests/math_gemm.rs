@@ -249,6 +249,38 @@ fn default_entry_points_equal_scalar() {
     assert_eq!(bits(&y0), bits(&y1));
 }
 
+/// The prefetch hint of the next product's weights changes nothing: the hinted entry points
+/// give the unhinted ones' bits, for hints wider or narrower than the product, on one row,
+/// on a routed member's handful of rows and on a batch.
+#[test]
+fn next_weights_hint_keeps_the_bits() {
+    for &(n, inp, out) in
+        &[(1, 38, 200), (5, 200, 60), (21, 200, 200), (21, 60, 200), (128, 40, 300), (9, 7, 1)]
+    {
+        let mut rng = Rng::stream_indexed(5, "gemm.next", (n * 1_000_000 + inp * 1000 + out) as u64);
+        let x = random(&mut rng, n * inp);
+        let wt = random(&mut rng, inp * out);
+        let b = random(&mut rng, out);
+        let dy = random(&mut rng, n * out);
+        let mut w = vec![0.0f32; inp * out];
+        gemm::transpose(&wt, &mut w, inp, out);
+        let mut y = vec![f32::NAN; n * out];
+        gemm::linear_forward(&x, &wt, &b, &mut y, n, inp, out);
+        let mut dx = vec![f32::NAN; n * inp];
+        gemm::linear_backward_input_wt(&dy, &w, &mut dx, n, inp, out, false);
+        for cols in [1, 13, 48, 200, 301] {
+            let next = random(&mut rng, 3 * cols);
+            let hint = Some(gemm::Next { w: &next, cols });
+            let mut y_h = vec![f32::NAN; n * out];
+            gemm::linear_forward_next(&x, &wt, &b, &mut y_h, n, inp, out, hint);
+            assert_eq!(bits(&y_h), bits(&y), "forward {n}×{inp}×{out}, hint {cols} wide");
+            let mut dx_h = vec![f32::NAN; n * inp];
+            gemm::linear_backward_input_wt_next(&dy, &w, &mut dx_h, n, inp, out, false, hint);
+            assert_eq!(bits(&dx_h), bits(&dx), "backward_input_wt {n}×{inp}×{out}, hint {cols} wide");
+        }
+    }
+}
+
 #[test]
 fn path_availability_is_reported() {
     let avail = available_paths();

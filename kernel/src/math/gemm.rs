@@ -35,7 +35,36 @@ pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 /// `y = x · wtᵀ… ` i.e. `Y[n×out] = X[n×in] · W[out×in]ᵀ + b`, with `W` stored as `wt`
 /// (`in × out`).
 pub fn linear_forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
-    forward_on(best_path(), x, wt, b, y, n, inp, out);
+    forward_on(best_path(), x, wt, b, y, n, inp, out, None);
+}
+
+/// A prefetch hint for a chain of products: the weight operand of the product the caller
+/// runs next (`wt` of the next [`linear_forward_next`], `w` of the next
+/// [`linear_backward_input_wt_next`]), row-major and `cols` wide. While this product works
+/// on its last panel of columns, that operand's first panel is brought into the cache, so a
+/// chain of layers whose weights do not fit in the cache together (the members of an
+/// ensemble) does not stall at every layer. A hint only: the results are the same bits.
+#[derive(Clone, Copy, Debug)]
+pub struct Next<'a> {
+    /// The next product's weights.
+    pub w: &'a [f32],
+    /// Their row length.
+    pub cols: usize,
+}
+
+/// [`linear_forward`] with a hint of the next product's weights.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_forward_next(
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    next: Option<Next<'_>>,
+) {
+    forward_on(best_path(), x, wt, b, y, n, inp, out, next);
 }
 
 /// [`linear_forward`] on an explicit path.
@@ -51,7 +80,7 @@ pub fn linear_forward_with(
     out: usize,
 ) -> Result<(), PathUnavailable> {
     path.check()?;
-    forward_on(path, x, wt, b, y, n, inp, out);
+    forward_on(path, x, wt, b, y, n, inp, out, None);
     Ok(())
 }
 
@@ -99,7 +128,22 @@ pub fn linear_backward_input_wt(
     out: usize,
     accumulate: bool,
 ) {
-    backward_input_w_on(best_path(), dy, w, dx, n, inp, out, accumulate);
+    backward_input_w_on(best_path(), dy, w, dx, n, inp, out, accumulate, None);
+}
+
+/// [`linear_backward_input_wt`] with a hint of the next product's weights.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_input_wt_next(
+    dy: &[f32],
+    w: &[f32],
+    dx: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    accumulate: bool,
+    next: Option<Next<'_>>,
+) {
+    backward_input_w_on(best_path(), dy, w, dx, n, inp, out, accumulate, next);
 }
 
 /// [`linear_backward_input_wt`] on an explicit path.
@@ -115,7 +159,7 @@ pub fn linear_backward_input_wt_with(
     accumulate: bool,
 ) -> Result<(), PathUnavailable> {
     path.check()?;
-    backward_input_w_on(path, dy, w, dx, n, inp, out, accumulate);
+    backward_input_w_on(path, dy, w, dx, n, inp, out, accumulate, None);
     Ok(())
 }
 
@@ -203,7 +247,17 @@ pub fn linear_backward_params_with(
 /// Dispatch; `path` must be supported.
 #[allow(clippy::too_many_arguments)]
 #[track_caller]
-fn forward_on(path: Path, x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
+fn forward_on(
+    path: Path,
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    next: Option<Next<'_>>,
+) {
     check(x.len(), n * inp, "x");
     check(wt.len(), inp * out, "wt");
     check(b.len(), out, "b");
@@ -211,10 +265,13 @@ fn forward_on(path: Path, x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: us
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { simd::forward_avx512(x, wt, b, y, n, inp, out) },
+        Path::Avx512 => unsafe { simd::forward_avx512(x, wt, b, y, n, inp, out, next) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { simd::forward_avx2(x, wt, b, y, n, inp, out) },
-        _ => scalar::forward(x, wt, b, y, n, inp, out),
+        Path::Avx2 => unsafe { simd::forward_avx2(x, wt, b, y, n, inp, out, next) },
+        _ => {
+            let _ = next;
+            scalar::forward(x, wt, b, y, n, inp, out)
+        }
     }
 }
 
@@ -254,6 +311,7 @@ fn backward_input_w_on(
     inp: usize,
     out: usize,
     accumulate: bool,
+    next: Option<Next<'_>>,
 ) {
     check(dy.len(), n * out, "dy");
     check(w.len(), inp * out, "w");
@@ -261,10 +319,13 @@ fn backward_input_w_on(
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { simd::backward_input_w_avx512(dy, w, dx, n, inp, out, accumulate) },
+        Path::Avx512 => unsafe { simd::backward_input_w_avx512(dy, w, dx, n, inp, out, accumulate, next) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { simd::backward_input_w_avx2(dy, w, dx, n, inp, out, accumulate) },
-        _ => scalar::backward_input_w(dy, w, dx, n, inp, out, accumulate),
+        Path::Avx2 => unsafe { simd::backward_input_w_avx2(dy, w, dx, n, inp, out, accumulate, next) },
+        _ => {
+            let _ = next;
+            scalar::backward_input_w(dy, w, dx, n, inp, out, accumulate)
+        }
     }
 }
 
@@ -425,6 +486,7 @@ pub mod scalar {
 /// The SIMD paths: one generic register-tile kernel instantiated for `__m256` and `__m512`.
 #[cfg(target_arch = "x86_64")]
 mod simd {
+    use super::Next;
     use crate::math::simd::Lanes;
     use std::arch::x86_64::{__m256, __m512};
     use std::mem::MaybeUninit;
@@ -453,6 +515,10 @@ mod simd {
         c: *mut f32,
         crs: usize,
         init: Init,
+        /// One address per step to prefetch (`pf + t·pfs`): the lines the next tiles will
+        /// need, or the tile's own operand when there is nothing ahead.
+        pf: *const f32,
+        pfs: usize,
     }
 
     #[inline(always)]
@@ -485,7 +551,10 @@ mod simd {
             }
             let mut ap = op.a;
             let mut bp = op.b;
+            let mut pf = op.pf;
             for _ in 0..op.steps {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(pf as *const i8);
+                pf = pf.wrapping_add(op.pfs);
                 let mut bv = [S::zero(); V];
                 for (v, b) in bv.iter_mut().enumerate() {
                     *b = ld::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
@@ -553,6 +622,7 @@ mod simd {
     }
 
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn forward<S: Lanes, const RM: usize, const VM: usize, const WIDE: usize>(
         x: &[f32],
         wt: &[f32],
@@ -561,6 +631,7 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        next: Option<Next<'_>>,
     ) {
         let mut o0 = 0;
         // A single row (one action): tiles `WIDE` vectors wide stream each `wt` row in one
@@ -578,6 +649,8 @@ mod simd {
                     c: y[o0..].as_mut_ptr(),
                     crs: out,
                     init: Init::Row(b[o0..].as_ptr()),
+                    pf: wt.as_ptr().wrapping_add(o0),
+                    pfs: out,
                 };
                 let m = [S::first(S::N); 24];
                 // SAFETY: one row and `ww` full columns, all in bounds.
@@ -587,12 +660,18 @@ mod simd {
         }
         // SAFETY: the caller checked the slice lengths (`x` n × inp, `wt` inp × out, `b`
         // out, `y` n × out).
-        unsafe { nn_rows::<S, RM, VM>(x, wt, Some(b), y, n, inp, out, o0, false) }
+        unsafe { nn_rows::<S, RM, VM>(x, wt, Some(b), y, n, inp, out, o0, false, next) }
     }
 
     /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
     /// order) for the columns from `o0` on, starting from the bias row `bias`, from the
     /// current `c` (`load`) or from zero.
+    ///
+    /// B is walked one panel of columns at a time, each panel by every tile of rows; on a
+    /// small `n` (the rows routed to one member of an ensemble) the first tile of a panel
+    /// would wait for B from memory. So each tile also prefetches one address per step: the
+    /// `i`-th tile of a panel one line of each row of the next panel (or, in the last panel,
+    /// of the first panel of `next`), the lines taken in turn from tile to tile.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
@@ -605,12 +684,29 @@ mod simd {
         cols_all: usize,
         mut o0: usize,
         load: bool,
+        next: Option<Next<'_>>,
     ) {
+        // Where a row's lines of a 48-float panel start, whatever its alignment.
+        const LINES: [usize; 4] = [0, 16, 32, 47];
         let w = VM * S::N;
         while o0 < cols_all {
             let cols = w.min(cols_all - o0);
+            // The panel to prefetch: (start, row length, columns from the start on).
+            let ahead = if o0 + cols < cols_all {
+                Some((b.as_ptr().wrapping_add(o0 + cols), cols_all, cols_all - o0 - cols))
+            } else {
+                next.filter(|nx| nx.cols > 0 && !nx.w.is_empty()).map(|nx| (nx.w.as_ptr(), nx.cols, nx.cols))
+            };
             let mut r0 = 0;
             while r0 < n {
+                let (pf, pfs) = match ahead {
+                    Some((p, ld, width)) => {
+                        let off = LINES[(r0 / RM) % LINES.len()].min(width - 1);
+                        (p.wrapping_add(off), ld)
+                    }
+                    // Nothing ahead: the tile's own B rows (already in the cache).
+                    None => (b.as_ptr().wrapping_add(o0), cols_all),
+                };
                 let rows = RM.min(n - r0);
                 let init = match bias {
                     Some(bv) => Init::Row(bv[o0..].as_ptr()),
@@ -627,6 +723,8 @@ mod simd {
                     c: c[r0 * cols_all + o0..].as_mut_ptr(),
                     crs: cols_all,
                     init,
+                    pf,
+                    pfs,
                 };
                 // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
                 // and steps are clipped to the matrices); lanes past `cols` are masked.
@@ -713,6 +811,8 @@ mod simd {
                         c: dx[r0 * inp + k0..].as_mut_ptr(),
                         crs: inp,
                         init,
+                        pf: pp,
+                        pfs: w,
                     };
                     // SAFETY: A and C are in bounds (clipped), B reads the initialised
                     // `ob × w` packed block.
@@ -737,6 +837,7 @@ mod simd {
         inp: usize,
         out: usize,
         accumulate: bool,
+        next: Option<Next<'_>>,
     ) {
         if n == 0 || inp == 0 {
             return;
@@ -749,7 +850,7 @@ mod simd {
         }
         // SAFETY: the caller checked the slice lengths (`dy` n × out, `w` out × inp, `dx`
         // n × inp).
-        unsafe { nn_rows::<S, RM, VM>(dy, w, None, dx, n, out, inp, 0, accumulate) }
+        unsafe { nn_rows::<S, RM, VM>(dy, w, None, dx, n, out, inp, 0, accumulate, next) }
     }
 
     #[inline(always)]
@@ -792,6 +893,8 @@ mod simd {
                         crs: out,
                         // Overwriting: the first chunk's chains start from +0.
                         init: if SET && t0 == 0 { Init::Zero } else { Init::Load },
+                        pf: dy.as_ptr().wrapping_add(t0 * out + o0),
+                        pfs: out,
                     };
                     // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
                     // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C
@@ -824,6 +927,7 @@ mod simd {
     // 6 rows × 16 columns (12 of 16).
 
     #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn forward_avx512(
         x: &[f32],
         wt: &[f32],
@@ -832,11 +936,13 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out, next) }
     }
 
     #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn forward_avx2(
         x: &[f32],
         wt: &[f32],
@@ -845,8 +951,9 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out) }
+        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, next) }
     }
 
     #[target_feature(enable = "avx512f")]
@@ -887,8 +994,9 @@ mod simd {
         inp: usize,
         out: usize,
         accumulate: bool,
+        next: Option<Next<'_>>,
     ) {
-        unsafe { backward_input_w::<__m512, 8, 3>(dy, w, dx, n, inp, out, accumulate) }
+        unsafe { backward_input_w::<__m512, 8, 3>(dy, w, dx, n, inp, out, accumulate, next) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -901,8 +1009,9 @@ mod simd {
         inp: usize,
         out: usize,
         accumulate: bool,
+        next: Option<Next<'_>>,
     ) {
-        unsafe { backward_input_w::<__m256, 6, 2>(dy, w, dx, n, inp, out, accumulate) }
+        unsafe { backward_input_w::<__m256, 6, 2>(dy, w, dx, n, inp, out, accumulate, next) }
     }
 
     #[target_feature(enable = "avx512f")]

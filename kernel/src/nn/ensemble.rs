@@ -317,7 +317,10 @@ impl Ensemble {
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt > 0 {
-                forward_rows(&self.shape, acts, &h[e * np..(e + 1) * np], sl, s.cap, r0, cnt);
+                // The next member with rows, whose weights to prefetch.
+                let then =
+                    (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &h[f * np..(f + 1) * np]);
+                forward_rows(&self.shape, acts, &h[e * np..(e + 1) * np], then, sl, s.cap, r0, cnt);
             }
         }
     }
@@ -401,11 +404,15 @@ impl Ensemble {
             let g = if pg { Some(&mut grads[e * np..(e + 1) * np]) } else { None };
             let mode = if dx.is_some() { DxOut::Scratch } else { DxOut::None };
             let w_u = w_untransposed.map(|w| &w[e * np..(e + 1) * np]);
+            let then = w_untransposed.and_then(|w| {
+                (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &w[f * np..(f + 1) * np])
+            });
             backward_rows(
                 &self.shape,
                 acts,
                 &pmv[e * np..(e + 1) * np],
                 w_u,
+                then,
                 g,
                 set,
                 sl,

@@ -4,8 +4,8 @@
 use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
 use super::spec::Shape;
 use crate::math::gemm::{
-    linear_backward_input, linear_backward_input_wt, linear_backward_params, linear_backward_params_set,
-    linear_forward,
+    Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
+    linear_backward_params_set, linear_forward_next,
 };
 
 /// The activations of a stack.
@@ -16,11 +16,14 @@ pub(crate) struct Acts<'a> {
 }
 
 /// Runs the stack on rows `r0 .. r0 + cnt` of a slot of capacity `cap`. The inputs must
-/// already be in the slot's `x` buffer.
+/// already be in the slot's `x` buffer. `then`, when given, holds the parameters of the
+/// stack the caller runs next (another member of an ensemble): a prefetch hint only.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
+    then: Option<&[f32]>,
     slot: &mut [f32],
     cap: usize,
     r0: usize,
@@ -36,7 +39,15 @@ pub(crate) fn forward_rows(
         let aux: &mut [f32] = if ly.aux { &mut rest[r0 * ly.out..(r0 + cnt) * ly.out] } else { &mut [] };
         let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
         let b = &params[ly.b_off..ly.b_off + ly.out];
-        linear_forward(x, wt, b, post, cnt, ly.inp, ly.out);
+        // The weights of the next layer, or of the next stack's first layer.
+        let next = match shape.layers.get(l + 1) {
+            Some(nl) => Some(Next { w: &params[nl.w_off..nl.w_off + nl.inp * nl.out], cols: nl.out }),
+            None => then.map(|p| {
+                let fl = &shape.layers[0];
+                Next { w: &p[fl.w_off..fl.w_off + fl.inp * fl.out], cols: fl.out }
+            }),
+        };
+        linear_forward_next(x, wt, b, post, cnt, ly.inp, ly.out, next);
         if l == last {
             out_forward(acts.out, post, aux);
         } else {
@@ -62,13 +73,15 @@ pub(crate) enum DxOut<'a> {
 /// `w_untransposed`, when given, holds every layer's weights untransposed (`out × in`) at the
 /// layer's weight offset; the input gradients then come from it without packing (same bits).
 /// With `set_grads`, `grads` is overwritten instead of accumulated into (the same bits as
-/// zeroing it first).
+/// zeroing it first). `then_untransposed`, when given, holds the untransposed weights of the
+/// stack the caller back-propagates through next: a prefetch hint only.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
     w_untransposed: Option<&[f32]>,
+    then_untransposed: Option<&[f32]>,
     mut grads: Option<&mut [f32]>,
     set_grads: bool,
     slot: &[f32],
@@ -115,8 +128,19 @@ pub(crate) fn backward_rows(
             }
         }
         let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * ly.out]);
+        // The untransposed weights of the layer below, or of the next stack's last layer.
+        let next = match l.checked_sub(1) {
+            Some(below) => {
+                let lb = &shape.layers[below];
+                w_untransposed.map(|w| Next { w: &w[lb.w_off..lb.w_off + lb.inp * lb.out], cols: lb.inp })
+            }
+            None => then_untransposed.map(|w| {
+                let top = &shape.layers[nl - 1];
+                Next { w: &w[top.w_off..top.w_off + top.inp * top.out], cols: top.inp }
+            }),
+        };
         let input_grad = |dx: &mut [f32], acc: bool| match w_u {
-            Some(w) => linear_backward_input_wt(dz, w, dx, cnt, ly.inp, ly.out, acc),
+            Some(w) => linear_backward_input_wt_next(dz, w, dx, cnt, ly.inp, ly.out, acc, next),
             None => linear_backward_input(dz, wt, dx, cnt, ly.inp, ly.out, acc),
         };
         if l > 0 {
