@@ -12,10 +12,12 @@
 //!   proposes only at subgoal boundaries);
 //! - **critic**: one controller critic iteration at batch 128 (target actor, twin target
 //!   critics, twin critics forward/backward, Adam);
-//! - **actor (H = 10)**: one controller actor iteration with imagination at H = 10 (actor
-//!   forward, Q1 input gradient, actor backward, the imagined rollout through the drawn elite
-//!   of each row — not all members — and the cost model, back through all of it, Adam, the
-//!   Polyak updates); measured as (critic + actor iteration) − critic;
+//! - **actor (H = 10)**: one controller actor iteration with imagination at H = 10, the code
+//!   path of `Controller::train` with the horizon fixed (actor forward, Q1 input gradient,
+//!   the imagined rollout through the drawn elite of each row — not all members — from that
+//!   same first actor call, the cost model, one backward pass through all of it, Adam, the
+//!   Polyak updates); measured as (critic + actor iteration) − critic. The table also shows
+//!   the imagined rollout alone, with its own first actor call and backward pass;
 //! - **cost model**: one cost-model training step (batch 128, BCE, Adam);
 //! - **world-model minibatch**: 8 members × 256 rows, forward, Gaussian NLL, backward, Adam
 //!   ([`super::world_model::bench_minibatch`]);
@@ -241,8 +243,7 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
     let critic_actor = time_calls_with(
         clock,
         || {
-            black_box(controller.train(1, &mut r1, None, None, 0.0));
-            black_box(controller.bench_imagination(&mut r2, &mut wm, &mut cm, BENCH_HORIZON));
+            black_box(controller.bench_actor_iteration(&mut r1, &mut wm, &mut cm, BENCH_HORIZON));
         },
         11,
         0.2,
@@ -315,7 +316,7 @@ pub fn format_agent_bench(t: &AgentTimings) -> String {
         "212 (all 8 members)",
         "",
     );
-    row(&mut s, "… of which the imagination (H = 10)", t.imagination, "", "");
+    row(&mut s, "imagined rollout alone (H = 10, own first actor call)", t.imagination, "", "");
     row(&mut s, "cost-model step (batch 128)", t.cost_model, "2.1", "");
     row(&mut s, "world-model minibatch (8 × 256), wall clock", t.world_model, "44", "≤ 20");
     row(&mut s, "manager update (batch 128)", t.manager, "24", "");

@@ -51,6 +51,9 @@ pub struct Controller {
     buffer: ReplayRing,
     iterations: u64,
     horizon_rng: Rng,
+    /// The imagination horizon of every actor step instead of H ~ U{1..H_max}: set only for
+    /// the duration of [`Controller::bench_actor_iteration`].
+    fixed_horizon: Option<usize>,
     elite_rng: Rng,
     safety_rng: Rng,
     // Scratch.
@@ -133,6 +136,7 @@ impl Controller {
             buffer: ReplayRing::new(lay.width(), c.td3.buffer_capacity),
             iterations: 0,
             horizon_rng: rng.fork("controller.horizon"),
+            fixed_horizon: None,
             elite_rng: rng.fork("controller.elite"),
             safety_rng: rng.fork("controller.safety"),
             idx: vec![0; b],
@@ -322,7 +326,10 @@ impl Controller {
                 (self.imagination.as_mut(), wm.as_deref_mut(), cm.as_deref_mut())
                 && w.is_trained()
             {
-                let h = self.horizon_rng.int_inclusive(1, self.cfg.img_horizon as i64) as usize;
+                let h = match self.fixed_horizon {
+                    Some(h) => h,
+                    None => self.horizon_rng.int_inclusive(1, self.cfg.img_horizon as i64) as usize,
+                };
                 for (k, &i) in idx.iter().enumerate() {
                     let rec = self.buffer.get(i);
                     self.s_raw[k * od..(k + 1) * od].copy_from_slice(&rec[..od]);
@@ -416,6 +423,29 @@ impl Controller {
         let rep = self.train(1, rng, None, None, 0.0);
         self.cfg.td3.policy_delay = delay;
         rep.critic_loss
+    }
+
+    /// Benchmark hook (`ites::bench`): one iteration of [`Controller::train`] exactly as the
+    /// agent runs it (critic, then actor with imagination sharing its first actor call with
+    /// the TD3 loss), but at horizon `h` (`1 ..= img_horizon`) instead of a drawn one. Needs a
+    /// trained world model for the imagination. Not part of the agent's interface.
+    #[doc(hidden)]
+    pub fn bench_actor_iteration(
+        &mut self,
+        rng: &mut Rng,
+        wm: &mut WorldModel,
+        cm: &mut CostModel,
+        h: usize,
+    ) -> f32 {
+        assert!(
+            h >= 1 && h <= self.cfg.img_horizon,
+            "bench: horizon {h} out of 1..={}",
+            self.cfg.img_horizon
+        );
+        self.fixed_horizon = Some(h);
+        let rep = self.train(1, rng, Some(wm), Some(cm), 0.0);
+        self.fixed_horizon = None;
+        rep.actor_loss
     }
 
     /// Benchmark hook (`ites::bench`): the imagined-safety part of one actor iteration of
