@@ -515,10 +515,43 @@ mod simd {
         c: *mut f32,
         crs: usize,
         init: Init,
-        /// One address per step to prefetch (`pf + t·pfs`): the lines the next tiles will
-        /// need, or the tile's own operand when there is nothing ahead.
-        pf: *const f32,
-        pfs: usize,
+        /// Lines the next tiles will need, brought into the cache while this one runs.
+        pf: Prefetch,
+    }
+
+    /// One address per step for the first `steps` steps of a tile, `p + t·stride`.
+    #[derive(Clone, Copy)]
+    struct Prefetch {
+        p: *const f32,
+        stride: usize,
+        steps: usize,
+    }
+
+    impl Prefetch {
+        const NONE: Prefetch = Prefetch { p: std::ptr::null(), stride: 0, steps: 0 };
+    }
+
+    /// One step of a tile's chains: `acc[i][v] += A(i, t)·B(t, v-th vector)`.
+    #[inline(always)]
+    unsafe fn tile_step<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
+        acc: &mut [[S; V]; R],
+        ap: *const f32,
+        ars: usize,
+        bp: *const f32,
+        m: &[S::M; 24],
+    ) {
+        unsafe {
+            let mut bv = [S::zero(); V];
+            for (v, b) in bv.iter_mut().enumerate() {
+                *b = ld::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
+            }
+            for (i, row) in acc.iter_mut().enumerate() {
+                let av = S::splat(*ap.add(i * ars));
+                for (v, a) in row.iter_mut().enumerate() {
+                    *a = S::fma(av, bv[v], *a);
+                }
+            }
+        }
     }
 
     #[inline(always)]
@@ -551,20 +584,19 @@ mod simd {
             }
             let mut ap = op.a;
             let mut bp = op.b;
-            let mut pf = op.pf;
-            for _ in 0..op.steps {
+            // The same chains in two loops: the first also prefetches (a hint, no effect
+            // on the results), the second does not pay for it.
+            let pf_steps = op.pf.steps.min(op.steps);
+            let mut pf = op.pf.p;
+            for _ in 0..pf_steps {
                 std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(pf as *const i8);
-                pf = pf.wrapping_add(op.pfs);
-                let mut bv = [S::zero(); V];
-                for (v, b) in bv.iter_mut().enumerate() {
-                    *b = ld::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
-                }
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let av = S::splat(*ap.add(i * op.ars));
-                    for (v, a) in row.iter_mut().enumerate() {
-                        *a = S::fma(av, bv[v], *a);
-                    }
-                }
+                pf = pf.wrapping_add(op.pf.stride);
+                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.ars, bp, &m);
+                ap = ap.wrapping_add(op.ass);
+                bp = bp.wrapping_add(op.bs);
+            }
+            for _ in pf_steps..op.steps {
+                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.ars, bp, &m);
                 ap = ap.wrapping_add(op.ass);
                 bp = bp.wrapping_add(op.bs);
             }
@@ -649,8 +681,7 @@ mod simd {
                     c: y[o0..].as_mut_ptr(),
                     crs: out,
                     init: Init::Row(b[o0..].as_ptr()),
-                    pf: wt.as_ptr().wrapping_add(o0),
-                    pfs: out,
+                    pf: Prefetch::NONE,
                 };
                 let m = [S::first(S::N); 24];
                 // SAFETY: one row and `ww` full columns, all in bounds.
@@ -669,9 +700,9 @@ mod simd {
     ///
     /// B is walked one panel of columns at a time, each panel by every tile of rows; on a
     /// small `n` (the rows routed to one member of an ensemble) the first tile of a panel
-    /// would wait for B from memory. So each tile also prefetches one address per step: the
-    /// `i`-th tile of a panel one line of each row of the next panel (or, in the last panel,
-    /// of the first panel of `next`), the lines taken in turn from tile to tile.
+    /// would wait for B from memory. So the first four tiles of a panel also prefetch one
+    /// address per step: the `i`-th tile the `i`-th line of each row of the next panel (or,
+    /// in the last panel, of the first panel of `next`).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
@@ -699,13 +730,13 @@ mod simd {
             };
             let mut r0 = 0;
             while r0 < n {
-                let (pf, pfs) = match ahead {
-                    Some((p, ld, width)) => {
-                        let off = LINES[(r0 / RM) % LINES.len()].min(width - 1);
-                        (p.wrapping_add(off), ld)
+                // The first four tiles of the panel, one line of each row each.
+                let tile = r0 / RM;
+                let pf = match ahead {
+                    Some((p, ld, width)) if tile < LINES.len() => {
+                        Prefetch { p: p.wrapping_add(LINES[tile].min(width - 1)), stride: ld, steps }
                     }
-                    // Nothing ahead: the tile's own B rows (already in the cache).
-                    None => (b.as_ptr().wrapping_add(o0), cols_all),
+                    _ => Prefetch::NONE,
                 };
                 let rows = RM.min(n - r0);
                 let init = match bias {
@@ -724,7 +755,6 @@ mod simd {
                     crs: cols_all,
                     init,
                     pf,
-                    pfs,
                 };
                 // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
                 // and steps are clipped to the matrices); lanes past `cols` are masked.
@@ -811,8 +841,7 @@ mod simd {
                         c: dx[r0 * inp + k0..].as_mut_ptr(),
                         crs: inp,
                         init,
-                        pf: pp,
-                        pfs: w,
+                        pf: Prefetch::NONE,
                     };
                     // SAFETY: A and C are in bounds (clipped), B reads the initialised
                     // `ob × w` packed block.
@@ -893,8 +922,7 @@ mod simd {
                         crs: out,
                         // Overwriting: the first chunk's chains start from +0.
                         init: if SET && t0 == 0 { Init::Zero } else { Init::Load },
-                        pf: dy.as_ptr().wrapping_add(t0 * out + o0),
-                        pfs: out,
+                        pf: Prefetch::NONE,
                     };
                     // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
                     // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C
