@@ -765,6 +765,9 @@ mod simd {
         }
     }
 
+    /// Floats per cache line.
+    const LINE: usize = 16;
+
     /// Rows per chunk of the weight gradient.
     const PARAMS_T: usize = 64;
 
@@ -899,18 +902,29 @@ mod simd {
             return;
         }
         let w = VM * S::N;
-        let mut o0 = 0;
-        while o0 < out {
-            let cols = w.min(out - o0);
-            // The rows in chunks of `PARAMS_T`, so that a chunk's block of `dy` (and of `x`)
-            // stays in L1 across the tiles of `k`; each chain continues from the stored
-            // partial sum, chunk after chunk in row order (a store and reload is lossless).
-            let mut t0 = 0;
-            while t0 < n {
-                let steps = PARAMS_T.min(n - t0);
+        // The rows in chunks of `PARAMS_T`: a chunk's rows of `x` and `dy` stay in the cache
+        // across all the tiles of `dwt`, and each chain continues from the stored partial
+        // sum, chunk after chunk in row order (a store and reload is lossless). The next
+        // chunk's rows of `x` (contiguous) are prefetched by this chunk's first tiles, one
+        // line per step.
+        let mut t0 = 0;
+        while t0 < n {
+            let steps = PARAMS_T.min(n - t0);
+            let next = t0 + steps;
+            let next_len = PARAMS_T.min(n - next) * inp;
+            let mut tile = 0;
+            let mut o0 = 0;
+            while o0 < out {
+                let cols = w.min(out - o0);
                 let mut k0 = 0;
                 while k0 < inp {
                     let rows = RM.min(inp - k0);
+                    let from = tile * steps * LINE;
+                    let pf = if from < next_len {
+                        Prefetch { p: x.as_ptr().wrapping_add(next * inp + from), stride: LINE, steps }
+                    } else {
+                        Prefetch::NONE
+                    };
                     let op = Operands {
                         a: x.as_ptr().wrapping_add(t0 * inp + k0),
                         ars: 1,
@@ -922,17 +936,18 @@ mod simd {
                         crs: out,
                         // Overwriting: the first chunk's chains start from +0.
                         init: if SET && t0 == 0 { Init::Zero } else { Init::Load },
-                        pf: Prefetch::NONE,
+                        pf,
                     };
                     // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
                     // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C
                     // is dwt's block.
                     unsafe { block::<S, VM>(rows, cols, op) };
                     k0 += rows;
+                    tile += 1;
                 }
-                t0 += steps;
+                o0 += cols;
             }
-            o0 += cols;
+            t0 += steps;
         }
         // db[o] += dy[0][o] + dy[1][o] + … (plain additions in row order).
         let mut o0 = 0;
