@@ -145,7 +145,7 @@ impl Sizes {
             schedule: cfg.schedule,
             data_max,
             train_max,
-            rows0: (cfg.members * cfg.batch).max(HOLDOUT_BATCH),
+            rows0: cfg.batch.max(HOLDOUT_BATCH),
             imagine_rows,
             imagine_slots,
         }
@@ -195,9 +195,7 @@ pub struct WorldModel {
     // Training scratch.
     x: Vec<f32>,
     y: Vec<f32>,
-    out: Vec<f32>,
     grad: Vec<f32>,
-    route: Vec<u8>,
     /// Ring indices of the last refit's data set: holdout first, then the training split.
     data: Vec<u32>,
     n_data: usize,
@@ -240,7 +238,7 @@ impl WorldModel {
         assert!(cfg.batch > 0 && cfg.capacity >= 2, "WorldModel: zero batch or capacity below 2");
         assert!(cfg.capacity <= u32::MAX as usize, "WorldModel: capacity above u32::MAX");
         let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
-        let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
+        let (inp, d) = (z.inputs(), obs_dim);
         let spec = z.spec(&cfg.hidden);
         // The imagined rollout's input gradients run on a few rows per member: they use an
         // untransposed copy of the weights, refreshed after each fit.
@@ -264,9 +262,7 @@ impl WorldModel {
             min_lv: vec![MIN_LOGVAR; d],
             x: vec![0.0; z.rows0 * inp],
             y: vec![0.0; z.rows0 * d],
-            out: vec![0.0; mb * 2 * d],
-            grad: vec![0.0; mb * 2 * d],
-            route: vec![0; mb],
+            grad: vec![0.0; cfg.batch * 2 * d],
             data: vec![0; z.data_max],
             n_data: 0,
             n_hold: 0,
@@ -291,15 +287,14 @@ impl WorldModel {
         imagine_slots: usize,
     ) -> usize {
         let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
-        let (inp, d, mb) = (z.inputs(), obs_dim, cfg.members * cfg.batch);
+        let (inp, d) = (z.inputs(), obs_dim);
         let f = size_of::<f32>();
         let spec = z.spec(&cfg.hidden);
         let ens = Ensemble::memory_bytes_slot_rows(&spec, cfg.members, &z.slot_rows())
             + Ensemble::untransposed_weights_bytes(&spec, cfg.members);
         let ring = ReplayRing::memory_bytes(2 * obs_dim + action_dim, cfg.capacity);
         let scaler = 2 * inp * f + 2 * d * f;
-        let train = (z.rows0 * inp + z.rows0 * d + 2 * mb * 2 * d) * f
-            + mb
+        let train = (z.rows0 * inp + z.rows0 * d + cfg.batch * 2 * d) * f
             + (z.data_max + cfg.members * z.train_max) * size_of::<u32>();
         let imagine = (2 * imagine_rows * inp + 2 * imagine_rows * 2 * d) * f;
         ens + ring + scaler + train + imagine
@@ -560,37 +555,32 @@ impl WorldModel {
         }
     }
 
-    /// One minibatch: rows `start .. start + cnt` of every member's permutation, one routed
-    /// forward/backward for all members, one Adam step. Returns `Σ_e NLL_e`.
+    /// One minibatch: rows `start .. start + cnt` of every member's permutation, a forward
+    /// and backward pass through each member, one Adam step. Returns `Σ_e NLL_e`.
     fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
         let (d, inp, e_n) = (self.z.obs, self.z.inputs(), self.z.members);
-        let rows = e_n * cnt;
+        // Member by member (the bits of one routed pass over all members' rows), so that one
+        // member's activations stay in the cache from its forward to its backward pass.
         let mut x = core::mem::take(&mut self.x);
         let mut y = core::mem::take(&mut self.y);
+        let mut loss = 0.0f64;
         for e in 0..e_n {
             let perm = &self.perms[e * n_train + start..e * n_train + start + cnt];
             for (i, &k) in perm.iter().enumerate() {
-                let r = e * cnt + i;
                 let rec = self.data[self.n_hold + k as usize] as usize;
-                self.stage(rec, &mut x[r * inp..(r + 1) * inp], &mut y[r * d..(r + 1) * d]);
-                self.route[r] = e as u8;
+                self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
             }
-        }
-        let out = &mut self.out[..rows * 2 * d];
-        self.ens.forward_routed(0, &x[..rows * inp], &self.route[..rows], rows, out);
-        let mut loss = 0.0f64;
-        let w = cnt * 2 * d;
-        for e in 0..e_n {
+            let out = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
             loss += crate::nn::loss::gaussian_nll(
-                &out[e * w..(e + 1) * w],
-                &y[e * cnt * d..(e + 1) * cnt * d],
+                out,
+                &y[..cnt * d],
                 d,
                 &self.max_lv,
                 &self.min_lv,
-                &mut self.grad[e * w..(e + 1) * w],
+                &mut self.grad[..cnt * 2 * d],
             ) as f64;
+            self.ens.backward_member_set_grads(0, &self.grad[..cnt * 2 * d]);
         }
-        self.ens.backward_routed_set_grads(0, &self.grad[..rows * 2 * d]);
         self.ens.adam_step(&self.adam);
         self.x = x;
         self.y = y;

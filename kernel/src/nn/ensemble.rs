@@ -8,6 +8,17 @@ use super::spec::{MlpSpec, Shape, init_params};
 use super::stack::{Acts, DxOut, backward_rows, forward_rows};
 use crate::math::Rng;
 
+/// How a backward pass treats the parameter gradients.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Grads {
+    /// Adds to them.
+    Add,
+    /// Overwrites those of the members that had rows and zeroes the others.
+    SetAll,
+    /// Overwrites those of the members that had rows, leaves the others.
+    SetRouted,
+}
+
 /// E MLPs of one spec, each with its own parameters, sharing one arena.
 ///
 /// The arena holds the E parameter blocks (member `e` at `e · param_count`, each laid out as
@@ -331,12 +342,12 @@ impl Ensemble {
     /// Writes dL/dx (`rows × inputs`, original order) to `dx` when given. As for
     /// [`super::Mlp::backward`], work nobody reads is skipped.
     pub fn backward_routed(&mut self, slot: usize, dy: &[f32], dx: Option<&mut [f32]>, param_grads: bool) {
-        self.backward_impl(slot, dy, dx, false, param_grads, false);
+        self.backward_impl(slot, dy, dx, false, param_grads, Grads::Add);
     }
 
     /// Like [`Ensemble::backward_routed`], but **adds** dL/dx to `dx`.
     pub fn backward_routed_add(&mut self, slot: usize, dy: &[f32], dx: &mut [f32], param_grads: bool) {
-        self.backward_impl(slot, dy, Some(dx), true, param_grads, false);
+        self.backward_impl(slot, dy, Some(dx), true, param_grads, Grads::Add);
     }
 
     /// Like [`Ensemble::backward_routed`] with parameter gradients and no input gradient,
@@ -344,7 +355,16 @@ impl Ensemble {
     /// zeros): the bits of [`Ensemble::zero_grad`] followed by an accumulating backward,
     /// without the extra pass over the gradients.
     pub fn backward_routed_set_grads(&mut self, slot: usize, dy: &[f32]) {
-        self.backward_impl(slot, dy, None, false, true, true);
+        self.backward_impl(slot, dy, None, false, true, Grads::SetAll);
+    }
+
+    /// After [`Ensemble::forward_member`] in `slot`: back-propagates `dy` (`rows × outputs`)
+    /// through that member and **overwrites** its parameter gradients; the other members'
+    /// gradients are left as they are. Training the members one after the other this way
+    /// gives the bits of one routed pass and [`Ensemble::backward_routed_set_grads`], with
+    /// one member's activations in the cache at a time instead of all of them.
+    pub fn backward_member_set_grads(&mut self, slot: usize, dy: &[f32]) {
+        self.backward_impl(slot, dy, None, false, true, Grads::SetRouted);
     }
 
     fn backward_impl(
@@ -354,8 +374,9 @@ impl Ensemble {
         mut dx: Option<&mut [f32]>,
         acc: bool,
         pg: bool,
-        set: bool,
+        grads_mode: Grads,
     ) {
+        let set = grads_mode != Grads::Add;
         let s = self.slot(slot);
         assert!(s.rows != NO_ROWS, "Ensemble::backward: slot {slot} has no forward pass");
         let n = s.rows;
@@ -392,7 +413,7 @@ impl Ensemble {
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {
-                if set {
+                if grads_mode == Grads::SetAll {
                     grads[e * np..(e + 1) * np].fill(0.0);
                 }
                 continue;

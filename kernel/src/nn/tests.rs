@@ -204,3 +204,55 @@ fn adam_and_polyak_paths_agree_bitwise() {
         }
     }
 }
+
+/// Training an ensemble member by member (`forward_member`, `backward_member_set_grads`)
+/// gives the bits of one routed pass over all members' rows with `backward_routed_set_grads`,
+/// and leaves the gradients of members not yet run as they were.
+#[test]
+fn member_by_member_equals_one_routed_pass() {
+    let mut rng = Rng::stream(9, "member.by.member");
+    let spec = MlpSpec::new(5, &[9, 11], 4).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let (e_n, cnt) = (3, 10);
+    let mut routed = Ensemble::new(&spec, e_n, e_n * cnt, 1, &mut rng);
+    let mut single = routed.clone();
+    let x: Vec<f32> = (0..e_n * cnt * 5).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+    let t: Vec<f32> = (0..e_n * cnt * 2).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+    let route: Vec<u8> = (0..e_n * cnt).map(|r| (r / cnt) as u8).collect();
+    let (mx, mn) = ([0.5f32; 2], [-10.0f32; 2]);
+    let cfg = AdamConfig::new(1e-2);
+    for _ in 0..5 {
+        let mut y = vec![0.0; e_n * cnt * 4];
+        let mut gy = vec![0.0; e_n * cnt * 4];
+        routed.forward_routed(0, &x, &route, e_n * cnt, &mut y);
+        for e in 0..e_n {
+            let (r, w) = (e * cnt..(e + 1) * cnt, cnt * 4);
+            loss::gaussian_nll(
+                &y[e * w..(e + 1) * w],
+                &t[r.start * 2..r.end * 2],
+                2,
+                &mx,
+                &mn,
+                &mut gy[e * w..(e + 1) * w],
+            );
+        }
+        routed.backward_routed_set_grads(0, &gy);
+
+        single.grads_mut().fill(f32::NAN);
+        for e in 0..e_n {
+            let mut g = vec![0.0; cnt * 4];
+            let out = single.forward_member(e, 0, &x[e * cnt * 5..(e + 1) * cnt * 5], cnt).to_vec();
+            loss::gaussian_nll(&out, &t[e * cnt * 2..(e + 1) * cnt * 2], 2, &mx, &mn, &mut g);
+            single.backward_member_set_grads(0, &g);
+            let np = single.params().len() / e_n;
+            assert!(
+                single.grads()[(e + 1) * np..].iter().all(|v| v.is_nan()),
+                "later members' gradients touched"
+            );
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(single.grads()), bits(routed.grads()), "gradients differ");
+        routed.adam_step(&cfg);
+        single.adam_step(&cfg);
+        assert_eq!(single.digest(), routed.digest());
+    }
+}
