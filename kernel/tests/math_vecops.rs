@@ -256,6 +256,33 @@ fn every_path_matches_scalar_bits_for_backward_and_helpers() {
     }
 }
 
+/// The swish kernels that keep `σ(z)`: on every path the scalar path's bits, which are
+/// exactly `σ = sigmoid(z)`, `a = z·σ` and `g·(σ + a·(1 − σ))` written out one rounding at a
+/// time.
+#[test]
+fn swish_with_kept_sigmoid_matches_the_plain_ops_on_every_path() {
+    let mut rng = Rng::stream(7, "vecops.swish_aux");
+    let mut z = sweep();
+    z.extend((0..1003).map(|_| rng.range_f32(-12.0, 12.0)));
+    let g: Vec<f32> = (0..z.len()).map(|_| rng.range_f32(-3.0, 3.0)).collect();
+    let mut sg = vec![0.0; z.len()];
+    vecops::sigmoid_with(Path::Scalar, &z, &mut sg).unwrap();
+    let a_want: Vec<f32> = z.iter().zip(&sg).map(|(&z, &s)| z * s).collect();
+    let g_want: Vec<f32> =
+        g.iter().zip(&a_want).zip(&sg).map(|((&g, &a), &s)| g * (s + a * (1.0 - s))).collect();
+    for &p in available_paths() {
+        for len in [z.len(), 0, 1, 15, 16, 17, 33] {
+            let (mut a, mut s) = (z[..len].to_vec(), vec![f32::NAN; len]);
+            vecops::swish_aux_with(p, &mut a, &mut s).unwrap();
+            assert!(bits(&s) == bits(&sg[..len]), "swish_aux σ on {p:?}, len {len}");
+            assert!(bits(&a) == bits(&a_want[..len]), "swish_aux output on {p:?}, len {len}");
+            let mut gg = g[..len].to_vec();
+            vecops::swish_backward_aux_with(p, &a, &s, &mut gg).unwrap();
+            assert!(bits(&gg) == bits(&g_want[..len]), "swish_backward_aux on {p:?}, len {len}");
+        }
+    }
+}
+
 /// `dot` and `sum` follow the documented order: 16 chains by index mod 16, then the fixed tree.
 #[test]
 fn dot_and_sum_follow_the_documented_order() {

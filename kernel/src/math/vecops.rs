@@ -290,6 +290,48 @@ fn zip_inplace<S: Lanes, O: Binary>(a: &[f32], g: &mut [f32]) {
 }
 
 #[inline(always)]
+fn swish_aux_impl<S: Lanes>(v: &mut [f32], aux: &mut [f32]) {
+    let n = v.len().min(aux.len());
+    let mut i = 0;
+    while i + S::N <= n {
+        // SAFETY: i + N <= n <= both lengths.
+        unsafe {
+            let p = v.as_mut_ptr().add(i);
+            let z = S::load(p);
+            let sg = sigmoid_v(z);
+            S::store(aux.as_mut_ptr().add(i), sg);
+            S::store(p, S::mul(z, sg));
+        }
+        i += S::N;
+    }
+    for j in i..n {
+        let sg = sigmoid_v(v[j]);
+        aux[j] = sg;
+        v[j] *= sg;
+    }
+}
+
+#[inline(always)]
+fn swish_backward_aux_impl<S: Lanes>(a: &[f32], s: &[f32], g: &mut [f32]) {
+    let n = a.len().min(s.len()).min(g.len());
+    let one = S::splat(1.0);
+    let mut i = 0;
+    while i + S::N <= n {
+        // SAFETY: i + N <= n <= every length.
+        unsafe {
+            let p = g.as_mut_ptr().add(i);
+            let sv = S::load(s.as_ptr().add(i));
+            let d = S::add(sv, S::mul(S::load(a.as_ptr().add(i)), S::sub(one, sv)));
+            S::store(p, S::mul(S::load(p), d));
+        }
+        i += S::N;
+    }
+    for j in i..n {
+        g[j] *= s[j] + a[j] * (1.0 - s[j]);
+    }
+}
+
+#[inline(always)]
 fn axpy_impl<S: Lanes>(a: f32, x: &[f32], y: &mut [f32]) {
     let n = x.len().min(y.len());
     let av = S::splat(a);
@@ -449,6 +491,8 @@ mod dispatch_fns {
         tanh_backward(y: &[f32], g: &mut [f32]) -> ();
         sigmoid_backward(y: &[f32], g: &mut [f32]) -> ();
         swish_backward(x: &[f32], g: &mut [f32]) -> ();
+        swish_aux(v: &mut [f32], aux: &mut [f32]) -> ();
+        swish_backward_aux(a: &[f32], s: &[f32], g: &mut [f32]) -> ();
         axpy(a: f32, x: &[f32], y: &mut [f32]) -> ();
         scale(a: f32, x: &mut [f32]) -> ();
         dot(x: &[f32], y: &[f32]) -> f32;
@@ -537,6 +581,27 @@ backward!(
     /// Swish backward in place from the forward *input* `x`:
     /// `g[i] = g[i]·(s + x·s·(1 − s))`, `s = sigmoid(x[i])` (recomputed).
     swish_backward, swish_backward_with, x, SwishBwdOp
+);
+
+kernel!(
+    /// Swish forward keeping `σ`: on entry `v` holds `z`; on exit `aux[i] = sigmoid(z[i])`
+    /// and `v[i] = z[i]·aux[i]` (one rounding). One pass; the bits of [`sigmoid`] followed by
+    /// the product. `v` and `aux` must have the same length.
+    swish_aux, swish_aux_with, (v: &mut [f32], aux: &mut [f32]) -> (), |S| {
+        same_len(v.len(), aux.len(), "swish_aux");
+        swish_aux_impl::<S>(v, aux)
+    }
+);
+
+kernel!(
+    /// Swish backward from the forward output `a = z·σ` and `s = σ(z)` (as left by
+    /// [`swish_aux`]): `g[i] = g[i]·(s + a·(1 − s))` (= `σ + zσ(1 − σ)`), in that op order,
+    /// nothing fused. All three must have the same length.
+    swish_backward_aux, swish_backward_aux_with, (a: &[f32], s: &[f32], g: &mut [f32]) -> (), |S| {
+        same_len(a.len(), g.len(), "swish_backward_aux");
+        same_len(s.len(), g.len(), "swish_backward_aux");
+        swish_backward_aux_impl::<S>(a, s, g)
+    }
 );
 
 kernel!(

@@ -135,12 +135,7 @@ pub fn hidden_forward(act: Activation, a: &mut [f32], aux: &mut [f32]) {
         Activation::Relu => vecops::relu_inplace(a),
         Activation::Tanh => vecops::tanh_inplace(a),
         Activation::Sigmoid => vecops::sigmoid_inplace(a),
-        Activation::Swish => {
-            vecops::sigmoid(a, aux);
-            for (v, &s) in a.iter_mut().zip(aux.iter()) {
-                *v *= s;
-            }
-        }
+        Activation::Swish => vecops::swish_aux(a, aux),
         Activation::Identity => {}
     }
 }
@@ -155,12 +150,7 @@ pub fn hidden_backward(act: Activation, a: &[f32], aux: &[f32], g: &mut [f32]) {
         Activation::Relu => vecops::relu_backward(a, g),
         Activation::Tanh => vecops::tanh_backward(a, g),
         Activation::Sigmoid => vecops::sigmoid_backward(a, g),
-        Activation::Swish => {
-            debug_assert_eq!(aux.len(), a.len());
-            for ((g, &a), &s) in g.iter_mut().zip(a).zip(aux) {
-                *g *= s + a * (1.0 - s);
-            }
-        }
+        Activation::Swish => vecops::swish_backward_aux(a, aux, g),
         Activation::Identity => {}
     }
 }
