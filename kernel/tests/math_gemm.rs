@@ -249,6 +249,28 @@ fn default_entry_points_equal_scalar() {
     assert_eq!(bits(&y0), bits(&y1));
 }
 
+/// The first `cols` outputs alone are, on every path, the first `cols` columns of the full
+/// product, bit for bit (one row, tails, a full tile, all outputs, none).
+#[test]
+fn head_of_the_outputs_equals_the_full_product_s_columns() {
+    for &(n, inp, out) in &[(1, 38, 60), (21, 200, 60), (128, 30, 300), (9, 7, 5), (3, 4, 1)] {
+        let mut rng = Rng::stream_indexed(8, "gemm.head", (n * 1_000_000 + inp * 1000 + out) as u64);
+        let x = random(&mut rng, n * inp);
+        let wt = random(&mut rng, inp * out);
+        let b = random(&mut rng, out);
+        for &p in available_paths() {
+            let mut full = vec![f32::NAN; n * out];
+            gemm::linear_forward_with(p, &x, &wt, &b, &mut full, n, inp, out).unwrap();
+            for cols in [0, 1, out / 2, out.saturating_sub(1), out] {
+                let mut head = vec![f32::NAN; n * cols];
+                gemm::linear_forward_head_with(p, &x, &wt, &b, &mut head, n, inp, out, cols).unwrap();
+                let want: Vec<f32> = full.chunks_exact(out).flat_map(|r| r[..cols].to_vec()).collect();
+                assert_eq!(bits(&head), bits(&want), "{p:?} {n}×{inp}×{out}, first {cols}");
+            }
+        }
+    }
+}
+
 /// The prefetch hint of the next product's weights changes nothing: the hinted entry points
 /// give the unhinted ones' bits, for hints wider or narrower than the product, on one row,
 /// on a routed member's handful of rows and on a batch.

@@ -205,7 +205,6 @@ pub struct WorldModel {
     // Imagination scratch.
     ix: Vec<f32>,
     iout: Vec<f32>,
-    idy: Vec<f32>,
     idx: Vec<f32>,
     elites: [u8; MAX_MEMBERS],
     holdout_mse: [f32; MAX_MEMBERS],
@@ -268,8 +267,7 @@ impl WorldModel {
             n_hold: 0,
             perms: vec![0; cfg.members * z.train_max],
             ix: vec![0.0; imagine_rows * inp],
-            iout: vec![0.0; imagine_rows * 2 * d],
-            idy: vec![0.0; imagine_rows * 2 * d],
+            iout: vec![0.0; imagine_rows * d],
             idx: vec![0.0; imagine_rows * inp],
             elites,
             holdout_mse: [f32::NAN; MAX_MEMBERS],
@@ -296,7 +294,7 @@ impl WorldModel {
         let scaler = 2 * inp * f + 2 * d * f;
         let train = (z.rows0 * inp + z.rows0 * d + cfg.batch * 2 * d) * f
             + (z.data_max + cfg.members * z.train_max) * size_of::<u32>();
-        let imagine = (2 * imagine_rows * inp + 2 * imagine_rows * 2 * d) * f;
+        let imagine = (2 * imagine_rows * inp + imagine_rows * d) * f;
         ens + ring + scaler + train + imagine
     }
 
@@ -681,11 +679,12 @@ impl WorldModel {
             "WorldModel::imagine_forward: slice lengths for {n} rows"
         );
         WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.ix);
-        let out = &mut self.iout[..n * 2 * d];
-        self.ens.forward_routed(1 + slot, &self.ix[..n * inp], member_of_row, n, out);
+        // Only the means: the log-variances are not used in imagination.
+        let out = &mut self.iout[..n * d];
+        self.ens.forward_routed_head(1 + slot, &self.ix[..n * inp], member_of_row, n, d, out);
         for r in 0..n {
             for j in 0..d {
-                s_next[r * d + j] = s[r * d + j] + out[r * 2 * d + j];
+                s_next[r * d + j] = s[r * d + j] + out[r * d + j];
             }
         }
     }
@@ -705,14 +704,9 @@ impl WorldModel {
             d_s_next.len() == n * d && d_s.len() == n * d && d_a.len() == n * k && n <= self.z.imagine_rows,
             "WorldModel::imagine_backward: slice lengths"
         );
-        let dy = &mut self.idy[..n * 2 * d];
-        for (row, g) in dy.chunks_exact_mut(2 * d).zip(d_s_next.chunks_exact(d)) {
-            row[..d].copy_from_slice(g);
-            row[d..].fill(0.0);
-        }
         let dx = &mut self.idx[..n * inp];
         self.ens.refresh_untransposed_weights();
-        self.ens.backward_routed(1 + slot, dy, Some(dx), false);
+        self.ens.backward_routed(1 + slot, d_s_next, Some(dx), false);
         for r in 0..n {
             for j in 0..d {
                 d_s[r * d + j] += d_s_next[r * d + j] + dx[r * inp + j] / self.sd[j];

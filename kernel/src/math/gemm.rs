@@ -35,7 +35,7 @@ pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 /// `y = x · wtᵀ… ` i.e. `Y[n×out] = X[n×in] · W[out×in]ᵀ + b`, with `W` stored as `wt`
 /// (`in × out`).
 pub fn linear_forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
-    forward_on(best_path(), x, wt, b, y, n, inp, out, None);
+    forward_on(best_path(), x, wt, b, y, n, inp, out, out, None);
 }
 
 /// A prefetch hint for a chain of products: the weight operand of the product the caller
@@ -64,7 +64,44 @@ pub fn linear_forward_next(
     out: usize,
     next: Option<Next<'_>>,
 ) {
-    forward_on(best_path(), x, wt, b, y, n, inp, out, next);
+    forward_on(best_path(), x, wt, b, y, n, inp, out, out, next);
+}
+
+/// [`linear_forward_next`] for the first `cols ≤ out` outputs only: `Y[n×cols] = X ·
+/// Wᵀ[:, ..cols] + b[..cols]`, each output the same chain, so the same bits, as in the full
+/// product (work nobody reads, such as a Gaussian model's log-variances in an imagined
+/// rollout, is not done).
+#[allow(clippy::too_many_arguments)]
+pub fn linear_forward_head(
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    cols: usize,
+    next: Option<Next<'_>>,
+) {
+    forward_on(best_path(), x, wt, b, y, n, inp, out, cols, next);
+}
+
+/// [`linear_forward_head`] on an explicit path.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_forward_head_with(
+    path: Path,
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    cols: usize,
+) -> Result<(), PathUnavailable> {
+    path.check()?;
+    forward_on(path, x, wt, b, y, n, inp, out, cols, None);
+    Ok(())
 }
 
 /// [`linear_forward`] on an explicit path.
@@ -80,7 +117,7 @@ pub fn linear_forward_with(
     out: usize,
 ) -> Result<(), PathUnavailable> {
     path.check()?;
-    forward_on(path, x, wt, b, y, n, inp, out, None);
+    forward_on(path, x, wt, b, y, n, inp, out, out, None);
     Ok(())
 }
 
@@ -256,21 +293,23 @@ fn forward_on(
     n: usize,
     inp: usize,
     out: usize,
+    cols: usize,
     next: Option<Next<'_>>,
 ) {
     check(x.len(), n * inp, "x");
     check(wt.len(), inp * out, "wt");
     check(b.len(), out, "b");
-    check(y.len(), n * out, "y");
+    assert!(cols <= out, "gemm: {cols} of {out} outputs");
+    check(y.len(), n * cols, "y");
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { simd::forward_avx512(x, wt, b, y, n, inp, out, next) },
+        Path::Avx512 => unsafe { simd::forward_avx512(x, wt, b, y, n, inp, out, cols, next) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { simd::forward_avx2(x, wt, b, y, n, inp, out, next) },
+        Path::Avx2 => unsafe { simd::forward_avx2(x, wt, b, y, n, inp, out, cols, next) },
         _ => {
             let _ = next;
-            scalar::forward(x, wt, b, y, n, inp, out)
+            scalar::forward_head(x, wt, b, y, n, inp, out, cols)
         }
     }
 }
@@ -395,10 +434,25 @@ fn check(len: usize, want: usize, what: &str) {
 pub mod scalar {
     /// Reference [`super::linear_forward`] (no length checks beyond slice indexing).
     pub fn forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize, inp: usize, out: usize) {
+        forward_head(x, wt, b, y, n, inp, out, out);
+    }
+
+    /// Reference [`super::linear_forward_head`]: the first `cols` outputs.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_head(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        cols: usize,
+    ) {
         for r in 0..n {
             let xr = &x[r * inp..(r + 1) * inp];
-            let yr = &mut y[r * out..(r + 1) * out];
-            for o in 0..out {
+            let yr = &mut y[r * cols..(r + 1) * cols];
+            for o in 0..cols {
                 let mut acc = b[o];
                 for k in 0..inp {
                     acc = xr[k].mul_add(wt[k * out + o], acc);
@@ -663,14 +717,16 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: usize,
         next: Option<Next<'_>>,
     ) {
+        // The first `cols ≤ out` outputs (`y` is n × cols).
         let mut o0 = 0;
         // A single row (one action): tiles `WIDE` vectors wide stream each `wt` row in one
         // long run, which is what limits this case (the weights come from L2).
         if n == 1 && WIDE > VM {
             let ww = WIDE * S::N;
-            while out - o0 >= ww {
+            while cols - o0 >= ww {
                 let op = Operands {
                     a: x.as_ptr(),
                     ars: inp,
@@ -679,7 +735,7 @@ mod simd {
                     bs: out,
                     steps: inp,
                     c: y[o0..].as_mut_ptr(),
-                    crs: out,
+                    crs: cols,
                     init: Init::Row(b[o0..].as_ptr()),
                     pf: Prefetch::NONE,
                 };
@@ -691,7 +747,7 @@ mod simd {
         }
         // SAFETY: the caller checked the slice lengths (`x` n × inp, `wt` inp × out, `b`
         // out, `y` n × out).
-        unsafe { nn_rows::<S, RM, VM>(x, wt, Some(b), y, n, inp, out, o0, false, next) }
+        unsafe { nn_rows::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
     }
 
     /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
@@ -708,6 +764,7 @@ mod simd {
     unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
         a: &[f32],
         b: &[f32],
+        ldb: usize,
         bias: Option<&[f32]>,
         c: &mut [f32],
         n: usize,
@@ -717,6 +774,8 @@ mod simd {
         load: bool,
         next: Option<Next<'_>>,
     ) {
+        // `cols_all` columns of B (row length `ldb ≥ cols_all`) into C (row length
+        // `cols_all`).
         // Where a row's lines of a 48-float panel start, whatever its alignment.
         const LINES: [usize; 4] = [0, 16, 32, 47];
         let w = VM * S::N;
@@ -724,7 +783,7 @@ mod simd {
             let cols = w.min(cols_all - o0);
             // The panel to prefetch: (start, row length, columns from the start on).
             let ahead = if o0 + cols < cols_all {
-                Some((b.as_ptr().wrapping_add(o0 + cols), cols_all, cols_all - o0 - cols))
+                Some((b.as_ptr().wrapping_add(o0 + cols), ldb, cols_all - o0 - cols))
             } else {
                 next.filter(|nx| nx.cols > 0 && !nx.w.is_empty()).map(|nx| (nx.w.as_ptr(), nx.cols, nx.cols))
             };
@@ -749,7 +808,7 @@ mod simd {
                     ars: steps,
                     ass: 1,
                     b: b.as_ptr().wrapping_add(o0),
-                    bs: cols_all,
+                    bs: ldb,
                     steps,
                     c: c[r0 * cols_all + o0..].as_mut_ptr(),
                     crs: cols_all,
@@ -882,7 +941,7 @@ mod simd {
         }
         // SAFETY: the caller checked the slice lengths (`dy` n × out, `w` out × inp, `dx`
         // n × inp).
-        unsafe { nn_rows::<S, RM, VM>(dy, w, None, dx, n, out, inp, 0, accumulate, next) }
+        unsafe { nn_rows::<S, RM, VM>(dy, w, inp, None, dx, n, out, inp, 0, accumulate, next) }
     }
 
     #[inline(always)]
@@ -979,9 +1038,10 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: usize,
         next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out, next) }
+        unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out, cols, next) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -994,9 +1054,10 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: usize,
         next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, next) }
+        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
     }
 
     #[target_feature(enable = "avx512f")]

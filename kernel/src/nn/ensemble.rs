@@ -2,6 +2,7 @@
 
 use core::fmt;
 
+use super::activation::OutAct;
 use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSpec, Shape, init_params};
@@ -51,6 +52,8 @@ pub struct Ensemble {
     w_untransposed: Vec<f32>,
     /// Whether `w_untransposed` matches the parameters.
     w_untransposed_fresh: bool,
+    /// Outputs the last forward pass in each slot computed (all, or a head of them).
+    slot_out: Vec<usize>,
 }
 
 impl fmt::Debug for Ensemble {
@@ -116,6 +119,7 @@ impl Ensemble {
             scratch_rows: rows,
             w_untransposed: Vec::new(),
             w_untransposed_fresh: false,
+            slot_out: vec![spec.outputs; slot_rows.len()],
         }
     }
 
@@ -182,7 +186,7 @@ impl Ensemble {
         let one = super::Mlp::memory_bytes_impl(spec, slots, max_rows, total);
         let np = spec.param_count();
         one + 4 * (members - 1) * np * size_of::<f32>()
-            + (total + slots + slots * (members + 1) + members) * size_of::<usize>()
+            + (total + 2 * slots + slots * (members + 1) + members) * size_of::<usize>()
     }
 
     /// Number of members.
@@ -234,8 +238,34 @@ impl Ensemble {
     /// `member_of_row[r]` only; writes the `n × outputs` outputs to `y` in the original row
     /// order.
     pub fn forward_routed(&mut self, slot: usize, x: &[f32], member_of_row: &[u8], n: usize, y: &mut [f32]) {
+        self.forward_routed_head(slot, x, member_of_row, n, self.spec.outputs, y);
+    }
+
+    /// [`Ensemble::forward_routed`] computing only the first `cols` outputs (`y` is
+    /// `n × cols`), with the bits the full pass gives them: the output layer's other columns
+    /// are not computed. A backward pass after it takes `dy` of `n × cols`, forms input
+    /// gradients only (no parameter gradients) and needs the untransposed weights
+    /// ([`Ensemble::with_untransposed_weights`]). Panics (programming errors) if `cols`
+    /// exceeds the outputs or is fewer than all of them under a non-identity output
+    /// activation.
+    pub fn forward_routed_head(
+        &mut self,
+        slot: usize,
+        x: &[f32],
+        member_of_row: &[u8],
+        n: usize,
+        cols: usize,
+        y: &mut [f32],
+    ) {
         let s = self.slot(slot);
-        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        let (inp, e_n) = (self.spec.inputs, self.members);
+        let full = self.spec.outputs;
+        assert!(cols <= full, "Ensemble: {cols} of {full} outputs");
+        assert!(
+            cols == full || self.spec.out_act == OutAct::Identity,
+            "Ensemble: a head of the outputs needs the identity output activation"
+        );
+        let out = cols;
         assert!(n <= s.cap, "Ensemble: {n} rows exceed slot {slot}'s capacity {}", s.cap);
         assert_eq!(
             x.len(),
@@ -274,6 +304,7 @@ impl Ensemble {
             perm[p] = r;
             xs[p * inp..(p + 1) * inp].copy_from_slice(&x[r * inp..(r + 1) * inp]);
         }
+        self.slot_out[slot] = cols;
         self.run_members(slot);
         let ly = self.shape.layers.last().expect("at least one layer");
         let ob = s.off + s.cap * ly.col_post;
@@ -308,6 +339,7 @@ impl Ensemble {
             *v = p;
         }
         self.arena[s.off..s.off + n * inp].copy_from_slice(x);
+        self.slot_out[slot] = out;
         self.run_members(slot);
         self.slots[slot].rows = n;
         let ly = self.shape.layers.last().expect("at least one layer");
@@ -331,7 +363,8 @@ impl Ensemble {
                 // The next member with rows, whose weights to prefetch.
                 let then =
                     (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &h[f * np..(f + 1) * np]);
-                forward_rows(&self.shape, acts, &h[e * np..(e + 1) * np], then, sl, s.cap, r0, cnt);
+                let p = &h[e * np..(e + 1) * np];
+                forward_rows(&self.shape, acts, p, then, self.slot_out[slot], sl, s.cap, r0, cnt);
             }
         }
     }
@@ -380,13 +413,21 @@ impl Ensemble {
         let s = self.slot(slot);
         assert!(s.rows != NO_ROWS, "Ensemble::backward: slot {slot} has no forward pass");
         let n = s.rows;
-        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        // The outputs the forward pass computed (a head of them: input gradients only).
+        let (inp, out, e_n) = (self.spec.inputs, self.slot_out[slot], self.members);
         assert_eq!(
             dy.len(),
             n * out,
             "Ensemble::backward: dy has {} entries, expected {n} × {out}",
             dy.len()
         );
+        if out < self.spec.outputs {
+            assert!(!pg, "Ensemble::backward: no parameter gradients after a head-only forward pass");
+            assert!(
+                dx.is_none() || self.w_untransposed_fresh,
+                "Ensemble::backward: input gradients after a head-only forward pass need fresh untransposed weights"
+            );
+        }
         if let Some(d) = &dx {
             assert_eq!(
                 d.len(),
@@ -434,6 +475,7 @@ impl Ensemble {
                 &pmv[e * np..(e + 1) * np],
                 w_u,
                 then,
+                out,
                 g,
                 set,
                 sl,

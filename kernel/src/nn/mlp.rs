@@ -243,7 +243,8 @@ impl Mlp {
         let (h, rest) = self.arena.split_at_mut(head);
         let sl = &mut rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
-        forward_rows(&self.shape, acts, &h[..self.shape.n_params], None, sl, s.cap, 0, n);
+        let out = self.spec.outputs;
+        forward_rows(&self.shape, acts, &h[..self.shape.n_params], None, out, sl, s.cap, 0, n);
         self.slots[slot].rows = n;
         self.output(slot)
     }
@@ -298,7 +299,23 @@ impl Mlp {
         ga[..n * out].copy_from_slice(dy);
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let grads = if param_grads { Some(grads) } else { None };
-        backward_rows(&self.shape, acts, &pmv[..np], None, None, grads, false, sl, s.cap, 0, n, ga, gb, dx);
+        backward_rows(
+            &self.shape,
+            acts,
+            &pmv[..np],
+            None,
+            None,
+            self.spec.outputs,
+            grads,
+            false,
+            sl,
+            s.cap,
+            0,
+            n,
+            ga,
+            gb,
+            dx,
+        );
     }
 
     /// Sets every gradient to zero.

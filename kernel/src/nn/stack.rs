@@ -5,7 +5,7 @@ use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out
 use super::spec::Shape;
 use crate::math::gemm::{
     Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
-    linear_backward_params_set, linear_forward_next,
+    linear_backward_params_set, linear_forward_head,
 };
 
 /// The activations of a stack.
@@ -17,13 +17,16 @@ pub(crate) struct Acts<'a> {
 
 /// Runs the stack on rows `r0 .. r0 + cnt` of a slot of capacity `cap`. The inputs must
 /// already be in the slot's `x` buffer. `then`, when given, holds the parameters of the
-/// stack the caller runs next (another member of an ensemble): a prefetch hint only.
+/// stack the caller runs next (another member of an ensemble): a prefetch hint only. The
+/// output layer computes its first `out_cols` outputs, stored `out_cols` to a row (all of
+/// them, or a head under the identity output activation).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
     then: Option<&[f32]>,
+    out_cols: usize,
     slot: &mut [f32],
     cap: usize,
     r0: usize,
@@ -31,12 +34,13 @@ pub(crate) fn forward_rows(
 ) {
     let last = shape.layers.len() - 1;
     for (l, ly) in shape.layers.iter().enumerate() {
+        let w = if l == last { out_cols } else { ly.out };
         let (lo, hi) = slot.split_at_mut(cap * ly.col_post);
         let xb = cap * ly.col_in;
         let x = &lo[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
         let (post, rest) = hi.split_at_mut(cap * ly.out);
-        let post = &mut post[r0 * ly.out..(r0 + cnt) * ly.out];
-        let aux: &mut [f32] = if ly.aux { &mut rest[r0 * ly.out..(r0 + cnt) * ly.out] } else { &mut [] };
+        let post = &mut post[r0 * w..(r0 + cnt) * w];
+        let aux: &mut [f32] = if ly.aux { &mut rest[r0 * w..(r0 + cnt) * w] } else { &mut [] };
         let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
         let b = &params[ly.b_off..ly.b_off + ly.out];
         // The weights of the next layer, or of the next stack's first layer.
@@ -47,7 +51,7 @@ pub(crate) fn forward_rows(
                 Next { w: &p[fl.w_off..fl.w_off + fl.inp * fl.out], cols: fl.out }
             }),
         };
-        linear_forward_next(x, wt, b, post, cnt, ly.inp, ly.out, next);
+        linear_forward_head(x, wt, b, post, cnt, ly.inp, ly.out, w, next);
         if l == last {
             out_forward(acts.out, post, aux);
         } else {
@@ -82,6 +86,7 @@ pub(crate) fn backward_rows(
     params: &[f32],
     w_untransposed: Option<&[f32]>,
     then_untransposed: Option<&[f32]>,
+    out_cols: usize,
     mut grads: Option<&mut [f32]>,
     set_grads: bool,
     slot: &[f32],
@@ -101,23 +106,26 @@ pub(crate) fn backward_rows(
     let mut in_b = false;
     for l in (0..nl).rev() {
         let ly = &shape.layers[l];
+        // The output layer may have computed only its first `out_cols` outputs.
+        let lo = if l == nl - 1 { out_cols } else { ly.out };
         let post_b = cap * ly.col_post;
-        let post = &slot[post_b + r0 * ly.out..post_b + (r0 + cnt) * ly.out];
+        let post = &slot[post_b + r0 * lo..post_b + (r0 + cnt) * lo];
         let aux: &[f32] = if ly.aux {
             let ab = post_b + cap * ly.out;
-            &slot[ab + r0 * ly.out..ab + (r0 + cnt) * ly.out]
+            &slot[ab + r0 * lo..ab + (r0 + cnt) * lo]
         } else {
             &[]
         };
-        let dz = &mut a[..cnt * ly.out];
+        let dz = &mut a[..cnt * lo];
         if l == nl - 1 {
             out_backward(acts.out, post, aux, dz);
         } else {
             hidden_backward(acts.hidden, post, aux, dz);
         }
-        let dz = &a[..cnt * ly.out];
+        let dz = &a[..cnt * lo];
         let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
         if let Some(g) = grads.as_deref_mut() {
+            assert!(lo == ly.out, "backward_rows: parameter gradients of a head of the outputs");
             let xb = cap * ly.col_in;
             let x = &slot[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
             let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
@@ -127,7 +135,8 @@ pub(crate) fn backward_rows(
                 linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
             }
         }
-        let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * ly.out]);
+        // The untransposed rows of the outputs computed (`lo × inp`, the first rows).
+        let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * lo]);
         // The untransposed weights of the layer below, or of the next stack's last layer.
         let next = match l.checked_sub(1) {
             Some(below) => {
@@ -140,8 +149,14 @@ pub(crate) fn backward_rows(
             }),
         };
         let input_grad = |dx: &mut [f32], acc: bool| match w_u {
-            Some(w) => linear_backward_input_wt_next(dz, w, dx, cnt, ly.inp, ly.out, acc, next),
-            None => linear_backward_input(dz, wt, dx, cnt, ly.inp, ly.out, acc),
+            Some(w) => linear_backward_input_wt_next(dz, w, dx, cnt, ly.inp, lo, acc, next),
+            None => {
+                assert!(
+                    lo == ly.out,
+                    "backward_rows: input gradient of a head of the outputs needs the untransposed weights"
+                );
+                linear_backward_input(dz, wt, dx, cnt, ly.inp, ly.out, acc)
+            }
         };
         if l > 0 {
             input_grad(&mut b[..cnt * ly.inp], false);

@@ -256,3 +256,32 @@ fn member_by_member_equals_one_routed_pass() {
         assert_eq!(single.digest(), routed.digest());
     }
 }
+
+/// A routed pass computing only the first outputs gives the full pass's bits for them, and
+/// its backward pass the input gradient of the full pass with zero gradients on the others.
+#[test]
+fn head_of_the_outputs_matches_the_full_pass() {
+    let mut rng = Rng::stream(12, "ensemble.head");
+    let spec = MlpSpec::new(6, &[10, 13], 8).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let (n, cols) = (23, 3);
+    let mut ens = Ensemble::with_slot_rows(&spec, 4, &[n, n], &mut rng).with_untransposed_weights();
+    ens.refresh_untransposed_weights();
+    let x: Vec<f32> = (0..n * 6).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+    let route: Vec<u8> = (0..n).map(|_| rng.below(4) as u8).collect();
+    let mut full = vec![0.0; n * 8];
+    ens.forward_routed(0, &x, &route, n, &mut full);
+    let mut head = vec![0.0; n * cols];
+    ens.forward_routed_head(1, &x, &route, n, cols, &mut head);
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let want: Vec<f32> = full.chunks_exact(8).flat_map(|r| r[..cols].to_vec()).collect();
+    assert_eq!(bits(&head), bits(&want));
+    let dy_head: Vec<f32> = (0..n * cols).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+    let mut dy_full = vec![0.0; n * 8];
+    for r in 0..n {
+        dy_full[r * 8..r * 8 + cols].copy_from_slice(&dy_head[r * cols..(r + 1) * cols]);
+    }
+    let (mut dx_full, mut dx_head) = (vec![0.0; n * 6], vec![0.0; n * 6]);
+    ens.backward_routed(0, &dy_full, Some(&mut dx_full), false);
+    ens.backward_routed(1, &dy_head, Some(&mut dx_head), false);
+    assert_eq!(bits(&dx_head), bits(&dx_full));
+}
