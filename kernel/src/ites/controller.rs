@@ -111,7 +111,11 @@ impl Controller {
         let actor_adam = AdamConfig::new(c.td3.actor_lr as f64);
         let critic_adam =
             AdamConfig::new(c.td3.critic_lr as f64).weight_decay(c.td3.critic_weight_decay as f64);
-        let actor = Actor::new(obs + goal, &c.td3.hidden, &t.action_scale, actor_adam, b, 1 + h_max, rng);
+        let mut actor = Actor::new(obs + goal, &c.td3.hidden, &t.action_scale, actor_adam, b, 1 + h_max, rng);
+        if sw.imagination {
+            // Back-propagated into its inputs at every imagined step but the first.
+            actor = actor.with_untransposed_weights();
+        }
         let critic = TwinCritic::new(obs + goal + act, &c.td3.hidden, critic_adam, b, rng);
         let cost_critic = sw
             .controller_cost_critic
@@ -162,7 +166,12 @@ impl Controller {
         let h_max = if sw.imagination { c.img_horizon } else { 0 };
         let lay = Layout { obs, goal, act };
         let critics = if sw.controller_cost_critic { 2 } else { 1 };
-        let img = if sw.imagination { Imagination::memory_bytes(obs, goal, act, goal, h_max, b) } else { 0 };
+        let img = if sw.imagination {
+            Imagination::memory_bytes(obs, goal, act, goal, h_max, b)
+                + Actor::untransposed_weights_bytes(obs + goal, &c.td3.hidden, act)
+        } else {
+            0
+        };
         Actor::memory_bytes(obs + goal, &c.td3.hidden, act, b, 1 + h_max)
             + critics * TwinCritic::memory_bytes(obs + goal + act, &c.td3.hidden, b)
             + img

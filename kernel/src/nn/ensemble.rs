@@ -6,7 +6,7 @@ use super::activation::OutAct;
 use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, backward_rows, forward_rows};
+use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
 use crate::math::Rng;
 
 /// How a backward pass treats the parameter gradients.
@@ -147,12 +147,8 @@ impl Ensemble {
         }
         let np = self.shape.n_params;
         for e in 0..self.members {
-            for ly in &self.shape.layers {
-                let n = ly.inp * ly.out;
-                let src = &self.arena[e * np + ly.w_off..e * np + ly.w_off + n];
-                let dst = &mut self.w_untransposed[e * np + ly.w_off..e * np + ly.w_off + n];
-                crate::math::gemm::transpose(src, dst, ly.inp, ly.out);
-            }
+            let dst = &mut self.w_untransposed[e * np..(e + 1) * np];
+            untranspose_weights(&self.shape, &self.arena[e * np..(e + 1) * np], dst);
         }
         self.w_untransposed_fresh = true;
     }

@@ -5,7 +5,7 @@ use core::fmt;
 
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, backward_rows, forward_rows};
+use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
 use crate::math::Rng;
 
 /// Row capacity and arena offset of one activation slot; `rows` is the batch of the last
@@ -90,6 +90,12 @@ pub struct Mlp {
     l2: Vec<f32>,
     steps: u64,
     scratch_rows: usize,
+    /// Optional: the weights untransposed (`out × in` per layer, at the layers' weight
+    /// offsets) for input gradients without packing ([`Mlp::with_untransposed_weights`]);
+    /// empty when not enabled.
+    w_untransposed: Vec<f32>,
+    /// Whether `w_untransposed` matches the parameters.
+    w_untransposed_fresh: bool,
 }
 
 impl fmt::Debug for Mlp {
@@ -128,7 +134,33 @@ impl Mlp {
         let mut arena = vec![0.0f32; head + slot_floats];
         init_params(spec, &shape, &mut arena[..shape.n_params], rng);
         let l2 = vec![0.0; shape.layers.len()];
-        Mlp { spec: spec.clone(), shape, arena, slots, l2, steps: 0, scratch_rows: rows }
+        Mlp {
+            spec: spec.clone(),
+            shape,
+            arena,
+            slots,
+            l2,
+            steps: 0,
+            scratch_rows: rows,
+            w_untransposed: Vec::new(),
+            w_untransposed_fresh: false,
+        }
+    }
+
+    /// Keeps a second copy of the weights in their untransposed layout, so that input
+    /// gradients ([`Mlp::backward`] with `dx`) need no packing of the weights: for a network
+    /// back-propagated into its inputs many times per change of its parameters (an actor
+    /// through an imagined rollout). Brought up to date by the first such backward pass after
+    /// a change; same bits either way. Costs [`Mlp::untransposed_weights_bytes`].
+    pub fn with_untransposed_weights(mut self) -> Mlp {
+        self.w_untransposed = vec![0.0; self.shape.n_params];
+        self.w_untransposed_fresh = false;
+        self
+    }
+
+    /// Heap bytes of [`Mlp::with_untransposed_weights`].
+    pub fn untransposed_weights_bytes(spec: &MlpSpec) -> usize {
+        spec.param_count() * size_of::<f32>()
     }
 
     /// Heap bytes [`Mlp::new`] allocates for these arguments (arena and bookkeeping),
@@ -299,11 +331,22 @@ impl Mlp {
         ga[..n * out].copy_from_slice(dy);
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let grads = if param_grads { Some(grads) } else { None };
+        // Input gradients from the untransposed copy when there is one (brought up to date
+        // here, once per change of the parameters).
+        let w_u = if matches!(dx, DxOut::None) || self.w_untransposed.is_empty() {
+            None
+        } else {
+            if !self.w_untransposed_fresh {
+                untranspose_weights(&self.shape, &pmv[..np], &mut self.w_untransposed);
+                self.w_untransposed_fresh = true;
+            }
+            Some(&self.w_untransposed[..])
+        };
         backward_rows(
             &self.shape,
             acts,
             &pmv[..np],
-            None,
+            w_u,
             None,
             self.spec.outputs,
             grads,
@@ -346,6 +389,7 @@ impl Mlp {
     /// [`AdamConfig`]; the per-layer L2 of [`Mlp::set_layer_l2`] is added first). The
     /// gradients are left as they are.
     pub fn adam_step(&mut self, cfg: &AdamConfig) {
+        self.w_untransposed_fresh = false;
         self.steps += 1;
         let step = AdamStep::new(cfg, self.steps);
         let head = self.head_len();
@@ -381,6 +425,7 @@ impl Mlp {
 
     /// All parameters, mutable.
     pub fn params_mut(&mut self) -> &mut [f32] {
+        self.w_untransposed_fresh = false;
         &mut self.arena[..self.shape.n_params]
     }
 
@@ -419,6 +464,7 @@ impl Mlp {
 
     /// The persistent state, mutable (to restore a checkpoint).
     pub fn state_mut(&mut self) -> &mut [f32] {
+        self.w_untransposed_fresh = false;
         &mut self.arena[..3 * self.shape.n_params]
     }
 

@@ -60,6 +60,20 @@ pub(crate) fn forward_rows(
     }
 }
 
+/// Writes every layer's weights of one stack's `params` untransposed (`out × in`) into
+/// `dst` at the layer's weight offset (the copy [`backward_rows`] takes as `w_untransposed`).
+pub(crate) fn untranspose_weights(shape: &Shape, params: &[f32], dst: &mut [f32]) {
+    for ly in &shape.layers {
+        let n = ly.inp * ly.out;
+        crate::math::gemm::transpose(
+            &params[ly.w_off..ly.w_off + n],
+            &mut dst[ly.w_off..ly.w_off + n],
+            ly.inp,
+            ly.out,
+        );
+    }
+}
+
 /// Where the input gradient of a backward pass goes.
 pub(crate) enum DxOut<'a> {
     /// Not wanted.

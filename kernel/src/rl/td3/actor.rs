@@ -70,6 +70,20 @@ impl Actor {
         }
     }
 
+    /// Keeps an untransposed copy of the online network's weights for its input gradients
+    /// ([`Mlp::with_untransposed_weights`]): for an actor back-propagated into its inputs
+    /// many times per step (through an imagined rollout). Same bits either way.
+    pub fn with_untransposed_weights(mut self) -> Actor {
+        self.online = self.online.with_untransposed_weights();
+        self
+    }
+
+    /// Heap bytes of [`Actor::with_untransposed_weights`].
+    pub fn untransposed_weights_bytes(inputs: usize, hidden: &[usize], actions: usize) -> usize {
+        let spec = MlpSpec::new(inputs, hidden, actions);
+        Mlp::untransposed_weights_bytes(&spec)
+    }
+
     /// Heap bytes [`Actor::new`] keeps for these arguments, computed without allocating.
     pub fn memory_bytes(
         inputs: usize,
