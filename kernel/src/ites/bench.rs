@@ -303,8 +303,11 @@ pub fn format_agent_bench(t: &AgentTimings) -> String {
         "### ITES agent, antmaze sizes (state 30, goal 2, action 8), single thread, ms per call, median (best)\n"
     );
     let _ = writeln!(s, "| part | ms | PyTorch anchor | target |\n|---|---:|---:|---:|");
+    // Four decimals below 0.1 ms (the batch-1 calls), three above.
     let row = |s: &mut String, name: &str, v: Timing, anchor: &str, target: &str| {
-        let _ = writeln!(s, "| {name} | {:.3} ({:.3}) | {anchor} | {target} |", v.median * 1e3, v.best * 1e3);
+        let p = if v.median < 1e-4 { 4 } else { 3 };
+        let (m, b) = (v.median * 1e3, v.best * 1e3);
+        let _ = writeln!(s, "| {name} | {m:.p$} ({b:.p$}) | {anchor} | {target} |");
     };
     row(&mut s, "act: manager propose + controller act (batch 1)", t.act, "0.099", "≤ 0.010");
     row(&mut s, "`Agent::act`, evaluation (controller only)", t.agent_act, "", "");
