@@ -294,7 +294,7 @@ fn next_weights_hint_keeps_the_bits() {
             let next = random(&mut rng, 3 * cols);
             let hint = Some(gemm::Next { w: &next, cols });
             let mut y_h = vec![f32::NAN; n * out];
-            gemm::linear_forward_next(&x, &wt, &b, &mut y_h, n, inp, out, hint);
+            gemm::linear_forward_head(&x, &wt, &b, &mut y_h, n, inp, out, out, hint);
             assert_eq!(bits(&y_h), bits(&y), "forward {n}×{inp}×{out}, hint {cols} wide");
             let mut dx_h = vec![f32::NAN; n * inp];
             gemm::linear_backward_input_wt_next(&dy, &w, &mut dx_h, n, inp, out, false, hint);

@@ -39,7 +39,7 @@ pub fn linear_forward(x: &[f32], wt: &[f32], b: &[f32], y: &mut [f32], n: usize,
 }
 
 /// A prefetch hint for a chain of products: the weight operand of the product the caller
-/// runs next (`wt` of the next [`linear_forward_next`], `w` of the next
+/// runs next (`wt` of the next [`linear_forward_head`], `w` of the next
 /// [`linear_backward_input_wt_next`]), row-major and `cols` wide. While this product works
 /// on its last panel of columns, that operand's first panel is brought into the cache, so a
 /// chain of layers whose weights do not fit in the cache together (the members of an
@@ -52,25 +52,10 @@ pub struct Next<'a> {
     pub cols: usize,
 }
 
-/// [`linear_forward`] with a hint of the next product's weights.
-#[allow(clippy::too_many_arguments)]
-pub fn linear_forward_next(
-    x: &[f32],
-    wt: &[f32],
-    b: &[f32],
-    y: &mut [f32],
-    n: usize,
-    inp: usize,
-    out: usize,
-    next: Option<Next<'_>>,
-) {
-    forward_on(best_path(), x, wt, b, y, n, inp, out, out, next);
-}
-
-/// [`linear_forward_next`] for the first `cols ≤ out` outputs only: `Y[n×cols] = X ·
-/// Wᵀ[:, ..cols] + b[..cols]`, each output the same chain, so the same bits, as in the full
-/// product (work nobody reads, such as a Gaussian model's log-variances in an imagined
-/// rollout, is not done).
+/// [`linear_forward`] for the first `cols ≤ out` outputs only, with a hint of the next
+/// product's weights: `Y[n×cols] = X · Wᵀ[:, ..cols] + b[..cols]`, each output the same chain,
+/// so the same bits, as in the full product (work nobody reads, such as a Gaussian model's
+/// log-variances in an imagined rollout, is not done). `cols = out` is the whole product.
 #[allow(clippy::too_many_arguments)]
 pub fn linear_forward_head(
     x: &[f32],
