@@ -555,6 +555,7 @@ impl Config {
                 "manager.td3.expl_sigma" => c.manager.td3.expl_sigma = f()? as f32,
                 "manager.td3.policy_delay" => c.manager.td3.policy_delay = u()?,
                 "manager.td3.batch" => c.manager.td3.batch = u()?,
+                "manager.td3.buffer_capacity" => c.manager.td3.buffer_capacity = u()?,
                 "controller.beta_imagination" => c.controller.beta_imagination = f()? as f32,
                 "controller.img_horizon" => c.controller.img_horizon = u()?,
                 "controller.reward_scale" => c.controller.reward_scale = f()? as f32,
@@ -564,6 +565,7 @@ impl Config {
                 "controller.td3.expl_sigma" => c.controller.td3.expl_sigma = f()? as f32,
                 "controller.td3.policy_delay" => c.controller.td3.policy_delay = u()?,
                 "controller.td3.batch" => c.controller.td3.batch = u()?,
+                "controller.td3.buffer_capacity" => c.controller.td3.buffer_capacity = u()?,
                 "cost_model.lr" => c.cost_model.lr = f()? as f32,
                 "cost_model.batch" => c.cost_model.batch = u()?,
                 "world_model.train_every_episodes" => c.world_model.train_every_episodes = u()?,
@@ -872,6 +874,29 @@ mod tests {
                 other => panic!("{field}: expected a config error, got {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn set_changes_one_field_or_nothing() {
+        let base = Config::preset(Preset::Small, Algo::Ites, Task::antmaze(25.0));
+        let mut c = base.clone();
+        c.set("manager.td3.buffer_capacity", "300").unwrap();
+        c.set("controller.td3.buffer_capacity", " 4000 ").unwrap();
+        c.set("controller.beta_imagination", "0.25").unwrap();
+        assert_eq!(c.manager.td3.buffer_capacity, 300);
+        assert_eq!(c.controller.td3.buffer_capacity, 4000);
+        assert_eq!(c.controller.beta_imagination, 0.25);
+        let before = c.clone();
+        // Out of range: the validation error names the field; unknown names and unparsable
+        // values are errors too; none of them changes anything.
+        match c.set("manager.td3.buffer_capacity", "0") {
+            Err(Error::Config { field, .. }) => assert_eq!(field, "manager.td3.buffer_capacity"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+        assert!(c.set("manager.td3.buffer_size", "10").is_err());
+        assert!(c.set("controller.td3.buffer_capacity", "-3").is_err());
+        assert!(c.set("controller.beta_imagination", "NaN").is_err());
+        assert_eq!(format!("{c:?}"), format!("{before:?}"));
     }
 
     #[test]
