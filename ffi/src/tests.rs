@@ -94,20 +94,16 @@ fn status_strings_cover_every_status() {
     }
 }
 
+/// Every preset, in the order of the C enum `ites_preset` (index = C value).
+const PRESETS: [Preset; 6] =
+    [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny, Preset::Small, Preset::SafetyGymSmall];
+
 /// `ites_config_default` then the conversion back gives exactly the kernel's preset, for
 /// every preset and algorithm: the C struct loses nothing.
 #[test]
 fn default_config_round_trips_to_the_kernel_preset() {
     let task = pointgoal_task();
-    let presets = [
-        Preset::AntMaze,
-        Preset::Pusher,
-        Preset::SafetyGym,
-        Preset::Tiny,
-        Preset::Small,
-        Preset::SafetyGymSmall,
-    ];
-    for (p, preset) in presets.into_iter().enumerate() {
+    for (p, preset) in PRESETS.into_iter().enumerate() {
         for (a, algo) in Algo::ALL.into_iter().enumerate() {
             let c = default_config(p as u32, a as u32, &task);
             let kt = testing::task_of(&task);
@@ -124,17 +120,9 @@ fn default_config_round_trips_to_the_kernel_preset() {
 #[test]
 fn block_size_bound_holds_for_every_preset_and_algorithm() {
     let tasks = [testing::task_of(&pointgoal_task()), Task::antmaze(25.0)];
-    let presets = [
-        Preset::AntMaze,
-        Preset::Pusher,
-        Preset::SafetyGym,
-        Preset::Tiny,
-        Preset::Small,
-        Preset::SafetyGymSmall,
-    ];
     let mut worst = 0.0f64;
     for task in &tasks {
-        for preset in presets {
+        for preset in PRESETS {
             for algo in Algo::ALL {
                 let cfg = Config::preset(preset, algo, task.clone());
                 let used = testing::measure_block_bytes(&cfg, 1).expect("valid preset");
