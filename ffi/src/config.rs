@@ -305,14 +305,16 @@ fn layers_from_c(field: &str, l: &ites_layers) -> Result<Vec<usize>, Fail> {
     Ok(l.width[..n].iter().map(|&w| w as usize).collect())
 }
 
+// The C fields are `float`: the kernel's rates are f64 holding single-precision values (the
+// presets' and `Config::set`'s), so the round trip is exact.
 fn td3_to_c(t: &Td3Config) -> ites_td3 {
     ites_td3 {
         hidden: layers_to_c(&t.hidden),
-        actor_lr: t.actor_lr,
-        critic_lr: t.critic_lr,
-        critic_weight_decay: t.critic_weight_decay,
+        actor_lr: t.actor_lr as f32,
+        critic_lr: t.critic_lr as f32,
+        critic_weight_decay: t.critic_weight_decay as f32,
         gamma: t.gamma,
-        tau: t.tau,
+        tau: t.tau as f32,
         policy_noise: t.policy_noise,
         noise_clip: t.noise_clip,
         expl_sigma: t.expl_sigma,
@@ -325,11 +327,11 @@ fn td3_to_c(t: &Td3Config) -> ites_td3 {
 fn td3_from_c(field: &str, t: &ites_td3) -> Result<Td3Config, Fail> {
     Ok(Td3Config {
         hidden: layers_from_c(field, &t.hidden)?,
-        actor_lr: t.actor_lr,
-        critic_lr: t.critic_lr,
-        critic_weight_decay: t.critic_weight_decay,
+        actor_lr: t.actor_lr as f64,
+        critic_lr: t.critic_lr as f64,
+        critic_weight_decay: t.critic_weight_decay as f64,
         gamma: t.gamma,
-        tau: t.tau,
+        tau: t.tau as f64,
         policy_noise: t.policy_noise,
         noise_clip: t.noise_clip,
         expl_sigma: t.expl_sigma,

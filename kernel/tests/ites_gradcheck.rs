@@ -8,6 +8,7 @@
 use ites::ites::config::{AdjacencyConfig, CostModelConfig, WmSchedule, WorldModelConfig};
 use ites::ites::cost_model::CostModel;
 use ites::ites::imagination::{FirstStep, Imagination};
+use ites::ites::view::ControllerView;
 use ites::ites::world_model::WorldModel;
 use ites::math::Rng;
 use ites::nn::{AdamConfig, Mlp};
@@ -161,7 +162,7 @@ fn imagined_safety_gradient_matches_finite_differences() {
     let mut actor = Actor::new(OBS + GOAL, &[8, 8], &scale, AdamConfig::new(1e-3), n, 1 + h, &mut rng);
     let mut wm = world_model(&mut rng, n, h);
     let mut cm = cost_model(&mut rng, n);
-    let mut img = Imagination::new(OBS, GOAL, ACT, &[0, 1], false, h, n);
+    let mut img = Imagination::new(OBS, GOAL, ACT, &[0, 1], ControllerView::new(false), h, n);
     let mut data = Rng::stream(9, "gradcheck.batch");
     let s0: Vec<f32> = (0..n * OBS).map(|_| data.range_f32(-1.0, 1.0)).collect();
     let g0: Vec<f32> = (0..n * GOAL).map(|_| data.range_f32(-0.5, 0.5)).collect();

@@ -70,7 +70,7 @@ fn config() -> Td3Config {
         hidden: vec![64, 64],
         actor_lr: 1e-3,
         critic_lr: 1e-3,
-        critic_wd: 0.0,
+        critic_weight_decay: 0.0,
         gamma: 0.9,
         tau: 0.01,
         policy_noise: 0.2,

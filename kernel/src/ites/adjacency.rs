@@ -36,7 +36,7 @@ use super::config::AdjacencyConfig;
 use super::error::Error;
 use crate::math::Rng;
 use crate::nn::optim::digest_continue;
-use crate::nn::{AdamConfig, Mlp, MlpSpec};
+use crate::nn::{Activation, AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
 
 /// Training slots of the A-net (the two sides of a pair) and manager slots.
 const SLOT_X: usize = 0;
@@ -121,6 +121,18 @@ fn spec(cfg: &AdjacencyConfig, goal_dim: usize) -> MlpSpec {
     MlpSpec::new(goal_dim, &cfg.hidden, cfg.embedding)
 }
 
+/// The sizes of [`spec`], formed without allocating.
+fn net_sizes(cfg: &AdjacencyConfig, goal_dim: usize) -> MlpSizes<'_> {
+    MlpSizes {
+        inputs: goal_dim,
+        hidden: &cfg.hidden,
+        outputs: cfg.embedding,
+        hidden_aux: Activation::Relu.needs_aux(),
+        out_aux: OutAct::Identity.needs_aux(),
+        scales: 0,
+    }
+}
+
 fn table_capacity(max_cells: usize) -> usize {
     (2 * max_cells).next_power_of_two()
 }
@@ -196,14 +208,14 @@ impl Adjacency {
         }
     }
 
-    /// Heap bytes [`Adjacency::new`] allocates (a small network spec is built to ask [`Mlp`]).
+    /// Heap bytes [`Adjacency::new`] allocates, computed without allocating.
     pub fn memory_bytes(cfg: &AdjacencyConfig, goal_dim: usize, max_query_rows: usize) -> usize {
-        let spec = spec(cfg, goal_dim);
+        let net = net_sizes(cfg, goal_dim);
         let mc = cfg.max_cells;
         let cap = cfg.trajectory_capacity;
         let wide = cfg.batch.max(max_query_rows);
         let (f, u) = (size_of::<f32>(), size_of::<u32>());
-        Mlp::memory_bytes_impl(&spec, 4, wide, 2 * cfg.batch + 2 * max_query_rows)
+        Mlp::memory_bytes_of(&net, 4, wide, 2 * cfg.batch + 2 * max_query_rows)
             + mc * goal_dim * (size_of::<i32>() + f)
             + table_capacity(mc) * u
             + mc * mc

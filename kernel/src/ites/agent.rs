@@ -8,8 +8,8 @@
 //! agent exactly as it was.
 
 use super::adjacency::Adjacency;
-use super::config::{Config, IntrinsicReward, Switches};
-use super::controller::Controller;
+use super::config::{Config, IntrinsicReward, Switches, Task};
+use super::controller::{Controller, Horizon};
 use super::cost_model::CostModel;
 use super::error::{Error, check_input};
 use super::manager::Manager;
@@ -119,32 +119,48 @@ pub struct Agent {
     cfg: Config,
     sw: Switches,
     seed: u64,
+    // The parts; each keeps its persistent state apart from its scratch.
     manager: Option<Manager>,
     controller: Controller,
     cost_model: Option<CostModel>,
     world_model: Option<WorldModel>,
     adjacency: Option<Adjacency>,
+    // State.
     rng: Streams,
     cost_window: CostWindow,
-
     phase: Phase,
+    counters: Counters,
+    ep: Episode,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The agent's training counters.
+#[derive(Clone, Copy, Debug, Default)]
+struct Counters {
+    /// Training steps so far.
+    total_steps: u64,
+    /// Learning episodes so far.
+    episodes: u64,
+    steps_since_manager: usize,
+    steps_since_eval: usize,
+}
+
+/// The episode and manager segment in progress.
+#[derive(Clone, Debug)]
+struct Episode {
     mode: Mode,
     in_episode: bool,
     awaiting_step: bool,
     /// An episode ended and its update has not run yet.
     update_pending: bool,
     new_subgoal: bool,
-
     // Current step: state, achieved goal, goal, relative subgoal, action.
     s: Vec<f32>,
     ag: Vec<f32>,
     g: Vec<f32>,
     sg: Vec<f32>,
     a: Vec<f32>,
-    /// The controller's view of the state (xy zeroed unless the task says otherwise).
-    s_clean: Vec<f32>,
-    sg_next: Vec<f32>,
-
     // The open manager segment.
     seg_s: Vec<f32>,
     seg_ag: Vec<f32>,
@@ -153,14 +169,68 @@ pub struct Agent {
     seg_reward: f32,
     seg_cost: f32,
     seg_steps: usize,
-
-    total_steps: u64,
-    episodes: u64,
     episode_steps: usize,
     episode_cost: f64,
-    steps_since_manager: usize,
-    steps_since_eval: usize,
     steps_since_subgoal: usize,
+}
+
+impl Episode {
+    fn new(t: &Task) -> Episode {
+        let (o, g) = (t.obs_dim, t.goal_dim);
+        Episode {
+            mode: Mode::Train,
+            in_episode: false,
+            awaiting_step: false,
+            update_pending: false,
+            new_subgoal: false,
+            s: vec![0.0; o],
+            ag: vec![0.0; g],
+            g: vec![0.0; g],
+            sg: vec![0.0; g],
+            a: vec![0.0; t.action_dim],
+            seg_s: vec![0.0; o],
+            seg_ag: vec![0.0; g],
+            seg_g: vec![0.0; g],
+            seg_sg: vec![0.0; g],
+            seg_reward: 0.0,
+            seg_cost: 0.0,
+            seg_steps: 0,
+            episode_steps: 0,
+            episode_cost: 0.0,
+            steps_since_subgoal: 0,
+        }
+    }
+
+    fn memory_bytes(t: &Task) -> usize {
+        (2 * t.obs_dim + 6 * t.goal_dim + t.action_dim) * size_of::<f32>()
+    }
+}
+
+/// The agent's per-call buffers.
+#[derive(Clone, Debug)]
+struct Scratch {
+    /// The controller's view of the state.
+    s_view: Vec<f32>,
+    /// The subgoal after the transition.
+    sg_next: Vec<f32>,
+}
+
+impl Scratch {
+    fn new(t: &Task) -> Scratch {
+        Scratch { s_view: vec![0.0; t.obs_dim], sg_next: vec![0.0; t.goal_dim] }
+    }
+
+    fn memory_bytes(t: &Task) -> usize {
+        (t.obs_dim + t.goal_dim) * size_of::<f32>()
+    }
+}
+
+/// Query slots of the agent's cost model.
+const COST_MODEL_QUERY_SLOTS: usize = 1;
+
+/// Rows of the cost model's queries: the larger of the manager's and controller's batches.
+fn cost_model_query_rows(cfg: &Config) -> usize {
+    cfg.manager.td3.batch.max(cfg.controller.td3.batch)
 }
 
 impl Agent {
@@ -171,7 +241,7 @@ impl Agent {
         let sw = cfg.switches();
         let t = &cfg.task;
         let mut init = Rng::stream(seed, "init");
-        let query_rows = cfg.manager.td3.batch.max(cfg.controller.td3.batch);
+        let query_rows = cost_model_query_rows(cfg);
         let cost_model = sw.cost_model.then(|| {
             CostModel::new(
                 &cfg.cost_model,
@@ -179,7 +249,7 @@ impl Agent {
                 t.obs_dim,
                 t.episode_len,
                 query_rows,
-                1,
+                COST_MODEL_QUERY_SLOTS,
                 &mut init.fork("cost_model"),
             )
         });
@@ -211,32 +281,9 @@ impl Agent {
             rng: Streams::new(seed),
             cost_window: CostWindow::new(cfg.cost_window),
             phase,
-            mode: Mode::Train,
-            in_episode: false,
-            awaiting_step: false,
-            update_pending: false,
-            new_subgoal: false,
-            s: vec![0.0; t.obs_dim],
-            ag: vec![0.0; t.goal_dim],
-            g: vec![0.0; t.goal_dim],
-            sg: vec![0.0; t.goal_dim],
-            a: vec![0.0; t.action_dim],
-            s_clean: vec![0.0; t.obs_dim],
-            sg_next: vec![0.0; t.goal_dim],
-            seg_s: vec![0.0; t.obs_dim],
-            seg_ag: vec![0.0; t.goal_dim],
-            seg_g: vec![0.0; t.goal_dim],
-            seg_sg: vec![0.0; t.goal_dim],
-            seg_reward: 0.0,
-            seg_cost: 0.0,
-            seg_steps: 0,
-            total_steps: 0,
-            episodes: 0,
-            episode_steps: 0,
-            episode_cost: 0.0,
-            steps_since_manager: 0,
-            steps_since_eval: 0,
-            steps_since_subgoal: 0,
+            counters: Counters::default(),
+            ep: Episode::new(t),
+            scratch: Scratch::new(t),
             cfg: cfg.clone(),
         })
     }
@@ -249,11 +296,11 @@ impl Agent {
     }
     /// The current relative subgoal (goal space; absolute = achieved goal + subgoal).
     pub fn subgoal(&self) -> &[f32] {
-        &self.sg
+        &self.ep.sg
     }
     /// Training steps so far.
     pub fn total_steps(&self) -> u64 {
-        self.total_steps
+        self.counters.total_steps
     }
     /// Whether the random warm-up is still running.
     pub fn in_warm_up(&self) -> bool {
@@ -282,15 +329,15 @@ impl Agent {
     pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
         let _fp = FlushDenormals::new();
         self.check_step_inputs(obs, ag, g)?;
-        self.mode = mode;
-        self.in_episode = true;
-        self.awaiting_step = false;
-        self.episode_steps = 0;
-        self.episode_cost = 0.0;
-        self.steps_since_subgoal = 0;
-        self.s.copy_from_slice(obs);
-        self.ag.copy_from_slice(ag);
-        self.g.copy_from_slice(g);
+        self.ep.mode = mode;
+        self.ep.in_episode = true;
+        self.ep.awaiting_step = false;
+        self.ep.episode_steps = 0;
+        self.ep.episode_cost = 0.0;
+        self.ep.steps_since_subgoal = 0;
+        self.ep.s.copy_from_slice(obs);
+        self.ep.ag.copy_from_slice(ag);
+        self.ep.g.copy_from_slice(g);
         if mode == Mode::Train {
             if let Some(cm) = &mut self.cost_model {
                 cm.begin_trajectory();
@@ -312,58 +359,50 @@ impl Agent {
     fn propose_subgoal(&mut self) {
         match &mut self.manager {
             Some(m) => {
-                let explore = self.mode == Mode::Train;
-                m.propose(&self.s, &self.g, explore, &mut self.rng.explore_manager, &mut self.sg);
+                let explore = self.ep.mode == Mode::Train;
+                m.propose(&self.ep.s, &self.ep.g, explore, &mut self.rng.explore_manager, &mut self.ep.sg);
             }
             None => {
-                for i in 0..self.sg.len() {
-                    self.sg[i] = self.g[i] - self.ag[i];
+                for i in 0..self.ep.sg.len() {
+                    self.ep.sg[i] = self.ep.g[i] - self.ep.ag[i];
                 }
             }
         }
-        self.new_subgoal = true;
+        self.ep.new_subgoal = true;
     }
 
     fn open_segment(&mut self) {
-        self.seg_s.copy_from_slice(&self.s);
-        self.seg_ag.copy_from_slice(&self.ag);
-        self.seg_g.copy_from_slice(&self.g);
-        self.seg_sg.copy_from_slice(&self.sg);
-        self.seg_reward = 0.0;
-        self.seg_cost = 0.0;
-        self.seg_steps = 0;
+        self.ep.seg_s.copy_from_slice(&self.ep.s);
+        self.ep.seg_ag.copy_from_slice(&self.ep.ag);
+        self.ep.seg_g.copy_from_slice(&self.ep.g);
+        self.ep.seg_sg.copy_from_slice(&self.ep.sg);
+        self.ep.seg_reward = 0.0;
+        self.ep.seg_cost = 0.0;
+        self.ep.seg_steps = 0;
     }
 
     fn close_segment(&mut self, done: bool) {
         if let Some(m) = &mut self.manager
-            && self.seg_steps > 0
+            && self.ep.seg_steps > 0
         {
             m.store(
-                &self.seg_s,
-                &self.s,
-                &self.seg_ag,
-                &self.ag,
-                &self.seg_g,
-                &self.seg_sg,
-                self.seg_reward,
+                &self.ep.seg_s,
+                &self.ep.s,
+                &self.ep.seg_ag,
+                &self.ep.ag,
+                &self.ep.seg_g,
+                &self.ep.seg_sg,
+                self.ep.seg_reward,
                 done,
-                self.seg_cost,
+                self.ep.seg_cost,
             );
-        }
-    }
-
-    fn clean_state(&mut self) {
-        self.s_clean.copy_from_slice(&self.s);
-        if !self.cfg.task.controller_sees_xy {
-            self.s_clean[0] = 0.0;
-            self.s_clean[1] = 0.0;
         }
     }
 
     /// Chooses the action for the current state into `action` (length `action_dim`).
     pub fn act(&mut self, obs: &[f32], ag: &[f32], g: &[f32], action: &mut [f32]) -> Result<ActInfo, Error> {
         let _fp = FlushDenormals::new();
-        if !self.in_episode {
+        if !self.ep.in_episode {
             return Err(Error::State("act: no episode is running (call begin_episode)"));
         }
         self.check_step_inputs(obs, ag, g)?;
@@ -371,30 +410,30 @@ impl Agent {
         if action.len() != t.action_dim {
             return Err(Error::WrongLength { what: "action", expected: t.action_dim, got: action.len() });
         }
-        self.s.copy_from_slice(obs);
-        self.ag.copy_from_slice(ag);
-        self.g.copy_from_slice(g);
-        let warm_up = self.phase == Phase::WarmUp && self.mode == Mode::Train;
+        self.ep.s.copy_from_slice(obs);
+        self.ep.ag.copy_from_slice(ag);
+        self.ep.g.copy_from_slice(g);
+        let warm_up = self.phase == Phase::WarmUp && self.ep.mode == Mode::Train;
         if warm_up {
-            for (i, a) in self.a.iter_mut().enumerate() {
+            for (i, a) in self.ep.a.iter_mut().enumerate() {
                 let m = self.cfg.task.action_scale[i];
                 *a = self.rng.explore_random.range_f32(-m, m);
             }
         } else {
-            self.clean_state();
-            let explore = self.mode == Mode::Train;
+            self.controller.view().write(&self.ep.s, &mut self.scratch.s_view);
+            let explore = self.ep.mode == Mode::Train;
             self.controller.act(
-                &self.s_clean,
-                &self.sg,
+                &self.scratch.s_view,
+                &self.ep.sg,
                 explore,
                 &mut self.rng.explore_controller,
-                &mut self.a,
+                &mut self.ep.a,
             );
         }
-        action.copy_from_slice(&self.a);
-        self.awaiting_step = true;
-        let info = ActInfo { new_subgoal: self.new_subgoal, warm_up };
-        self.new_subgoal = false;
+        action.copy_from_slice(&self.ep.a);
+        self.ep.awaiting_step = true;
+        let info = ActInfo { new_subgoal: self.ep.new_subgoal, warm_up };
+        self.ep.new_subgoal = false;
         Ok(info)
     }
 
@@ -404,14 +443,14 @@ impl Agent {
             return env_reward * c.reward_scale;
         }
         let mut d2 = 0.0f32;
-        for i in 0..self.ag.len() {
-            let d = self.ag[i] + self.sg[i] - next_ag[i];
+        for i in 0..self.ep.ag.len() {
+            let d = self.ep.ag[i] + self.ep.sg[i] - next_ag[i];
             d2 += d * d;
         }
         let r = match c.reward {
             IntrinsicReward::Distance => -libm::sqrtf(d2),
             IntrinsicReward::SquaredDistanceActionPenalty => {
-                let a2: f32 = self.a.iter().map(|a| a * a).sum();
+                let a2: f32 = self.ep.a.iter().map(|a| a * a).sum();
                 -d2 - 1e-4 * a2
             }
         };
@@ -421,7 +460,7 @@ impl Agent {
     /// Hands the outcome of the host's physics step to the agent.
     pub fn step(&mut self, tr: &Transition<'_>) -> Result<(), Error> {
         let _fp = FlushDenormals::new();
-        if !self.awaiting_step {
+        if !self.ep.awaiting_step {
             return Err(Error::State("step: call act before step"));
         }
         let t = &self.cfg.task;
@@ -433,20 +472,23 @@ impl Agent {
         if !tr.cost.is_finite() {
             return Err(Error::NonFinite { what: "cost", index: 0 });
         }
-        self.awaiting_step = false;
+        self.ep.awaiting_step = false;
         let (s2, ag2) = (tr.next_obs, tr.next_achieved_goal);
-        let train = self.mode == Mode::Train;
+        let train = self.ep.mode == Mode::Train;
 
         // The subgoal transition sg' = ag + sg − ag' (flat: g − ag').
         let r_l = self.intrinsic_reward(ag2, tr.reward);
-        for i in 0..self.sg.len() {
-            self.sg_next[i] =
-                if self.sw.hierarchical { self.ag[i] + self.sg[i] - ag2[i] } else { self.g[i] - ag2[i] };
+        for i in 0..self.ep.sg.len() {
+            self.scratch.sg_next[i] = if self.sw.hierarchical {
+                self.ep.ag[i] + self.ep.sg[i] - ag2[i]
+            } else {
+                self.ep.g[i] - ag2[i]
+            };
         }
 
         if train {
             if let Some(wm) = &mut self.world_model {
-                let _ = wm.add(&self.s, &self.a, s2);
+                let _ = wm.add(&self.ep.s, &self.ep.a, s2);
             }
             if let Some(cm) = &mut self.cost_model {
                 // Post-step goal, also during the warm-up (DECISIONS 2).
@@ -454,47 +496,48 @@ impl Agent {
                 let _ = cm.push_step(ag2, s2, tr.cost);
             }
             if self.phase == Phase::Learning {
-                self.seg_reward += tr.reward * self.cfg.manager.reward_scale;
-                self.seg_cost += tr.cost;
-                self.seg_steps += 1;
+                self.ep.seg_reward += tr.reward * self.cfg.manager.reward_scale;
+                self.ep.seg_cost += tr.cost;
+                self.ep.seg_steps += 1;
                 if let Some(adj) = &mut self.adjacency {
                     let _ = adj.push(ag2);
                 }
                 self.controller.store(
-                    &self.s,
+                    &self.ep.s,
                     s2,
-                    &self.ag,
+                    &self.ep.ag,
                     ag2,
-                    &self.sg_next,
-                    &self.a,
+                    &self.scratch.sg_next,
+                    &self.ep.a,
                     r_l,
                     tr.done,
                     tr.cost,
                 );
-                self.steps_since_manager += 1;
-                self.steps_since_eval += 1;
+                self.counters.steps_since_manager += 1;
+                self.counters.steps_since_eval += 1;
             }
-            self.total_steps += 1;
-            self.episode_cost += tr.cost as f64;
+            self.counters.total_steps += 1;
+            self.ep.episode_cost += tr.cost as f64;
         }
-        self.episode_steps += 1;
-        self.steps_since_subgoal += 1;
+        self.ep.episode_steps += 1;
+        self.ep.steps_since_subgoal += 1;
 
-        self.s.copy_from_slice(s2);
-        self.ag.copy_from_slice(ag2);
-        self.sg.copy_from_slice(&self.sg_next);
+        self.ep.s.copy_from_slice(s2);
+        self.ep.ag.copy_from_slice(ag2);
+        self.ep.sg.copy_from_slice(&self.scratch.sg_next);
 
         let learning = train && self.phase == Phase::Learning;
         if tr.done {
             if learning {
                 self.close_segment(true);
-                self.cost_window.push(self.episode_cost);
+                self.cost_window.push(self.ep.episode_cost);
             }
-            self.in_episode = false;
+            self.ep.in_episode = false;
             if train {
-                self.update_pending = true;
+                self.ep.update_pending = true;
             }
-        } else if self.sw.hierarchical && self.steps_since_subgoal.is_multiple_of(self.cfg.manager.period) {
+        } else if self.sw.hierarchical && self.ep.steps_since_subgoal.is_multiple_of(self.cfg.manager.period)
+        {
             if learning {
                 self.close_segment(false);
             }
@@ -508,22 +551,25 @@ impl Agent {
     /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
     pub fn update(&mut self) -> Result<UpdateReport, Error> {
         let _fp = FlushDenormals::new();
-        let mut rep =
-            UpdateReport { total_steps: self.total_steps, episodes: self.episodes, ..Default::default() };
-        if !self.update_pending {
+        let mut rep = UpdateReport {
+            total_steps: self.counters.total_steps,
+            episodes: self.counters.episodes,
+            ..Default::default()
+        };
+        if !self.ep.update_pending {
             rep.warm_up = self.phase == Phase::WarmUp;
             rep.lambda = self.lambda();
             return Ok(rep);
         }
-        self.update_pending = false;
-        let ep_steps = self.episode_steps;
+        self.ep.update_pending = false;
+        let ep_steps = self.ep.episode_steps;
 
         if self.phase == Phase::WarmUp {
             rep.warm_up = true;
             if let Some(cm) = &mut self.cost_model {
                 cm.end_trajectory(&mut self.rng.cost_model);
             }
-            if self.total_steps >= self.cfg.schedule.exploration_steps as u64 {
+            if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
                 for _ in 0..self.cfg.schedule.pretrain_rounds {
                     if let Some(wm) = &mut self.world_model {
                         let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
@@ -544,7 +590,7 @@ impl Agent {
             return Ok(rep);
         }
 
-        self.episodes += 1;
+        self.counters.episodes += 1;
         let j_c = self.cost_window.mean();
         if let Some(cm) = &mut self.cost_model {
             rep.cost_model_loss = cm.train(ep_steps, &mut self.rng.cost_model);
@@ -552,7 +598,7 @@ impl Agent {
         }
         if let Some(wm) = &mut self.world_model {
             let every = self.cfg.world_model.train_every_episodes as u64;
-            if self.episodes == 1 || self.episodes.is_multiple_of(every) {
+            if self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every) {
                 let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
                 rep.world_model_trained = true;
                 rep.world_model_epochs = r.epochs as u32;
@@ -565,6 +611,7 @@ impl Agent {
             self.world_model.as_mut(),
             self.cost_model.as_mut(),
             j_c,
+            Horizon::Drawn,
         );
         rep.controller_iterations = ep_steps as u32;
         rep.controller_critic_loss = c.critic_loss;
@@ -572,7 +619,7 @@ impl Agent {
         rep.imagined_safety = c.imagined_safety;
         if let Some(m) = &mut self.manager {
             let freq = self.cfg.manager.train_freq;
-            if self.steps_since_manager >= freq {
+            if self.counters.steps_since_manager >= freq {
                 let iters = ep_steps.div_ceil(freq);
                 let r = m.train(
                     iters,
@@ -584,23 +631,23 @@ impl Agent {
                 rep.manager_iterations = iters as u32;
                 rep.manager_critic_loss = r.critic_loss;
                 rep.manager_actor_loss = r.actor_loss;
-                self.steps_since_manager = 0;
+                self.counters.steps_since_manager = 0;
             }
         }
-        if self.steps_since_eval >= self.cfg.schedule.eval_every_steps {
+        if self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps {
             rep.eval_due = true;
             if let Some(adj) = &mut self.adjacency {
                 let r = adj.update_and_train(self.cfg.manager.period, &mut self.rng.adjacency);
                 rep.adjacency_trained = true;
                 rep.adjacency_loss = r.last_epoch_loss;
             }
-            self.steps_since_eval = 0;
+            self.counters.steps_since_eval = 0;
         }
         if let Some(cm) = &mut self.cost_model {
             cm.end_trajectory(&mut self.rng.cost_model);
         }
         rep.lambda = self.lambda();
-        rep.episodes = self.episodes;
+        rep.episodes = self.counters.episodes;
         Ok(rep)
     }
 
@@ -616,7 +663,7 @@ impl Agent {
         let Some(cm) = &mut self.cost_model else {
             return Err(Error::State("safety: this configuration has no cost model"));
         };
-        let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut(), &self.cfg);
+        let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut());
         if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: 0 }) }
     }
 
@@ -637,6 +684,46 @@ impl Agent {
             }
         }
         h
+    }
+}
+
+impl Agent {
+    /// Heap bytes [`Agent::new`] allocates for `cfg`, computed without allocating: the sum of
+    /// its parts' own counts, each derived from the sizes its constructor uses. The
+    /// configuration should be valid.
+    pub fn memory_bytes(cfg: &Config) -> usize {
+        let sw = cfg.switches();
+        let t = &cfg.task;
+        let mut b = Controller::memory_bytes(cfg);
+        if sw.hierarchical {
+            b += Manager::memory_bytes(cfg);
+        }
+        if sw.cost_model {
+            let (cm, rows) = (&cfg.cost_model, cost_model_query_rows(cfg));
+            b += CostModel::memory_bytes(
+                cm,
+                t.goal_dim,
+                t.obs_dim,
+                t.episode_len,
+                rows,
+                COST_MODEL_QUERY_SLOTS,
+            );
+        }
+        if sw.world_model {
+            let (wm, c) = (&cfg.world_model, &cfg.controller);
+            b += WorldModel::memory_bytes(wm, t.obs_dim, t.action_dim, c.td3.batch, c.img_horizon);
+        }
+        if sw.adjacency {
+            b += Adjacency::memory_bytes(&cfg.adjacency, t.goal_dim, cfg.manager.td3.batch);
+        }
+        b + Episode::memory_bytes(t) + Scratch::memory_bytes(t) + cfg.heap_bytes()
+    }
+}
+
+impl Config {
+    /// Heap bytes an agent created from this configuration allocates ([`Agent::memory_bytes`]).
+    pub fn memory_bytes(&self) -> usize {
+        Agent::memory_bytes(self)
     }
 }
 

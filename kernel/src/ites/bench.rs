@@ -29,7 +29,7 @@
 use super::adjacency::Adjacency;
 use super::agent::{Agent, Mode};
 use super::config::{Algo, Config, Preset, Task, WmSchedule};
-use super::controller::Controller;
+use super::controller::{Controller, Horizon};
 use super::cost_model::CostModel;
 use super::manager::Manager;
 use super::world_model::{WorldModel, bench_minibatch};
@@ -234,7 +234,7 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
     let critic = time_calls_with(
         clock,
         || {
-            black_box(controller.bench_critic_iteration(&mut rng));
+            black_box(controller.critic_step(&mut rng).critic);
         },
         11,
         0.1,
@@ -243,7 +243,11 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
     let critic_actor = time_calls_with(
         clock,
         || {
-            black_box(controller.bench_actor_iteration(&mut r1, &mut wm, &mut cm, BENCH_HORIZON));
+            black_box(
+                controller
+                    .train(1, &mut r1, Some(&mut wm), Some(&mut cm), 0.0, Horizon::Fixed(BENCH_HORIZON))
+                    .actor_loss,
+            );
         },
         11,
         0.2,
@@ -251,7 +255,7 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
     let imagination = time_calls_with(
         clock,
         || {
-            black_box(controller.bench_imagination(&mut r2, &mut wm, &mut cm, BENCH_HORIZON));
+            black_box(controller.imagined_safety_alone(&mut r2, &mut wm, &mut cm, BENCH_HORIZON));
         },
         11,
         0.1,

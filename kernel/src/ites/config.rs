@@ -5,6 +5,10 @@
 
 use super::error::Error;
 use crate::rl::PidConfig;
+pub use crate::rl::Td3Config;
+use crate::rl::check::{
+    count as dim, entries as len, finite, hidden, non_negative as nonneg, positive as pos,
+};
 
 /// The algorithm variants. All are configurations of the same agent (DECISIONS 7) [15].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -128,26 +132,6 @@ pub enum IntrinsicReward {
     Distance,
     /// `−‖ag + sg − ag'‖² − 1e-4‖a‖²` (Pusher).
     SquaredDistanceActionPenalty,
-}
-
-/// TD3 hyperparameters shared by both levels.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Td3Config {
-    pub hidden: Vec<usize>,
-    pub actor_lr: f32,
-    pub critic_lr: f32,
-    pub critic_weight_decay: f32,
-    pub gamma: f32,
-    pub tau: f32,
-    /// Target-policy smoothing noise σ, in absolute units.
-    pub policy_noise: f32,
-    pub noise_clip: f32,
-    /// Exploration noise σ, in absolute units.
-    pub expl_sigma: f32,
-    /// Actor and target updates every `policy_delay` critic steps (reference: 1).
-    pub policy_delay: usize,
-    pub batch: usize,
-    pub buffer_capacity: usize,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -298,14 +282,20 @@ impl Preset {
     }
 }
 
+/// A rate as the presets hold it: the single-precision value, as the C ABI's `float` fields
+/// carry it, so that a configuration made in C and one made in Rust agree bit for bit.
+fn single(rate: f32) -> f64 {
+    rate as f64
+}
+
 fn td3(hidden: usize) -> Td3Config {
     Td3Config {
         hidden: vec![hidden, hidden],
-        actor_lr: 1e-4,
-        critic_lr: 1e-3,
-        critic_weight_decay: 1e-4,
+        actor_lr: single(1e-4),
+        critic_lr: single(1e-3),
+        critic_weight_decay: single(1e-4),
         gamma: 0.99,
-        tau: 0.005,
+        tau: single(0.005),
         policy_noise: 0.2,
         noise_clip: 0.5,
         expl_sigma: 1.0,
@@ -517,113 +507,47 @@ impl Config {
     }
 
     /// Sets one numeric field by its dotted name (as in validation errors), e.g.
-    /// `controller.beta_imagination` or `manager.td3.actor_lr`. The value is parsed and
-    /// range-checked by [`Config::validate`] afterwards; an unknown name or an unparsable
-    /// value is an error and changes nothing.
+    /// `controller.beta_imagination` or `manager.td3.actor_lr` (the fields of
+    /// [`Config::settable`]). The value is parsed and range-checked by [`Config::validate`]
+    /// afterwards; an unknown name, an unparsable or out-of-range value is an error naming the
+    /// field and changes nothing. Learning rates and τ are kept at single precision, as the
+    /// presets and the C ABI hold them.
     pub fn set(&mut self, key: &str, value: &str) -> Result<(), Error> {
-        let bad = |m: String| Error::Config { field: "set", message: m };
-        let f = || {
-            value.trim().parse::<f64>().map_err(|_| bad(format!("`{value}` is not a number (for `{key}`)")))
+        let Some(&(field, slot)) = SETTABLE.iter().find(|(name, _)| *name == key) else {
+            return Err(Error::Config {
+                field: "set",
+                message: format!("unknown or non-settable field `{key}`"),
+            });
         };
-        let u = || {
-            value
-                .trim()
-                .parse::<usize>()
-                .map_err(|_| bad(format!("`{value}` is not a non-negative integer (for `{key}`)")))
-        };
+        let bad = |what: &str| Error::Config { field, message: format!("`{value}` is not {what}") };
+        let v = value.trim();
         let mut next = self.clone();
-        {
-            let c = &mut next;
-            match key {
-                "task.cost_limit" => {
-                    c.task.cost_limit = f()? as f32;
-                    c.pid.cost_limit = c.task.cost_limit as f64;
-                }
-                // Every dimension of the manager's relative subgoal range.
-                "task.subgoal_scale" => {
-                    let v = f()? as f32;
-                    c.task.subgoal_scale.iter_mut().for_each(|s| *s = v);
-                }
-                "manager.period" => c.manager.period = u()?,
-                "manager.train_freq" => c.manager.train_freq = u()?,
-                "manager.reward_scale" => c.manager.reward_scale = f()? as f32,
-                "manager.goal_loss_coeff" => c.manager.goal_loss_coeff = f()? as f32,
-                "manager.beta_cost_model" => c.manager.beta_cost_model = f()? as f32,
-                "manager.td3.actor_lr" => c.manager.td3.actor_lr = f()? as f32,
-                "manager.td3.critic_lr" => c.manager.td3.critic_lr = f()? as f32,
-                "manager.td3.gamma" => c.manager.td3.gamma = f()? as f32,
-                "manager.td3.expl_sigma" => c.manager.td3.expl_sigma = f()? as f32,
-                "manager.td3.policy_delay" => c.manager.td3.policy_delay = u()?,
-                "manager.td3.batch" => c.manager.td3.batch = u()?,
-                "manager.td3.buffer_capacity" => c.manager.td3.buffer_capacity = u()?,
-                "controller.beta_imagination" => c.controller.beta_imagination = f()? as f32,
-                "controller.img_horizon" => c.controller.img_horizon = u()?,
-                "controller.reward_scale" => c.controller.reward_scale = f()? as f32,
-                "controller.td3.actor_lr" => c.controller.td3.actor_lr = f()? as f32,
-                "controller.td3.critic_lr" => c.controller.td3.critic_lr = f()? as f32,
-                "controller.td3.gamma" => c.controller.td3.gamma = f()? as f32,
-                "controller.td3.expl_sigma" => c.controller.td3.expl_sigma = f()? as f32,
-                "controller.td3.policy_delay" => c.controller.td3.policy_delay = u()?,
-                "controller.td3.batch" => c.controller.td3.batch = u()?,
-                "controller.td3.buffer_capacity" => c.controller.td3.buffer_capacity = u()?,
-                "cost_model.lr" => c.cost_model.lr = f()? as f32,
-                "cost_model.batch" => c.cost_model.batch = u()?,
-                "world_model.train_every_episodes" => c.world_model.train_every_episodes = u()?,
-                "adjacency.discretization" => c.adjacency.discretization = f()? as f32,
-                "adjacency.epochs" => c.adjacency.epochs = u()?,
-                "pid.kp" => c.pid.kp = f()?,
-                "pid.ki" => c.pid.ki = f()?,
-                "pid.kd" => c.pid.kd = f()?,
-                "schedule.exploration_steps" => c.schedule.exploration_steps = u()?,
-                "schedule.pretrain_rounds" => c.schedule.pretrain_rounds = u()?,
-                "schedule.eval_every_steps" => c.schedule.eval_every_steps = u()?,
-                "schedule.eval_episodes" => c.schedule.eval_episodes = u()?,
-                _ => return Err(bad(format!("unknown or non-settable field `{key}`"))),
-            }
+        let real = || v.parse::<f64>().map_err(|_| bad("a number"));
+        match slot(&mut next) {
+            Slot::Count(x) => *x = v.parse().map_err(|_| bad("a non-negative integer"))?,
+            Slot::Real(x) => *x = real()?,
+            Slot::Single(x) => *x = real()? as f32,
+            Slot::Rate(x) => *x = single(real()? as f32),
+            Slot::Apply(f) => f(&mut next, real()? as f32),
         }
         next.validate()?;
         *self = next;
         Ok(())
     }
 
-    /// Heap bytes an agent created from this configuration allocates (computed without
-    /// allocating; the configuration should be valid).
-    pub fn memory_bytes(&self) -> usize {
-        use super::{
-            adjacency::Adjacency, controller::Controller, cost_model::CostModel, manager::Manager,
-            world_model::WorldModel,
-        };
-        let sw = self.switches();
+    /// Heap bytes a clone of this configuration owns (its vectors).
+    pub fn heap_bytes(&self) -> usize {
+        let (u, f) = (size_of::<usize>(), size_of::<f32>());
         let t = &self.task;
-        let query_rows = self.manager.td3.batch.max(self.controller.td3.batch);
-        let mut b = Controller::memory_bytes(self);
-        if sw.hierarchical {
-            b += Manager::memory_bytes(self);
-        }
-        if sw.cost_model {
-            b += CostModel::memory_bytes(
-                &self.cost_model,
-                t.goal_dim,
-                t.obs_dim,
-                t.episode_len,
-                query_rows,
-                1,
-            );
-        }
-        if sw.world_model {
-            b += WorldModel::memory_bytes(
-                &self.world_model,
-                t.obs_dim,
-                t.action_dim,
-                self.controller.td3.batch,
-                self.controller.img_horizon,
-            );
-        }
-        if sw.adjacency {
-            b += Adjacency::memory_bytes(&self.adjacency, t.goal_dim, self.manager.td3.batch);
-        }
-        // The agent's own per-step vectors.
-        b + 4 * (3 * t.obs_dim + 6 * t.goal_dim + t.action_dim + t.obs_dim + 3 * t.goal_dim)
+        (t.action_scale.len() + t.subgoal_scale.len()) * f
+            + t.goal_in_obs.len() * u
+            + (self.manager.td3.hidden.len()
+                + self.controller.td3.hidden.len()
+                + self.cost_model.hidden.len()
+                + self.world_model.hidden.len()
+                + self.adjacency.hidden.len())
+                * u
+            + self.world_model.layer_decay.len() * f
     }
 
     /// The parts of the agent this configuration uses.
@@ -664,7 +588,7 @@ impl Config {
         nonneg("task.cost_limit", t.cost_limit, 1e9)?;
 
         let m = &self.manager;
-        td3_check("manager", &m.td3)?;
+        m.td3.check(&crate::td3_field_names!("manager.td3."))?;
         dim("manager.period", m.period, 1, 10_000)?;
         dim("manager.train_freq", m.train_freq, 1, 10_000)?;
         finite("manager.reward_scale", m.reward_scale)?;
@@ -672,7 +596,7 @@ impl Config {
         nonneg("manager.beta_cost_model", m.beta_cost_model, 1e9)?;
 
         let c = &self.controller;
-        td3_check("controller", &c.td3)?;
+        c.td3.check(&crate::td3_field_names!("controller.td3."))?;
         finite("controller.reward_scale", c.reward_scale)?;
         nonneg("controller.beta_imagination", c.beta_imagination, 1e9)?;
         dim("controller.img_horizon", c.img_horizon, 1, 1000)?;
@@ -755,80 +679,78 @@ impl Config {
     }
 }
 
+/// A settable field of [`Config::set`].
+enum Slot<'a> {
+    Count(&'a mut usize),
+    Real(&'a mut f64),
+    Single(&'a mut f32),
+    /// A learning rate or τ, kept at single precision.
+    Rate(&'a mut f64),
+    /// A field whose value sets several (parsed as `f32`).
+    Apply(fn(&mut Config, f32)),
+}
+
+type Settable = (&'static str, fn(&mut Config) -> Slot<'_>);
+
+/// The fields [`Config::set`] knows, by name.
+const SETTABLE: &[Settable] = &[
+    ("task.cost_limit", |_| {
+        Slot::Apply(|c, v| {
+            c.task.cost_limit = v;
+            c.pid.cost_limit = v as f64;
+        })
+    }),
+    // Every dimension of the manager's relative subgoal range.
+    ("task.subgoal_scale", |_| Slot::Apply(|c, v| c.task.subgoal_scale.iter_mut().for_each(|s| *s = v))),
+    ("manager.period", |c| Slot::Count(&mut c.manager.period)),
+    ("manager.train_freq", |c| Slot::Count(&mut c.manager.train_freq)),
+    ("manager.reward_scale", |c| Slot::Single(&mut c.manager.reward_scale)),
+    ("manager.goal_loss_coeff", |c| Slot::Single(&mut c.manager.goal_loss_coeff)),
+    ("manager.beta_cost_model", |c| Slot::Single(&mut c.manager.beta_cost_model)),
+    ("manager.td3.actor_lr", |c| Slot::Rate(&mut c.manager.td3.actor_lr)),
+    ("manager.td3.critic_lr", |c| Slot::Rate(&mut c.manager.td3.critic_lr)),
+    ("manager.td3.gamma", |c| Slot::Single(&mut c.manager.td3.gamma)),
+    ("manager.td3.expl_sigma", |c| Slot::Single(&mut c.manager.td3.expl_sigma)),
+    ("manager.td3.policy_noise", |c| Slot::Single(&mut c.manager.td3.policy_noise)),
+    ("manager.td3.noise_clip", |c| Slot::Single(&mut c.manager.td3.noise_clip)),
+    ("manager.td3.policy_delay", |c| Slot::Count(&mut c.manager.td3.policy_delay)),
+    ("manager.td3.batch", |c| Slot::Count(&mut c.manager.td3.batch)),
+    ("manager.td3.buffer_capacity", |c| Slot::Count(&mut c.manager.td3.buffer_capacity)),
+    ("controller.beta_imagination", |c| Slot::Single(&mut c.controller.beta_imagination)),
+    ("controller.img_horizon", |c| Slot::Count(&mut c.controller.img_horizon)),
+    ("controller.reward_scale", |c| Slot::Single(&mut c.controller.reward_scale)),
+    ("controller.td3.actor_lr", |c| Slot::Rate(&mut c.controller.td3.actor_lr)),
+    ("controller.td3.critic_lr", |c| Slot::Rate(&mut c.controller.td3.critic_lr)),
+    ("controller.td3.gamma", |c| Slot::Single(&mut c.controller.td3.gamma)),
+    ("controller.td3.expl_sigma", |c| Slot::Single(&mut c.controller.td3.expl_sigma)),
+    ("controller.td3.policy_noise", |c| Slot::Single(&mut c.controller.td3.policy_noise)),
+    ("controller.td3.noise_clip", |c| Slot::Single(&mut c.controller.td3.noise_clip)),
+    ("controller.td3.policy_delay", |c| Slot::Count(&mut c.controller.td3.policy_delay)),
+    ("controller.td3.batch", |c| Slot::Count(&mut c.controller.td3.batch)),
+    ("controller.td3.buffer_capacity", |c| Slot::Count(&mut c.controller.td3.buffer_capacity)),
+    ("cost_model.lr", |c| Slot::Single(&mut c.cost_model.lr)),
+    ("cost_model.batch", |c| Slot::Count(&mut c.cost_model.batch)),
+    ("world_model.train_every_episodes", |c| Slot::Count(&mut c.world_model.train_every_episodes)),
+    ("adjacency.discretization", |c| Slot::Single(&mut c.adjacency.discretization)),
+    ("adjacency.epochs", |c| Slot::Count(&mut c.adjacency.epochs)),
+    ("pid.kp", |c| Slot::Real(&mut c.pid.kp)),
+    ("pid.ki", |c| Slot::Real(&mut c.pid.ki)),
+    ("pid.kd", |c| Slot::Real(&mut c.pid.kd)),
+    ("schedule.exploration_steps", |c| Slot::Count(&mut c.schedule.exploration_steps)),
+    ("schedule.pretrain_rounds", |c| Slot::Count(&mut c.schedule.pretrain_rounds)),
+    ("schedule.eval_every_steps", |c| Slot::Count(&mut c.schedule.eval_every_steps)),
+    ("schedule.eval_episodes", |c| Slot::Count(&mut c.schedule.eval_episodes)),
+];
+
+impl Config {
+    /// The names [`Config::set`] accepts.
+    pub fn settable() -> impl Iterator<Item = &'static str> {
+        SETTABLE.iter().map(|(name, _)| *name)
+    }
+}
+
 fn cfg(field: &'static str, message: String) -> Error {
     Error::Config { field, message }
-}
-
-fn dim(field: &'static str, v: usize, lo: usize, hi: usize) -> Result<(), Error> {
-    if v < lo || v > hi { Err(cfg(field, format!("{v} is outside [{lo}, {hi}]"))) } else { Ok(()) }
-}
-
-fn len(field: &'static str, got: usize, want: usize) -> Result<(), Error> {
-    if got != want { Err(cfg(field, format!("has {got} entries, expected {want}"))) } else { Ok(()) }
-}
-
-fn finite(field: &'static str, v: f32) -> Result<(), Error> {
-    if v.is_finite() { Ok(()) } else { Err(cfg(field, format!("{v} is not finite"))) }
-}
-
-fn pos(field: &'static str, v: f32, hi: f32) -> Result<(), Error> {
-    if v.is_finite() && v > 0.0 && v <= hi {
-        Ok(())
-    } else {
-        Err(cfg(field, format!("{v} is outside (0, {hi}]")))
-    }
-}
-
-fn nonneg(field: &'static str, v: f32, hi: f32) -> Result<(), Error> {
-    if v.is_finite() && (0.0..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(cfg(field, format!("{v} is outside [0, {hi}]")))
-    }
-}
-
-fn hidden(field: &'static str, h: &[usize]) -> Result<(), Error> {
-    if h.is_empty() || h.len() > 16 {
-        return Err(cfg(field, format!("has {} layers, expected 1 to 16", h.len())));
-    }
-    for &w in h {
-        dim(field, w, 1, 8192)?;
-    }
-    Ok(())
-}
-
-fn td3_check(level: &'static str, t: &Td3Config) -> Result<(), Error> {
-    // Field names are static strings, one set per level.
-    let f = |name: &'static str, mgr: &'static str| if level == "manager" { mgr } else { name };
-    hidden(f("controller.td3.hidden", "manager.td3.hidden"), &t.hidden)?;
-    pos(f("controller.td3.actor_lr", "manager.td3.actor_lr"), t.actor_lr, 10.0)?;
-    pos(f("controller.td3.critic_lr", "manager.td3.critic_lr"), t.critic_lr, 10.0)?;
-    nonneg(
-        f("controller.td3.critic_weight_decay", "manager.td3.critic_weight_decay"),
-        t.critic_weight_decay,
-        10.0,
-    )?;
-    if !(t.gamma >= 0.0 && t.gamma < 1.0) {
-        return Err(cfg(
-            f("controller.td3.gamma", "manager.td3.gamma"),
-            format!("{} is outside [0, 1)", t.gamma),
-        ));
-    }
-    if !(t.tau > 0.0 && t.tau <= 1.0) {
-        return Err(cfg(f("controller.td3.tau", "manager.td3.tau"), format!("{} is outside (0, 1]", t.tau)));
-    }
-    nonneg(f("controller.td3.policy_noise", "manager.td3.policy_noise"), t.policy_noise, 1e6)?;
-    nonneg(f("controller.td3.noise_clip", "manager.td3.noise_clip"), t.noise_clip, 1e6)?;
-    nonneg(f("controller.td3.expl_sigma", "manager.td3.expl_sigma"), t.expl_sigma, 1e6)?;
-    dim(f("controller.td3.policy_delay", "manager.td3.policy_delay"), t.policy_delay, 1, 1000)?;
-    dim(f("controller.td3.batch", "manager.td3.batch"), t.batch, 1, 65_536)?;
-    dim(
-        f("controller.td3.buffer_capacity", "manager.td3.buffer_capacity"),
-        t.buffer_capacity,
-        1,
-        100_000_000,
-    )?;
-    Ok(())
 }
 
 #[cfg(test)]
@@ -859,7 +781,7 @@ mod tests {
         let cases: Vec<(&str, Mutation)> = vec![
             ("task.goal_in_obs", Box::new(|c| c.task.goal_in_obs[1] = 99)),
             ("controller.td3.gamma", Box::new(|c| c.controller.td3.gamma = 1.0)),
-            ("manager.td3.tau", Box::new(|c| c.manager.td3.tau = f32::NAN)),
+            ("manager.td3.tau", Box::new(|c| c.manager.td3.tau = f64::NAN)),
             ("world_model.elites", Box::new(|c| c.world_model.elites = 9)),
             ("controller.img_horizon", Box::new(|c| c.controller.img_horizon = 21)),
             ("cost_model.lr", Box::new(|c| c.cost_model.lr = -1.0)),

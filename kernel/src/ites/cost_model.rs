@@ -25,7 +25,7 @@ use super::error::Error;
 use crate::math::Rng;
 use crate::nn::loss;
 use crate::nn::optim::digest_continue;
-use crate::nn::{AdamConfig, Mlp, MlpSpec, OutAct};
+use crate::nn::{Activation, AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
 use crate::rl::ReplayRing;
 
 /// What [`CostModel::end_trajectory`] did.
@@ -81,6 +81,18 @@ fn drawn_capacity(t_max: usize) -> usize {
 
 fn spec(cfg: &CostModelConfig, goal_dim: usize, obs_dim: usize) -> MlpSpec {
     MlpSpec::new(goal_dim + obs_dim, &cfg.hidden, 1).out_act(OutAct::Sigmoid)
+}
+
+/// The sizes of [`spec`], formed without allocating.
+fn net_sizes(cfg: &CostModelConfig, goal_dim: usize, obs_dim: usize) -> MlpSizes<'_> {
+    MlpSizes {
+        inputs: goal_dim + obs_dim,
+        hidden: &cfg.hidden,
+        outputs: 1,
+        hidden_aux: Activation::Relu.needs_aux(),
+        out_aux: OutAct::Sigmoid.needs_aux(),
+        scales: 0,
+    }
 }
 
 /// Inserts `key` into the set; returns `false` when it was already there.
@@ -148,8 +160,8 @@ impl CostModel {
         }
     }
 
-    /// Heap bytes [`CostModel::new`] allocates for these arguments (it builds a small
-    /// network spec to ask [`Mlp`], nothing of the size of the buffers).
+    /// Heap bytes [`CostModel::new`] allocates for these arguments, computed without
+    /// allocating.
     pub fn memory_bytes(
         cfg: &CostModelConfig,
         goal_dim: usize,
@@ -158,12 +170,12 @@ impl CostModel {
         max_query_rows: usize,
         query_slots: usize,
     ) -> usize {
-        let spec = spec(cfg, goal_dim, obs_dim);
+        let net = net_sizes(cfg, goal_dim, obs_dim);
         let max_rows = max_query_rows.max(cfg.batch);
         let total_rows = max_query_rows * query_slots + cfg.batch;
         let inputs = goal_dim + obs_dim;
         let f = size_of::<f32>();
-        Mlp::memory_bytes_impl(&spec, query_slots + 1, max_rows, total_rows)
+        Mlp::memory_bytes_of(&net, query_slots + 1, max_rows, total_rows)
             + ReplayRing::memory_bytes(inputs + 1, cfg.capacity)
             + episode_len * inputs * f
             + episode_len

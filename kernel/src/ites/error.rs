@@ -33,6 +33,12 @@ impl core::fmt::Display for Error {
 
 impl std::error::Error for Error {}
 
+impl From<crate::rl::check::FieldError> for Error {
+    fn from(e: crate::rl::check::FieldError) -> Error {
+        Error::Config { field: e.field, message: e.message }
+    }
+}
+
 /// Checks a slice's length and that every value is finite.
 pub fn check_input(what: &'static str, v: &[f32], expected: usize) -> Result<(), Error> {
     if v.len() != expected {

@@ -15,6 +15,7 @@
 //! `0 .. H` hold the chain's activations for the backward pass.
 
 use super::cost_model::CostModel;
+use super::view::ControllerView;
 use super::world_model::WorldModel;
 use crate::math::Rng;
 use crate::nn::Mlp;
@@ -43,7 +44,7 @@ pub struct Imagination {
     h_max: usize,
     n_max: usize,
     phi: Vec<usize>,
-    clean_xy: bool,
+    view: ControllerView,
     /// States ŝ_0 … ŝ_H, each `n × obs`.
     s: Vec<f32>,
     /// Subgoals ĝ_0 … ĝ_H, each `n × goal`.
@@ -71,7 +72,7 @@ impl Imagination {
         goal: usize,
         act: usize,
         phi: &[usize],
-        controller_sees_xy: bool,
+        view: ControllerView,
         h_max: usize,
         n_max: usize,
     ) -> Imagination {
@@ -82,7 +83,7 @@ impl Imagination {
             h_max,
             n_max,
             phi: phi.to_vec(),
-            clean_xy: !controller_sees_xy,
+            view,
             s: vec![0.0; (h_max + 1) * n_max * obs],
             g: vec![0.0; (h_max + 1) * n_max * goal],
             a: vec![0.0; h_max * n_max * act],
@@ -163,11 +164,7 @@ impl Imagination {
                 let x = actor.input_mut(slot_base + step, n);
                 for r in 0..n {
                     let row = &mut x[r * (od + gd)..(r + 1) * (od + gd)];
-                    row[..od].copy_from_slice(&s_h[r * od..(r + 1) * od]);
-                    if self.clean_xy {
-                        row[0] = 0.0;
-                        row[1] = 0.0;
-                    }
+                    self.view.write(&s_h[r * od..(r + 1) * od], &mut row[..od]);
                     row[od..].copy_from_slice(&g_h[r * gd..(r + 1) * gd]);
                 }
                 let a_h = actor.forward_staged(slot_base + step, n);
@@ -247,7 +244,7 @@ impl Imagination {
                 for r in 0..n {
                     let dxr = &self.dx[r * (od + gd)..(r + 1) * (od + gd)];
                     for i in 0..od {
-                        if !(self.clean_xy && i < 2) {
+                        if self.view.sees(i) {
                             self.ds[r * od + i] += dxr[i];
                         }
                     }

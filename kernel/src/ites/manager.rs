@@ -15,12 +15,56 @@
 //! One Adam step on the actor, Polyak updates of every target, then `λ ← PID(J_c)`.
 
 use super::adjacency::Adjacency;
-use super::config::{Config, ManagerConfig, Switches};
+use super::config::{Config, Switches};
 use super::cost_model::CostModel;
 use crate::math::Rng;
-use crate::nn::AdamConfig;
-use crate::rl::td3::{Actor, Reduce, TwinCritic, add_exploration_noise};
-use crate::rl::{PidLagrangian, ReplayRing};
+use crate::rl::record::Field;
+use crate::rl::td3::core::mean;
+use crate::rl::td3::{Actor, Td3Core, Td3Records, Td3Sizes, TwinCritic, add_exploration_noise};
+
+crate::record_layout! {
+    /// A manager segment: `[s, s', ag, ag', g, sg, R, done, C]`.
+    pub struct ManagerRecord(obs, goal) {
+        s: obs,
+        s2: obs,
+        ag: goal,
+        ag2: goal,
+        g: goal,
+        sg: goal,
+        reward: 1,
+        done: 1,
+        cost: 1,
+    }
+}
+
+impl Td3Records for ManagerRecord {
+    /// `[s, g]`.
+    fn policy_inputs(&self) -> usize {
+        self.s.len + self.g.len
+    }
+    fn policy_input(&self, rec: &[f32], row: &mut [f32]) {
+        let (s, g) = row.split_at_mut(self.s.len);
+        s.copy_from_slice(self.s.of(rec));
+        g.copy_from_slice(self.g.of(rec));
+    }
+    fn next_policy_input(&self, rec: &[f32], row: &mut [f32]) {
+        let (s, g) = row.split_at_mut(self.s2.len);
+        s.copy_from_slice(self.s2.of(rec));
+        g.copy_from_slice(self.g.of(rec));
+    }
+    fn action(&self) -> Field {
+        self.sg
+    }
+    fn reward(&self) -> Field {
+        self.reward
+    }
+    fn done(&self) -> Field {
+        self.done
+    }
+    fn cost(&self) -> Field {
+        self.cost
+    }
+}
 
 /// Losses of one manager training call (means over its iterations).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -32,139 +76,121 @@ pub struct ManagerReport {
     pub cost_model_term: f32,
 }
 
+/// The scalar settings the manager reads while it runs.
+#[derive(Clone, Copy, Debug)]
+struct Settings {
+    expl_sigma: f32,
+    goal_loss_coeff: f32,
+    /// β_h, 0 when the variant has no cost-model term.
+    beta_cost_model: f32,
+}
+
 /// The high-level policy and its learners.
 #[derive(Clone, Debug)]
 pub struct Manager {
-    cfg: ManagerConfig,
+    settings: Settings,
     sw: Switches,
-    obs: usize,
-    goal: usize,
     phi: Vec<usize>,
     scale: Vec<f32>,
-    actor: Actor,
-    critic: TwinCritic,
-    cost_critic: Option<TwinCritic>,
-    pid: PidLagrangian,
-    buffer: ReplayRing,
-    iterations: u64,
-    // Batch scratch (B rows).
-    idx: Vec<usize>,
-    act_in: Vec<f32>,
-    q_next: Vec<f32>,
-    y: Vec<f32>,
-    a_next: Vec<f32>,
-    s_batch: Vec<f32>,
-    g_batch: Vec<f32>,
-    ag_batch: Vec<f32>,
-    scratch: ActorLossScratch,
+    /// State: the replay ring of segments, actor, critics, cost critic and PID.
+    td3: Td3Core<ManagerRecord>,
+    scratch: Scratch,
 }
 
-// Record layout: s, s', ag, ag', g, sg, R, d, C.
-struct Layout {
-    obs: usize,
-    goal: usize,
+/// The manager's per-call buffers (nothing in them outlives a call).
+#[derive(Clone, Debug)]
+struct Scratch {
+    /// `[s, g]` of a proposal.
+    act_in: Vec<f32>,
+    /// The minibatch's `s`, `g`, `ag`.
+    s: Vec<f32>,
+    g: Vec<f32>,
+    ag: Vec<f32>,
+    loss: ActorLossScratch,
 }
-impl Layout {
-    fn s(&self) -> usize {
-        0
+
+impl Scratch {
+    fn new(obs: usize, goal: usize, b: usize) -> Scratch {
+        Scratch {
+            act_in: vec![0.0; obs + goal],
+            s: vec![0.0; b * obs],
+            g: vec![0.0; b * goal],
+            ag: vec![0.0; b * goal],
+            loss: ActorLossScratch::new(b, obs, goal),
+        }
     }
-    fn s2(&self) -> usize {
-        self.obs
-    }
-    fn ag(&self) -> usize {
-        2 * self.obs
-    }
-    fn g(&self) -> usize {
-        2 * self.obs + 2 * self.goal
-    }
-    fn sg(&self) -> usize {
-        2 * self.obs + 3 * self.goal
-    }
-    fn r(&self) -> usize {
-        2 * self.obs + 4 * self.goal
-    }
-    fn width(&self) -> usize {
-        2 * self.obs + 4 * self.goal + 3
+
+    fn memory_bytes(obs: usize, goal: usize, b: usize) -> usize {
+        (obs + goal + b * obs + 2 * b * goal) * size_of::<f32>()
+            + ActorLossScratch::memory_bytes(b, obs, goal)
     }
 }
 
 impl Manager {
+    /// The sizes of the manager's TD3 core for `cfg`.
+    fn td3_sizes(cfg: &Config) -> Td3Sizes<'_> {
+        let (obs, goal) = (cfg.task.obs_dim, cfg.task.goal_dim);
+        let m = &cfg.manager.td3;
+        Td3Sizes {
+            policy_inputs: obs + goal,
+            actions: goal,
+            hidden: &m.hidden,
+            batch: m.batch,
+            capacity: m.buffer_capacity,
+            record_width: ManagerRecord::new(obs, goal).width(),
+            actor_slots: 1,
+            untransposed_actor: false,
+            cost_critic: cfg.switches().manager_cost_critic,
+        }
+    }
+
     /// The manager of `cfg` (its sizes come from `cfg.task`), initialised from `rng`.
     pub fn new(cfg: &Config, rng: &mut Rng) -> Manager {
         let t = &cfg.task;
         let m = &cfg.manager;
         let sw = cfg.switches();
-        let (obs, goal) = (t.obs_dim, t.goal_dim);
-        let b = m.td3.batch;
-        let actor_adam = AdamConfig::new(m.td3.actor_lr as f64);
-        let critic_adam =
-            AdamConfig::new(m.td3.critic_lr as f64).weight_decay(m.td3.critic_weight_decay as f64);
-        let actor = Actor::new(obs + goal, &m.td3.hidden, &t.subgoal_scale, actor_adam, b, 1, rng);
-        let critic = TwinCritic::new(obs + 2 * goal, &m.td3.hidden, critic_adam, b, rng);
-        let cost_critic = sw
-            .manager_cost_critic
-            .then(|| TwinCritic::new(obs + 2 * goal, &m.td3.hidden, critic_adam, b, rng));
-        let lay = Layout { obs, goal };
+        let records = ManagerRecord::new(t.obs_dim, t.goal_dim);
         Manager {
-            cfg: m.clone(),
+            settings: Settings {
+                expl_sigma: m.td3.expl_sigma,
+                goal_loss_coeff: m.goal_loss_coeff,
+                beta_cost_model: if sw.manager_cost_model { m.beta_cost_model } else { 0.0 },
+            },
             sw,
-            obs,
-            goal,
             phi: t.goal_in_obs.clone(),
             scale: t.subgoal_scale.clone(),
-            actor,
-            critic,
-            cost_critic,
-            pid: PidLagrangian::new(cfg.pid),
-            buffer: ReplayRing::new(lay.width(), m.td3.buffer_capacity),
-            iterations: 0,
-            idx: vec![0; b],
-            act_in: vec![0.0; obs + goal],
-            q_next: vec![0.0; b],
-            y: vec![0.0; b],
-            a_next: vec![0.0; b * goal],
-            s_batch: vec![0.0; b * obs],
-            g_batch: vec![0.0; b * goal],
-            ag_batch: vec![0.0; b * goal],
-            scratch: ActorLossScratch::new(b, obs, goal),
+            td3: Td3Core::new(&Manager::td3_sizes(cfg), &m.td3, &t.subgoal_scale, cfg.pid, records, rng),
+            scratch: Scratch::new(t.obs_dim, t.goal_dim, m.td3.batch),
         }
     }
 
-    /// Heap bytes [`Manager::new`] allocates for `cfg`.
+    /// Heap bytes [`Manager::new`] allocates for `cfg`, computed without allocating.
     pub fn memory_bytes(cfg: &Config) -> usize {
         let t = &cfg.task;
-        let m = &cfg.manager;
-        let (obs, goal, b) = (t.obs_dim, t.goal_dim, m.td3.batch);
-        let lay = Layout { obs, goal };
-        let critics = if cfg.switches().manager_cost_critic { 2 } else { 1 };
-        Actor::memory_bytes(obs + goal, &m.td3.hidden, goal, b, 1)
-            + critics * TwinCritic::memory_bytes(obs + 2 * goal, &m.td3.hidden, b)
-            + ReplayRing::memory_bytes(lay.width(), m.td3.buffer_capacity)
-            + b * core::mem::size_of::<usize>()
-            + 4 * (obs + goal + 2 * b + 3 * b * goal + b * obs)
-            + ActorLossScratch::memory_bytes(b, obs, goal)
-            + 3 * goal * 4
-            + goal * core::mem::size_of::<usize>()
+        Manager::td3_sizes(cfg).memory_bytes()
+            + Scratch::memory_bytes(t.obs_dim, t.goal_dim, cfg.manager.td3.batch)
+            + t.goal_dim * (size_of::<usize>() + size_of::<f32>())
     }
 
     /// λ of the PID Lagrangian (0 without a cost critic).
     pub fn lambda(&self) -> f64 {
-        if self.cost_critic.is_some() { self.pid.lambda() } else { 0.0 }
+        self.td3.lambda()
     }
 
     /// Segments stored so far.
     pub fn buffer_len(&self) -> usize {
-        self.buffer.len()
+        self.td3.ring.len()
     }
 
     /// The subgoal for state `s` and goal `g` into `out`: `π(s, g)`, plus `N(0, σ_h²)`
     /// clipped to the subgoal range when exploring.
     pub fn propose(&mut self, s: &[f32], g: &[f32], explore: bool, rng: &mut Rng, out: &mut [f32]) {
-        self.act_in[..self.obs].copy_from_slice(s);
-        self.act_in[self.obs..].copy_from_slice(g);
-        self.actor.act(&self.act_in, out);
+        let x = &mut self.scratch.act_in;
+        x[..s.len()].copy_from_slice(s);
+        x[s.len()..].copy_from_slice(g);
+        self.td3.actor.act(x, out);
         if explore {
-            add_exploration_noise(out, &self.scale, self.cfg.td3.expl_sigma, rng);
+            add_exploration_noise(out, &self.scale, self.settings.expl_sigma, rng);
         }
     }
 
@@ -183,10 +209,10 @@ impl Manager {
         cost: f32,
     ) {
         let flags = [reward, if done { 1.0 } else { 0.0 }, cost];
-        self.buffer.push_parts(&[s, s2, ag, ag2, g, sg, &flags]);
+        self.td3.ring.push_parts(&[s, s2, ag, ag2, g, sg, &flags]);
     }
 
-    /// `iterations` training iterations (§6). `j_c` is the mean cost of the recent episodes.
+    /// `iterations` training iterations. `j_c` is the mean cost of the recent episodes.
     pub fn train(
         &mut self,
         iterations: usize,
@@ -196,97 +222,22 @@ impl Manager {
         j_c: f64,
     ) -> ManagerReport {
         let mut rep = ManagerReport::default();
-        if self.buffer.is_empty() || iterations == 0 {
+        if self.td3.ring.is_empty() || iterations == 0 {
             return rep;
         }
-        let lay = Layout { obs: self.obs, goal: self.goal };
-        let (od, gd) = (self.obs, self.goal);
-        let td3 = Td3Scalars::of(&self.cfg.td3);
         for _ in 0..iterations {
-            let n = self.buffer.sample(rng, td3.batch, &mut self.idx);
-            let idx = &self.idx[..n];
-
-            // ã' = clip(π'(s', g) + clip(N(0, σ²), ±c), ±scale)
-            let x = self.actor.target_input_mut(n);
-            for (k, &i) in idx.iter().enumerate() {
-                let rec = self.buffer.get(i);
-                let row = &mut x[k * (od + gd)..(k + 1) * (od + gd)];
-                row[..od].copy_from_slice(&rec[lay.s2()..lay.s2() + od]);
-                row[od..].copy_from_slice(&rec[lay.g()..lay.g() + gd]);
-            }
-            self.actor.target_forward_staged(n);
-            let a = self.actor.smoothed_target_action(td3.policy_noise, td3.noise_clip, rng);
-            self.a_next[..n * gd].copy_from_slice(a);
-            let a_next = &self.a_next[..n * gd];
-
-            // y = R + γ(1 − d)·min(Q1', Q2')(s', g, ã')
-            stage(self.critic.target_input_mut(n), &self.buffer, idx, &lay, lay.s2(), a_next);
-            self.critic.target_value_staged(n, Reduce::Min, &mut self.q_next[..n]);
-            for (k, &i) in idx.iter().enumerate() {
-                let rec = self.buffer.get(i);
-                let (r, d) = (rec[lay.r()], rec[lay.r() + 1]);
-                self.y[k] = r + td3.gamma * (1.0 - d) * self.q_next[k];
-            }
-            stage(self.critic.input_mut(n), &self.buffer, idx, &lay, lay.s(), &[]);
-            rep.critic_loss += self.critic.step_staged(&self.y[..n], n);
-
-            // y_c = C + γ(1 − d)·max(Qc1', Qc2')(s', g, ã')   (the same ã')
-            if let Some(qc) = &mut self.cost_critic {
-                let a_next = &self.a_next[..n * gd];
-                stage(qc.target_input_mut(n), &self.buffer, idx, &lay, lay.s2(), a_next);
-                qc.target_value_staged(n, Reduce::Max, &mut self.q_next[..n]);
-                for (k, &i) in idx.iter().enumerate() {
-                    let rec = self.buffer.get(i);
-                    let (c, d) = (rec[lay.r() + 2], rec[lay.r() + 1]);
-                    self.y[k] = c + td3.gamma * (1.0 - d) * self.q_next[k];
-                }
-                stage(qc.input_mut(n), &self.buffer, idx, &lay, lay.s(), &[]);
-                rep.cost_critic_loss += qc.step_staged(&self.y[..n], n);
-            }
-
-            self.iterations += 1;
-            if !self.iterations.is_multiple_of(td3.policy_delay as u64) {
+            // y = R + γ(1 − d)·min(Q1', Q2')(s', g, ã'), y_c likewise with max (module docs).
+            let c = self.td3.critic_step(rng);
+            rep.critic_loss += c.critic;
+            rep.cost_critic_loss += c.cost_critic;
+            if !self.td3.actor_due() {
                 continue;
             }
-
-            // u = π(s, g) and the actor loss, with gradients into the actor only.
-            for (k, &i) in idx.iter().enumerate() {
-                let rec = self.buffer.get(i);
-                self.s_batch[k * od..(k + 1) * od].copy_from_slice(&rec[lay.s()..lay.s() + od]);
-                self.g_batch[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.g()..lay.g() + gd]);
-                self.ag_batch[k * gd..(k + 1) * gd].copy_from_slice(&rec[lay.ag()..lay.ag() + gd]);
-            }
-            let w = LossWeights {
-                lambda: self.lambda() as f32,
-                goal_loss_coeff: self.cfg.goal_loss_coeff,
-                beta_cost_model: if self.sw.manager_cost_model { self.cfg.beta_cost_model } else { 0.0 },
-            };
-            let l = actor_loss(
-                &mut self.scratch,
-                &mut self.actor,
-                &mut self.critic,
-                self.cost_critic.as_mut(),
-                adj.as_deref_mut(),
-                if self.sw.manager_cost_model { cm.as_deref_mut() } else { None },
-                &self.s_batch[..n * od],
-                &self.g_batch[..n * gd],
-                &self.ag_batch[..n * gd],
-                n,
-                &self.phi,
-                w,
-            );
+            let l = self.actor_step(cm.as_deref_mut(), adj.as_deref_mut());
             rep.adjacency_loss += l.adjacency;
             rep.cost_model_term += l.cost_model;
-            let loss = l.loss;
-            self.actor.step();
-            rep.actor_loss += loss;
-
-            self.actor.soft_update(td3.tau as f64);
-            self.critic.soft_update(td3.tau as f64);
-            if let Some(qc) = &mut self.cost_critic {
-                qc.soft_update(td3.tau as f64);
-                self.pid.update(j_c);
-            }
+            rep.actor_loss += l.loss;
+            self.td3.finish_actor_step(j_c);
         }
         let k = 1.0 / iterations as f32;
         rep.critic_loss *= k;
@@ -297,32 +248,41 @@ impl Manager {
         rep
     }
 
+    /// The actor loss of the module docs on the current minibatch, its gradient added to the
+    /// actor's (the actor is not stepped).
+    fn actor_step(&mut self, cm: Option<&mut CostModel>, adj: Option<&mut Adjacency>) -> ActorLoss {
+        let n = self.td3.rows();
+        let rec = self.td3.records;
+        let sc = &mut self.scratch;
+        self.td3.gather(rec.s, &mut sc.s);
+        self.td3.gather(rec.g, &mut sc.g);
+        self.td3.gather(rec.ag, &mut sc.ag);
+        let (od, gd) = (rec.s.len, rec.g.len);
+        let w = LossWeights {
+            lambda: self.td3.lambda() as f32,
+            goal_loss_coeff: self.settings.goal_loss_coeff,
+            beta_cost_model: self.settings.beta_cost_model,
+        };
+        let core = &mut self.td3;
+        actor_loss(
+            &mut sc.loss,
+            &mut core.actor,
+            &mut core.critic,
+            core.cost_critic.as_mut(),
+            adj,
+            if self.sw.manager_cost_model { cm } else { None },
+            &sc.s[..n * od],
+            &sc.g[..n * gd],
+            &sc.ag[..n * gd],
+            n,
+            &self.phi,
+            w,
+        )
+    }
+
     /// A digest of every network, optimiser state and the multiplier.
     pub fn digest(&self) -> u64 {
-        let mut h = self.actor.digest_continue(0xCBF2_9CE4_8422_2325);
-        h = self.critic.digest_continue(h);
-        if let Some(qc) = &self.cost_critic {
-            h = qc.digest_continue(h);
-        }
-        crate::nn::optim::digest_continue(h, &[self.pid.lambda() as f32])
-    }
-}
-
-/// Stages critic inputs `[state at column s_col, g, a]` for the records `idx`, where `a` is
-/// `actions` (`n × goal`) or, when empty, the stored subgoal.
-fn stage(x: &mut [f32], buf: &ReplayRing, idx: &[usize], lay: &Layout, s_col: usize, actions: &[f32]) {
-    let (od, gd) = (lay.obs, lay.goal);
-    let w = od + 2 * gd;
-    for (k, &i) in idx.iter().enumerate() {
-        let rec = buf.get(i);
-        let row = &mut x[k * w..(k + 1) * w];
-        row[..od].copy_from_slice(&rec[s_col..s_col + od]);
-        row[od..od + gd].copy_from_slice(&rec[lay.g()..lay.g() + gd]);
-        if actions.is_empty() {
-            row[od + gd..].copy_from_slice(&rec[lay.sg()..lay.sg() + gd]);
-        } else {
-            row[od + gd..].copy_from_slice(&actions[k * gd..(k + 1) * gd]);
-        }
+        self.td3.digest_continue(0xCBF2_9CE4_8422_2325)
     }
 }
 
@@ -475,37 +435,6 @@ fn add_action_grad(du: &mut [f32], dq: &[f32], inw: usize, from: usize, w: f32) 
     for (r, d) in du.chunks_exact_mut(ad).enumerate() {
         for (j, v) in d.iter_mut().enumerate() {
             *v += w * dq[r * inw + from + j];
-        }
-    }
-}
-
-fn mean(v: &[f32]) -> f32 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32
-}
-
-/// The scalar TD3 settings used inside an update (copied, so nothing allocates).
-#[derive(Clone, Copy)]
-struct Td3Scalars {
-    batch: usize,
-    gamma: f32,
-    tau: f32,
-    policy_noise: f32,
-    noise_clip: f32,
-    policy_delay: usize,
-}
-
-impl Td3Scalars {
-    fn of(t: &super::config::Td3Config) -> Td3Scalars {
-        Td3Scalars {
-            batch: t.batch,
-            gamma: t.gamma,
-            tau: t.tau,
-            policy_noise: t.policy_noise,
-            noise_clip: t.noise_clip,
-            policy_delay: t.policy_delay,
         }
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod adjacency;
 pub mod agent;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod config;
 pub mod controller;
@@ -13,6 +14,7 @@ pub mod cost_model;
 pub mod error;
 pub mod imagination;
 pub mod manager;
+pub mod view;
 pub mod world_model;
 
 pub use agent::{ActInfo, Agent, Mode, Transition, UpdateReport};

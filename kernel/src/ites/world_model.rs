@@ -742,6 +742,7 @@ impl WorldModel {
 /// `action_dim` actions: `reps` timed repeats of about 4 ms each (at least one minibatch)
 /// after one warm-up minibatch. On a loaded machine the best repeat estimates the code's own
 /// speed, the median what the machine delivers.
+#[cfg(feature = "bench")]
 pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize, reps: usize) -> (f64, f64) {
     let mut c = cfg.clone();
     c.capacity = 4 * c.batch + 4;

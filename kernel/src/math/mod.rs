@@ -4,6 +4,7 @@
 //! build profile and CPU feature level. The SIMD paths of [`gemm`] and [`vecops`] are chosen
 //! at run time ([`simd::best_path`]) and reproduce the scalar path bit for bit.
 
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod fpenv;
 pub mod gemm;

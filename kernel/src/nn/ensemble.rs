@@ -179,7 +179,7 @@ impl Ensemble {
         total: usize,
     ) -> usize {
         // One member with the same slots, minus what the ensemble does not duplicate.
-        let one = super::Mlp::memory_bytes_impl(spec, slots, max_rows, total);
+        let one = super::Mlp::memory_bytes_of(&spec.sizes(), slots, max_rows, total);
         let np = spec.param_count();
         one + 4 * (members - 1) * np * size_of::<f32>()
             + (total + 2 * slots + slots * (members + 1) + members) * size_of::<usize>()

@@ -4,7 +4,7 @@
 use core::fmt;
 
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
-use super::spec::{MlpSpec, Shape, init_params};
+use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
 use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
 use crate::math::Rng;
 
@@ -166,35 +166,29 @@ impl Mlp {
     /// Heap bytes [`Mlp::new`] allocates for these arguments (arena and bookkeeping),
     /// computed without allocating.
     pub fn memory_bytes(spec: &MlpSpec, max_batch: usize, slots: usize) -> usize {
-        Mlp::memory_bytes_impl(spec, slots, max_batch, slots * max_batch)
+        Mlp::memory_bytes_of(&spec.sizes(), slots, max_batch, slots * max_batch)
     }
 
     /// Heap bytes [`Mlp::with_slot_rows`] allocates, computed without allocating.
     pub fn memory_bytes_slot_rows(spec: &MlpSpec, slot_rows: &[usize]) -> usize {
         let max = slot_rows.iter().copied().max().unwrap_or(0);
-        Mlp::memory_bytes_impl(spec, slot_rows.len(), max, slot_rows.iter().sum())
+        Mlp::memory_bytes_of(&spec.sizes(), slot_rows.len(), max, slot_rows.iter().sum())
     }
 
-    pub(crate) fn memory_bytes_impl(
-        spec: &MlpSpec,
-        slots: usize,
-        max_rows: usize,
-        total_rows: usize,
-    ) -> usize {
-        let layers = spec.layers();
-        let np = spec.param_count();
-        let mut max_width = spec.inputs.max(spec.outputs);
-        let mut cols = spec.inputs + spec.outputs * (1 + spec.out_act.needs_aux() as usize);
-        for &h in &spec.hidden {
-            max_width = max_width.max(h);
-            cols += h * (1 + spec.hidden_act.needs_aux() as usize);
-        }
-        let floats = head_floats(np, 1, max_width, max_rows) + total_rows * cols;
+    /// Heap bytes of a network of sizes `z` with `slots` slots holding `total_rows` rows, the
+    /// largest `max_rows` (arena and bookkeeping), computed without allocating.
+    pub fn memory_bytes_of(z: &MlpSizes<'_>, slots: usize, max_rows: usize, total_rows: usize) -> usize {
+        let floats = head_floats(z.param_count(), 1, z.max_width(), max_rows) + total_rows * z.slot_cols();
         floats * size_of::<f32>()
             + slots * size_of::<SlotInfo>()
-            + layers * size_of::<f32>()
-            + Shape::heap_bytes(spec)
-            + spec.heap_bytes()
+            + z.layers() * size_of::<f32>()
+            + Shape::heap_bytes(z)
+            + z.spec_heap_bytes()
+    }
+
+    /// Heap bytes of [`Mlp::with_untransposed_weights`] for a network of sizes `z`.
+    pub fn untransposed_weights_bytes_of(z: &MlpSizes<'_>) -> usize {
+        z.param_count() * size_of::<f32>()
     }
 
     /// The spec this network was built from.

@@ -117,13 +117,68 @@ impl MlpSpec {
         Ok(())
     }
 
-    /// Heap bytes a clone of this spec owns.
-    pub(crate) fn heap_bytes(&self) -> usize {
-        let scale = match &self.out_act {
-            OutAct::ScaledTanh(s) => s.len() * size_of::<f32>(),
-            _ => 0,
-        };
-        self.hidden.len() * size_of::<usize>() + scale
+    /// The sizes its memory depends on.
+    pub fn sizes(&self) -> MlpSizes<'_> {
+        MlpSizes {
+            inputs: self.inputs,
+            hidden: &self.hidden,
+            outputs: self.outputs,
+            hidden_aux: self.hidden_act.needs_aux(),
+            out_aux: self.out_act.needs_aux(),
+            scales: match &self.out_act {
+                OutAct::ScaledTanh(s) => s.len(),
+                _ => 0,
+            },
+        }
+    }
+}
+
+/// What an [`MlpSpec`]'s memory depends on, borrowed: a network's bytes can be counted from
+/// widths alone, without forming (and allocating) a spec.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MlpSizes<'a> {
+    pub inputs: usize,
+    pub hidden: &'a [usize],
+    pub outputs: usize,
+    /// The hidden activation keeps an auxiliary buffer (Swish's σ).
+    pub hidden_aux: bool,
+    /// The output activation keeps an auxiliary buffer (the scaled tanh's tanh).
+    pub out_aux: bool,
+    /// Output scales the spec owns (a scaled tanh's; 0 otherwise).
+    pub scales: usize,
+}
+
+impl MlpSizes<'_> {
+    /// Number of linear layers.
+    pub fn layers(&self) -> usize {
+        self.hidden.len() + 1
+    }
+
+    /// Number of parameters.
+    pub fn param_count(&self) -> usize {
+        let mut prev = self.inputs;
+        let mut n = 0;
+        for &h in self.hidden {
+            n += prev * h + h;
+            prev = h;
+        }
+        n + prev * self.outputs + self.outputs
+    }
+
+    /// The widest of inputs, hidden widths and outputs.
+    pub fn max_width(&self) -> usize {
+        self.hidden.iter().copied().fold(self.inputs.max(self.outputs), usize::max)
+    }
+
+    /// Columns of one activation-slot row (inputs, every layer's output and auxiliary buffer).
+    pub fn slot_cols(&self) -> usize {
+        let hidden: usize = self.hidden.iter().map(|&h| h * (1 + self.hidden_aux as usize)).sum();
+        self.inputs + hidden + self.outputs * (1 + self.out_aux as usize)
+    }
+
+    /// Heap bytes a spec of these sizes owns (its hidden widths and output scales).
+    pub fn spec_heap_bytes(&self) -> usize {
+        self.hidden.len() * size_of::<usize>() + self.scales * size_of::<f32>()
     }
 }
 
@@ -216,9 +271,9 @@ impl Shape {
         Shape { layers, n_params: p, slot_cols: col, max_width }
     }
 
-    /// Heap bytes owned by a `Shape` of `spec`, without building it.
-    pub fn heap_bytes(spec: &MlpSpec) -> usize {
-        spec.layers() * size_of::<LayerShape>()
+    /// Heap bytes owned by a `Shape` of `z`, without building it.
+    pub fn heap_bytes(z: &MlpSizes<'_>) -> usize {
+        z.layers() * size_of::<LayerShape>()
     }
 }
 

@@ -22,67 +22,22 @@
 //! extra loss terms. Nothing allocates after construction.
 
 mod actor;
+pub mod core;
 mod critic;
 
+pub use self::core::{CriticLosses, Td3Core, Td3Records, Td3Sizes};
 pub use actor::{Actor, add_clipped_noise, add_exploration_noise};
 pub use critic::{Reduce, TwinCritic};
 
-use core::fmt;
+use ::core::fmt;
 
-use super::ReplayRing;
+use super::check::{self, Checked};
+use super::record::Field;
+use super::{PidConfig, ReplayRing};
 use crate::math::{FlushDenormals, Rng};
-use crate::nn::{Activation, AdamConfig, Init, Mlp, MlpSpec, OutAct};
 
-/// Heap bytes of an `Mlp` `inputs → hidden… → outputs` (ReLU hidden layers, a scaled-tanh
-/// output when `scaled`, otherwise linear) built by `Mlp::with_slot_rows` with `slots` slots
-/// holding `total_rows` rows, the largest `max_rows`, computed without allocating.
-///
-/// `Mlp::memory_bytes_impl` wants a spec; this mirrors its sum for a spec described by
-/// widths, and takes the sizes of `Mlp`'s bookkeeping entries from two probes of that
-/// function on a spec that owns no heap memory. The allocation tests check the result
-/// against the bytes construction really keeps.
-pub(crate) fn mlp_bytes(
-    inputs: usize,
-    hidden: &[usize],
-    outputs: usize,
-    scaled: bool,
-    slots: usize,
-    max_rows: usize,
-    total_rows: usize,
-) -> usize {
-    let probe = MlpSpec {
-        inputs: 1,
-        hidden: Vec::new(),
-        outputs: 1,
-        hidden_act: Activation::Relu,
-        out_act: OutAct::Identity,
-        init: Init::TorchDefault,
-    };
-    // One linear layer of 2 parameters: 4·2 floats, one layer's l2 entry and shape entry.
-    let bare = Mlp::memory_bytes_impl(&probe, 0, 0, 0);
-    let per_slot = Mlp::memory_bytes_impl(&probe, 1, 0, 0) - bare;
-    let per_layer = bare - 4 * 2 * size_of::<f32>();
-    let layers = hidden.len() + 1;
-    let mut params = 0;
-    let mut prev = inputs;
-    let mut max_width = inputs.max(outputs);
-    let mut cols = inputs + outputs * (1 + scaled as usize);
-    for &h in hidden {
-        params += prev * h + h;
-        prev = h;
-        max_width = max_width.max(h);
-        cols += h;
-    }
-    params += prev * outputs + outputs;
-    let floats = 4 * params + 2 * max_rows * max_width + total_rows * cols;
-    floats * size_of::<f32>()
-        + slots * per_slot
-        + layers * per_layer
-        + size_of_val(hidden)
-        + if scaled { outputs * size_of::<f32>() } else { 0 }
-}
-
-/// Settings of the flat TD3 learner. Noise parameters are in absolute action units.
+/// The settings of a TD3 learner (the flat [`Td3`], the ITES manager and controller). Noise
+/// parameters are in absolute action units.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Td3Config {
     /// Hidden widths of the actor and of each critic head (ReLU).
@@ -92,7 +47,7 @@ pub struct Td3Config {
     /// Critic Adam learning rate.
     pub critic_lr: f64,
     /// Critic Adam weight decay (PyTorch's L2 on every critic parameter).
-    pub critic_wd: f64,
+    pub critic_weight_decay: f64,
     /// Discount γ.
     pub gamma: f32,
     /// Polyak rate τ of all targets.
@@ -101,14 +56,14 @@ pub struct Td3Config {
     pub policy_noise: f32,
     /// Target policy smoothing clip c.
     pub noise_clip: f32,
-    /// Exploration noise σ of [`Td3::act`].
+    /// Exploration noise σ.
     pub expl_sigma: f32,
     /// An actor step and target updates every `policy_delay` critic steps (the reference:
     /// 1; sfujim: 2).
     pub policy_delay: usize,
     /// Minibatch size.
     pub batch: usize,
-    /// Replay capacity in transitions.
+    /// Replay capacity in records.
     pub buffer_capacity: usize,
 }
 
@@ -121,7 +76,7 @@ impl Default for Td3Config {
             hidden: vec![300, 300],
             actor_lr: 1e-4,
             critic_lr: 1e-3,
-            critic_wd: 1e-4,
+            critic_weight_decay: 1e-4,
             gamma: 0.99,
             tau: 0.005,
             policy_noise: 0.2,
@@ -134,55 +89,78 @@ impl Default for Td3Config {
     }
 }
 
+/// The full names of a [`Td3Config`]'s fields in error messages.
+#[derive(Clone, Copy, Debug)]
+pub struct Td3FieldNames {
+    pub hidden: &'static str,
+    pub actor_lr: &'static str,
+    pub critic_lr: &'static str,
+    pub critic_weight_decay: &'static str,
+    pub gamma: &'static str,
+    pub tau: &'static str,
+    pub policy_noise: &'static str,
+    pub noise_clip: &'static str,
+    pub expl_sigma: &'static str,
+    pub policy_delay: &'static str,
+    pub batch: &'static str,
+    pub buffer_capacity: &'static str,
+}
+
+/// The [`Td3FieldNames`] of a configuration nested under `prefix` (a string literal such as
+/// `"manager.td3."`).
+#[macro_export]
+macro_rules! td3_field_names {
+    ($prefix:literal) => {
+        $crate::rl::td3::Td3FieldNames {
+            hidden: concat!($prefix, "hidden"),
+            actor_lr: concat!($prefix, "actor_lr"),
+            critic_lr: concat!($prefix, "critic_lr"),
+            critic_weight_decay: concat!($prefix, "critic_weight_decay"),
+            gamma: concat!($prefix, "gamma"),
+            tau: concat!($prefix, "tau"),
+            policy_noise: concat!($prefix, "policy_noise"),
+            noise_clip: concat!($prefix, "noise_clip"),
+            expl_sigma: concat!($prefix, "expl_sigma"),
+            policy_delay: concat!($prefix, "policy_delay"),
+            batch: concat!($prefix, "batch"),
+            buffer_capacity: concat!($prefix, "buffer_capacity"),
+        }
+    };
+}
+
 impl Td3Config {
-    /// Checks every field (see [`Td3Error::Config`] for the messages).
+    /// Checks every field (see [`Td3Error::Config`]).
     pub fn validate(&self) -> Result<(), Td3Error> {
-        let bad = |what: &'static str| Err(Td3Error::Config(what));
-        if self.hidden.contains(&0) {
-            return bad("hidden widths must be positive");
+        self.check(&td3_field_names!("")).map_err(|e| Td3Error::Config { field: e.field, message: e.message })
+    }
+
+    /// Checks every field; an error names the field as `names` spell it.
+    pub fn check(&self, names: &Td3FieldNames) -> Checked {
+        let n = names;
+        check::hidden(n.hidden, &self.hidden)?;
+        check::positive(n.actor_lr, self.actor_lr, 10.0)?;
+        check::positive(n.critic_lr, self.critic_lr, 10.0)?;
+        check::non_negative(n.critic_weight_decay, self.critic_weight_decay, 10.0)?;
+        if !(self.gamma >= 0.0 && self.gamma < 1.0) {
+            return check::fail(n.gamma, format!("{} is outside [0, 1)", self.gamma));
         }
-        if !(self.actor_lr.is_finite() && self.actor_lr > 0.0) {
-            return bad("actor_lr must be finite and positive");
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return check::fail(n.tau, format!("{} is outside (0, 1]", self.tau));
         }
-        if !(self.critic_lr.is_finite() && self.critic_lr > 0.0) {
-            return bad("critic_lr must be finite and positive");
-        }
-        if !(self.critic_wd.is_finite() && self.critic_wd >= 0.0) {
-            return bad("critic_wd must be finite and non-negative");
-        }
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return bad("gamma must be in [0, 1]");
-        }
-        if !(0.0..=1.0).contains(&self.tau) {
-            return bad("tau must be in [0, 1]");
-        }
-        if !(self.policy_noise.is_finite() && self.policy_noise >= 0.0) {
-            return bad("policy_noise must be finite and non-negative");
-        }
-        if !(self.noise_clip.is_finite() && self.noise_clip >= 0.0) {
-            return bad("noise_clip must be finite and non-negative");
-        }
-        if !(self.expl_sigma.is_finite() && self.expl_sigma >= 0.0) {
-            return bad("expl_sigma must be finite and non-negative");
-        }
-        if self.policy_delay == 0 {
-            return bad("policy_delay must be at least 1");
-        }
-        if self.batch == 0 {
-            return bad("batch must be positive");
-        }
-        if self.buffer_capacity == 0 {
-            return bad("buffer_capacity must be positive");
-        }
-        Ok(())
+        check::non_negative(n.policy_noise, self.policy_noise, 1e6)?;
+        check::non_negative(n.noise_clip, self.noise_clip, 1e6)?;
+        check::non_negative(n.expl_sigma, self.expl_sigma, 1e6)?;
+        check::count(n.policy_delay, self.policy_delay, 1, 1000)?;
+        check::count(n.batch, self.batch, 1, 65_536)?;
+        check::count(n.buffer_capacity, self.buffer_capacity, 1, 100_000_000)
     }
 }
 
 /// Errors of [`Td3`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Td3Error {
-    /// An invalid [`Td3Config`] field, or invalid dimensions / action scales.
-    Config(&'static str),
+    /// An invalid [`Td3Config`] field (named), or invalid dimensions / action scales.
+    Config { field: &'static str, message: String },
     /// A slice argument of the wrong length.
     Length {
         /// Which argument.
@@ -199,7 +177,7 @@ pub enum Td3Error {
 impl fmt::Display for Td3Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Td3Error::Config(what) => write!(f, "invalid TD3 configuration: {what}"),
+            Td3Error::Config { field, message } => write!(f, "invalid TD3 configuration: {field}: {message}"),
             Td3Error::Length { what, got, want } => write!(f, "{what} has {got} entries, expected {want}"),
             Td3Error::NonFinite(what) => write!(f, "{what} is not finite"),
         }
@@ -219,73 +197,86 @@ pub struct Td3Report {
     pub actor_loss: Option<f32>,
 }
 
-/// The flat TD3 learner: an [`Actor`], a [`TwinCritic`] over `[s, a]`, and a replay ring
-/// of records `[s, a, r, s', done]`.
+crate::record_layout! {
+    /// A flat TD3 transition: `[s, a, r, s', done]`.
+    pub struct FlatRecord(obs, act) { s: obs, a: act, reward: 1, s2: obs, done: 1 }
+}
+
+impl Td3Records for FlatRecord {
+    fn policy_inputs(&self) -> usize {
+        self.s.len
+    }
+    fn policy_input(&self, rec: &[f32], row: &mut [f32]) {
+        row.copy_from_slice(self.s.of(rec));
+    }
+    fn next_policy_input(&self, rec: &[f32], row: &mut [f32]) {
+        row.copy_from_slice(self.s2.of(rec));
+    }
+    fn action(&self) -> Field {
+        self.a
+    }
+    fn reward(&self) -> Field {
+        self.reward
+    }
+    fn done(&self) -> Field {
+        self.done
+    }
+    fn cost(&self) -> Field {
+        unreachable!("the flat TD3 learner has no cost critic")
+    }
+}
+
+/// The flat TD3 learner: the shared [`Td3Core`] over records `[s, a, r, s', done]`, with the
+/// actor loss `−mean Q1(s, π(s))`.
 #[derive(Clone, Debug)]
 pub struct Td3 {
     cfg: Td3Config,
-    obs: usize,
-    act: usize,
-    actor: Actor,
-    critic: TwinCritic,
-    ring: ReplayRing,
-    idx: Vec<usize>,
-    /// `batch` each: target values, then regression targets.
-    tq: Vec<f32>,
-    y: Vec<f32>,
-    /// `batch × (obs + act)`: `∂Q1/∂[s, a]`, then `batch × act`: dL/du.
-    dq: Vec<f32>,
-    du: Vec<f32>,
-    critic_steps: u64,
+    core: Td3Core<FlatRecord>,
 }
 
 impl Td3 {
+    /// The core's sizes for these arguments.
+    fn sizes(cfg: &Td3Config, obs_dim: usize, act_dim: usize) -> Td3Sizes<'_> {
+        Td3Sizes {
+            policy_inputs: obs_dim,
+            actions: act_dim,
+            hidden: &cfg.hidden,
+            batch: cfg.batch,
+            capacity: cfg.buffer_capacity,
+            record_width: FlatRecord::new(obs_dim, act_dim).width(),
+            actor_slots: 1,
+            untransposed_actor: false,
+            cost_critic: false,
+        }
+    }
+
     /// A learner for observations of `obs_dim` floats and actions in `[−scale, scale]`
     /// (`scale.len()` actions), its weights drawn from `init` (actor, then Q1, then Q2).
     pub fn new(cfg: &Td3Config, obs_dim: usize, scale: &[f32], init: &mut Rng) -> Result<Td3, Td3Error> {
         let _fp = FlushDenormals::new();
         cfg.validate()?;
+        let bad = |field, message: &str| Err(Td3Error::Config { field, message: message.into() });
         if obs_dim == 0 {
-            return Err(Td3Error::Config("obs_dim must be positive"));
+            return bad("obs_dim", "must be positive");
         }
         if scale.is_empty() || !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
-            return Err(Td3Error::Config("action scales must be finite, positive and at least one"));
+            return bad("scale", "action scales must be finite, positive and at least one");
         }
         let act = scale.len();
-        let b = cfg.batch;
-        let actor = Actor::new(obs_dim, &cfg.hidden, scale, AdamConfig::new(cfg.actor_lr), b, 1, init);
-        let critic_adam = AdamConfig::new(cfg.critic_lr).weight_decay(cfg.critic_wd);
-        let critic = TwinCritic::new(obs_dim + act, &cfg.hidden, critic_adam, b, init);
-        Ok(Td3 {
-            cfg: cfg.clone(),
-            obs: obs_dim,
-            act,
-            actor,
-            critic,
-            ring: ReplayRing::new(Td3::record_width(obs_dim, act), cfg.buffer_capacity),
-            idx: vec![0; b],
-            tq: vec![0.0; b],
-            y: vec![0.0; b],
-            dq: vec![0.0; b * (obs_dim + act)],
-            du: vec![0.0; b * act],
-            critic_steps: 0,
-        })
+        let z = Td3::sizes(cfg, obs_dim, act);
+        let records = FlatRecord::new(obs_dim, act);
+        let core = Td3Core::new(&z, cfg, scale, PidConfig::default(), records, init);
+        Ok(Td3 { cfg: cfg.clone(), core })
     }
 
     /// Floats per replay record, `[s, a, r, s', done]`.
     pub fn record_width(obs_dim: usize, act_dim: usize) -> usize {
-        2 * obs_dim + act_dim + 2
+        FlatRecord::new(obs_dim, act_dim).width()
     }
 
     /// Heap bytes [`Td3::new`] keeps for these arguments, computed without allocating.
     pub fn memory_bytes(cfg: &Td3Config, obs_dim: usize, act_dim: usize) -> usize {
-        let b = cfg.batch;
-        cfg.hidden.len() * size_of::<usize>()
-            + Actor::memory_bytes(obs_dim, &cfg.hidden, act_dim, b, 1)
-            + TwinCritic::memory_bytes(obs_dim + act_dim, &cfg.hidden, b)
-            + ReplayRing::memory_bytes(Td3::record_width(obs_dim, act_dim), cfg.buffer_capacity)
-            + b * size_of::<usize>()
-            + (2 * b + b * (obs_dim + act_dim) + b * act_dim) * size_of::<f32>()
+        cfg.hidden.len() * size_of::<usize>() + Td3::sizes(cfg, obs_dim, act_dim).memory_bytes()
     }
 
     /// The configuration.
@@ -295,42 +286,42 @@ impl Td3 {
 
     /// Observation width.
     pub fn obs_dim(&self) -> usize {
-        self.obs
+        self.core.records.s.len
     }
 
     /// Action width.
     pub fn act_dim(&self) -> usize {
-        self.act
+        self.core.records.a.len
     }
 
     /// The actor.
     pub fn actor(&self) -> &Actor {
-        &self.actor
+        &self.core.actor
     }
 
     /// The actor, mutable.
     pub fn actor_mut(&mut self) -> &mut Actor {
-        &mut self.actor
+        &mut self.core.actor
     }
 
     /// The critics.
     pub fn critic(&self) -> &TwinCritic {
-        &self.critic
+        &self.core.critic
     }
 
     /// The critics, mutable.
     pub fn critic_mut(&mut self) -> &mut TwinCritic {
-        &mut self.critic
+        &mut self.core.critic
     }
 
     /// The replay ring.
     pub fn replay(&self) -> &ReplayRing {
-        &self.ring
+        &self.core.ring
     }
 
     /// Critic steps taken so far.
     pub fn critic_steps(&self) -> u64 {
-        self.critic_steps
+        self.core.critic_steps()
     }
 
     /// The action for `obs`: `π(obs)`, plus with `explore` Gaussian noise of σ =
@@ -343,22 +334,23 @@ impl Td3 {
         out: &mut [f32],
     ) -> Result<(), Td3Error> {
         let _fp = FlushDenormals::new();
-        check_len("obs", obs.len(), self.obs)?;
-        check_len("action", out.len(), self.act)?;
+        check_len("obs", obs.len(), self.obs_dim())?;
+        check_len("action", out.len(), self.act_dim())?;
         if !obs.iter().all(|v| v.is_finite()) {
             return Err(Td3Error::NonFinite("obs"));
         }
-        self.actor.act(obs, out);
+        let actor = &mut self.core.actor;
+        actor.act(obs, out);
         if explore {
-            add_exploration_noise(out, self.actor.scale(), self.cfg.expl_sigma, rng);
+            add_exploration_noise(out, actor.scale(), self.cfg.expl_sigma, rng);
         }
         Ok(())
     }
 
     /// A uniform random action in `[−scale, scale)` (warm-up exploration).
     pub fn random_action(&self, rng: &mut Rng, out: &mut [f32]) -> Result<(), Td3Error> {
-        check_len("action", out.len(), self.act)?;
-        for (o, &s) in out.iter_mut().zip(self.actor.scale()) {
+        check_len("action", out.len(), self.act_dim())?;
+        for (o, &s) in out.iter_mut().zip(self.core.actor.scale()) {
             *o = rng.range_f32(-s, s);
         }
         Ok(())
@@ -366,20 +358,20 @@ impl Td3 {
 
     /// Stores the transition `(s, a, r, s', done)`.
     pub fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<(), Td3Error> {
-        check_len("s", s.len(), self.obs)?;
-        check_len("a", a.len(), self.act)?;
-        check_len("s2", s2.len(), self.obs)?;
+        check_len("s", s.len(), self.obs_dim())?;
+        check_len("a", a.len(), self.act_dim())?;
+        check_len("s2", s2.len(), self.obs_dim())?;
         let finite = |x: &[f32]| x.iter().all(|v| v.is_finite());
         if !(finite(s) && finite(a) && finite(s2) && r.is_finite()) {
             return Err(Td3Error::NonFinite("transition"));
         }
-        let (o, k) = (self.obs, self.act);
-        self.ring.push_with(|rec| {
-            rec[..o].copy_from_slice(s);
-            rec[o..o + k].copy_from_slice(a);
-            rec[o + k] = r;
-            rec[o + k + 1..2 * o + k + 1].copy_from_slice(s2);
-            rec[2 * o + k + 1] = if done { 1.0 } else { 0.0 };
+        let l = self.core.records;
+        self.core.ring.push_with(|rec| {
+            l.s.of_mut(rec).copy_from_slice(s);
+            l.a.of_mut(rec).copy_from_slice(a);
+            rec[l.reward.off] = r;
+            l.s2.of_mut(rec).copy_from_slice(s2);
+            rec[l.done.off] = if done { 1.0 } else { 0.0 };
         });
         Ok(())
     }
@@ -390,54 +382,23 @@ impl Td3 {
     /// updates. Does nothing (batch 0) while the buffer is empty.
     pub fn update(&mut self, rng: &mut Rng) -> Td3Report {
         let _fp = FlushDenormals::new();
-        let n = self.ring.sample(rng, self.cfg.batch, &mut self.idx);
-        if n == 0 {
-            return Td3Report { batch: 0, critic_loss: 0.0, actor_loss: None };
-        }
-        let (o, k) = (self.obs, self.act);
-        let cin = o + k;
-        let idx = &self.idx[..n];
-
-        // Target: ã' = clip(π'(s') + clip(σε, ±c), ±scale); y = r + γ(1 − d)·min(Q1', Q2').
-        let x = self.actor.target_input_mut(n);
-        for (row, &i) in x.chunks_exact_mut(o).zip(idx) {
-            row.copy_from_slice(&self.ring.get(i)[cin + 1..cin + 1 + o]);
-        }
-        self.actor.target_forward_staged(n);
-        let a2 = self.actor.smoothed_target_action(self.cfg.policy_noise, self.cfg.noise_clip, rng);
-        let x = self.critic.target_input_mut(n);
-        for ((row, &i), a) in x.chunks_exact_mut(cin).zip(idx).zip(a2.chunks_exact(k)) {
-            row[..o].copy_from_slice(&self.ring.get(i)[cin + 1..cin + 1 + o]);
-            row[o..].copy_from_slice(a);
-        }
-        self.critic.target_value_staged(n, Reduce::Min, &mut self.tq[..n]);
-        let gamma = self.cfg.gamma;
-        for ((y, &t), &i) in self.y.iter_mut().zip(&self.tq[..n]).zip(idx) {
-            let rec = self.ring.get(i);
-            let not_done = 1.0 - rec[2 * o + k + 1];
-            *y = rec[cin] + not_done * gamma * t;
-        }
-
-        // Critic: Huber on both heads at [s, a].
-        let x = self.critic.input_mut(n);
-        for (row, &i) in x.chunks_exact_mut(cin).zip(idx) {
-            row.copy_from_slice(&self.ring.get(i)[..cin]);
-        }
-        let critic_loss = self.critic.step_staged(&self.y[..n], n);
-        self.critic_steps += 1;
-
+        let c = self.core.critic_step(rng);
         let mut actor_loss = None;
-        if self.critic_steps.is_multiple_of(self.cfg.policy_delay as u64) {
-            let x = self.actor.input_mut(0, n);
-            for (row, &i) in x.chunks_exact_mut(o).zip(&self.idx[..n]) {
-                row.copy_from_slice(&self.ring.get(i)[..o]);
-            }
-            actor_loss = Some(self.actor_q_grad_staged(n));
-            self.actor.step();
-            self.critic.soft_update(self.cfg.tau);
-            self.actor.soft_update(self.cfg.tau);
+        if self.core.actor_due() {
+            self.core.policy_forward();
+            actor_loss = Some(self.actor_q_step());
+            self.core.finish_actor_step(0.0);
         }
-        Td3Report { batch: n, critic_loss, actor_loss }
+        Td3Report { batch: c.rows, critic_loss: c.critic, actor_loss }
+    }
+
+    /// `L_π = −mean Q1(s, π(s))` at the actions of the actor's slot 0, its gradient added to
+    /// the actor's (critic parameters get none).
+    fn actor_q_step(&mut self) -> f32 {
+        let loss = self.core.q_loss_grad();
+        let (actor, da) = self.core.actor_and_da();
+        actor.backward(0, da, None);
+        loss
     }
 
     /// Adds the gradient of `L_π = −mean_r Q1(s_r, π(s_r))` over the `n` states `states`
@@ -446,41 +407,18 @@ impl Td3 {
     pub fn actor_loss_grad(&mut self, states: &[f32], n: usize) -> f32 {
         let _fp = FlushDenormals::new();
         assert!(n <= self.cfg.batch, "Td3::actor_loss_grad: {n} rows exceed the batch {}", self.cfg.batch);
-        self.actor.input_mut(0, n).copy_from_slice(states);
-        self.actor_q_grad_staged(n)
-    }
-
-    /// [`Td3::actor_loss_grad`] on states already in the actor's slot 0.
-    fn actor_q_grad_staged(&mut self, n: usize) -> f32 {
-        let (o, k) = (self.obs, self.act);
-        let cin = o + k;
-        self.actor.forward_staged(0, n);
-        let s = self.actor.input_mut(0, n);
-        let x = self.critic.input_mut(n);
-        for (row, st) in x.chunks_exact_mut(cin).zip(s.chunks_exact(o)) {
-            row[..o].copy_from_slice(st);
-        }
-        let u = self.actor.output(0);
-        for (row, a) in x.chunks_exact_mut(cin).zip(u.chunks_exact(k)) {
-            row[o..].copy_from_slice(a);
-        }
-        let w = (-1.0 / n as f64) as f32;
-        let dq = &mut self.dq[..n * cin];
-        let q = self.critic.q1_input_grad_staged(n, w, dq);
-        let loss = -(q.iter().map(|&v| v as f64).sum::<f64>() / n as f64) as f32;
-        for (du, row) in self.du.chunks_exact_mut(k).zip(dq.chunks_exact(cin)) {
-            du.copy_from_slice(&row[o..]);
-        }
-        self.actor.backward(0, &self.du[..n * k], None);
-        loss
+        self.core.set_rows(n);
+        self.core.actor.input_mut(0, n).copy_from_slice(states);
+        self.core.actor.forward_staged(0, n);
+        self.actor_q_step()
     }
 
     /// FNV-1a digest of every weight, Adam moment and step count (actor, then critics),
     /// and of the number of critic steps.
     pub fn digest(&self) -> u64 {
-        let h = self.actor.digest();
-        let h = self.critic.digest_continue(h);
-        actor::digest_steps(h, self.critic_steps)
+        let h = self.core.actor.digest();
+        let h = self.core.critic.digest_continue(h);
+        actor::digest_steps(h, self.core.critic_steps())
     }
 }
 
@@ -503,7 +441,7 @@ mod tests {
         let cases: [Case; 8] = [
             (|c| c.hidden = vec![4, 0], "hidden"),
             (|c| c.actor_lr = f64::NAN, "actor_lr"),
-            (|c| c.critic_wd = -1.0, "critic_wd"),
+            (|c| c.critic_weight_decay = -1.0, "critic_weight_decay"),
             (|c| c.gamma = 1.5, "gamma"),
             (|c| c.noise_clip = -0.1, "noise_clip"),
             (|c| c.policy_delay = 0, "policy_delay"),
@@ -514,7 +452,7 @@ mod tests {
             let mut c = small();
             mutate(&mut c);
             match c.validate() {
-                Err(Td3Error::Config(msg)) => assert!(msg.starts_with(field), "{field}: {msg}"),
+                Err(Td3Error::Config { field: f, .. }) => assert_eq!(f, field),
                 other => panic!("{field}: {other:?}"),
             }
         }

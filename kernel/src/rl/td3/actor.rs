@@ -1,9 +1,8 @@
 //! The deterministic TD3 actor: an online and a target `scale ⊙ tanh` MLP with Adam.
 
-use super::mlp_bytes;
 use crate::math::Rng;
 use crate::nn::optim::digest_continue;
-use crate::nn::{AdamConfig, Mlp, MlpSpec, OutAct};
+use crate::nn::{AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
 
 /// A deterministic policy `π(x) = scale ⊙ tanh(MLP(x))` with a target copy `π'` and Adam.
 ///
@@ -78,10 +77,14 @@ impl Actor {
         self
     }
 
+    /// The sizes of the actor's networks (ReLU hidden layers, a scaled-tanh output).
+    fn net_sizes(inputs: usize, hidden: &[usize], actions: usize) -> MlpSizes<'_> {
+        MlpSizes { inputs, hidden, outputs: actions, hidden_aux: false, out_aux: true, scales: actions }
+    }
+
     /// Heap bytes of [`Actor::with_untransposed_weights`].
     pub fn untransposed_weights_bytes(inputs: usize, hidden: &[usize], actions: usize) -> usize {
-        let spec = MlpSpec::new(inputs, hidden, actions);
-        Mlp::untransposed_weights_bytes(&spec)
+        Mlp::untransposed_weights_bytes_of(&Actor::net_sizes(inputs, hidden, actions))
     }
 
     /// Heap bytes [`Actor::new`] keeps for these arguments, computed without allocating.
@@ -92,8 +95,11 @@ impl Actor {
         max_batch: usize,
         slots: usize,
     ) -> usize {
-        mlp_bytes(inputs, hidden, actions, true, slots + 1, max_batch, slots * max_batch + 1)
-            + mlp_bytes(inputs, hidden, actions, true, 1, max_batch, max_batch)
+        let z = Actor::net_sizes(inputs, hidden, actions);
+        // The online network: `slots` training slots and the one-row acting slot; the target:
+        // one slot.
+        Mlp::memory_bytes_of(&z, slots + 1, max_batch, slots * max_batch + 1)
+            + Mlp::memory_bytes_of(&z, 1, max_batch, max_batch)
             + actions * size_of::<f32>()
             + max_batch * actions * size_of::<f32>()
     }

@@ -1,11 +1,10 @@
 //! Twin Q critics with targets: the clipped double-Q target and the Huber critic step.
 
 use super::actor::digest_steps;
-use super::mlp_bytes;
 use crate::math::Rng;
 use crate::nn::loss::huber;
 use crate::nn::optim::digest_continue;
-use crate::nn::{AdamConfig, Mlp, MlpSpec};
+use crate::nn::{AdamConfig, Mlp, MlpSizes, MlpSpec};
 
 /// How the two target heads are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -77,7 +76,8 @@ impl TwinCritic {
     /// Heap bytes [`TwinCritic::new`] keeps for these arguments, computed without
     /// allocating.
     pub fn memory_bytes(inputs: usize, hidden: &[usize], max_batch: usize) -> usize {
-        4 * mlp_bytes(inputs, hidden, 1, false, 1, max_batch, max_batch) + 3 * max_batch * size_of::<f32>()
+        let z = MlpSizes { inputs, hidden, outputs: 1, hidden_aux: false, out_aux: false, scales: 0 };
+        4 * Mlp::memory_bytes_of(&z, 1, max_batch, max_batch) + 3 * max_batch * size_of::<f32>()
     }
 
     /// Input width.
