@@ -12,7 +12,9 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use ites::ites::{Algo, Config, Preset};
 use ites::sim::registry;
-use ites::train::{EvalResult, Trainer, default_preset_for_env, default_steps, task_from_spec};
+use ites::train::{
+    EvalResult, Trainer, default_preset_for_env, default_steps, primary_metric, task_from_spec,
+};
 
 #[derive(Parser)]
 #[command(name = "ites", version, about = "Train, evaluate and benchmark the ITES agent")]
@@ -350,33 +352,18 @@ fn write_outputs(
         cfg.memory_bytes()
     );
     std::fs::write(out.join("summary.json"), j)?;
-    let perf: Vec<(f64, f64)> = evals
-        .iter()
-        .map(|e| {
-            (
-                e.step as f64,
-                if a.env.starts_with("SafeAnt") || a.env.starts_with("SafePusher") {
-                    e.success_rate
-                } else {
-                    e.mean_reward
-                },
-            )
-        })
-        .collect();
+    let metric = primary_metric(&a.env);
+    let perf: Vec<(f64, f64)> = evals.iter().map(|e| (e.step as f64, metric.of(e))).collect();
     let cost: Vec<(f64, f64)> = evals.iter().map(|e| (e.step as f64, e.mean_cost)).collect();
     let mut c = plot::Canvas::new(900, 360);
-    let perf_title = if a.env.starts_with("SafeAnt") || a.env.starts_with("SafePusher") {
-        "SUCCESS RATE"
-    } else {
-        "EPISODE REWARD"
-    };
+    let perf_title = metric.name().to_ascii_uppercase();
     plot::panel(
         &mut c,
         0,
         0,
         450,
         360,
-        perf_title,
+        &perf_title,
         &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200] }],
         None,
     );

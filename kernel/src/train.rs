@@ -7,7 +7,8 @@
 use crate::ites::agent::{Agent, Mode, Transition};
 use crate::ites::{Algo, Config, Error as AgentError, Preset, Task};
 use crate::math::Rng;
-use crate::sim::{Env, EnvSpec, ResetMode, SimError, registry};
+use crate::sim::registry::{self, Family};
+use crate::sim::{Env, EnvSpec, ResetMode, SimError};
 
 /// The agent's view of an environment spec.
 pub fn task_from_spec(spec: &EnvSpec) -> Task {
@@ -29,17 +30,53 @@ pub fn task_from_spec(spec: &EnvSpec) -> Task {
     }
 }
 
-/// The preset that carries the reference hyperparameters of an environment.
-pub fn preset_for_env(name: &str) -> Preset {
-    if name.starts_with("SafeAntMaze") {
-        Preset::AntMaze
-    } else if name.starts_with("SafePusher") {
-        Preset::Pusher
-    } else if name == "HazardReach" {
-        Preset::Small
-    } else {
-        Preset::SafetyGym
+/// The number an evaluation is judged by first (what `ites train` plots beside the cost).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Metric {
+    /// [`EvalResult::success_rate`]: the goal-reaching benchmarks.
+    SuccessRate,
+    /// [`EvalResult::mean_reward`].
+    EpisodeReward,
+}
+
+impl Metric {
+    /// The metric's value in an evaluation.
+    pub fn of(self, e: &EvalResult) -> f64 {
+        match self {
+            Metric::SuccessRate => e.success_rate,
+            Metric::EpisodeReward => e.mean_reward,
+        }
     }
+
+    /// What the metric is called (`success rate`, `episode reward`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::SuccessRate => "success rate",
+            Metric::EpisodeReward => "episode reward",
+        }
+    }
+}
+
+/// The reference preset and the primary metric of each environment family.
+pub fn family_defaults(family: Family) -> (Preset, Metric) {
+    match family {
+        Family::SafetyGym => (Preset::SafetyGym, Metric::EpisodeReward),
+        Family::AntMaze => (Preset::AntMaze, Metric::SuccessRate),
+        Family::Pusher => (Preset::Pusher, Metric::SuccessRate),
+        Family::HazardReach => (Preset::Small, Metric::EpisodeReward),
+    }
+}
+
+/// The preset that carries the reference hyperparameters of an environment (its family's;
+/// the Safety Gym one for a name the registry does not know).
+pub fn preset_for_env(name: &str) -> Preset {
+    registry::family(name).map_or(Preset::SafetyGym, |f| family_defaults(f).0)
+}
+
+/// The primary metric of an environment (its family's; episode reward for a name the
+/// registry does not know).
+pub fn primary_metric(name: &str) -> Metric {
+    registry::family(name).map_or(Metric::EpisodeReward, |f| family_defaults(f).1)
 }
 
 /// The preset `ites train` uses when none is given: the reference one

@@ -337,18 +337,6 @@ fn png_is_valid_and_decodes_to_the_image() {
 
 #[test]
 fn every_registered_environment_renders() {
-    for name in [
-        "PointGoal1",
-        "PointGoal1Sparse",
-        "CarGoal1",
-        "CarGoal1Sparse",
-        "SafeAntMazeC",
-        "SafeAntMazeW",
-        "SafePusher",
-        "SafePusherCircle",
-    ] {
-        assert!(registry::names().contains(&name), "{name} is registered");
-    }
     assert!(matches!(registry::make("NoSuchEnv"), Err(ites::sim::SimError::UnknownEnv(_))));
     for name in registry::names() {
         assert!(!registry::description(name).unwrap().is_empty());

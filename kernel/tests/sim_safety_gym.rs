@@ -8,6 +8,7 @@ mod counting_alloc;
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
 use ites::math::Rng;
+use ites::sim::registry::{self, Family};
 use ites::sim::safety_gym::{
     self, EPISODE_STEPS, HAZARD_RADIUS, KEEPOUT_GOAL, KEEPOUT_HAZARD, KEEPOUT_ROBOT, KEEPOUT_VASE,
     LIDAR_BINS, Robot, SafetyGym, SafetyGymConfig,
@@ -105,7 +106,17 @@ fn observation_sizes_and_spec() {
         }
         assert_eq!(e.desired_goal(), &e.goal());
     }
-    for name in ["PointGoal1", "PointGoal1Sparse", "CarGoal1", "CarGoal1Sparse"] {
+    // The registry's Safety Gym rows are the four Goal1 configurations, each by its name.
+    let names: Vec<&str> =
+        registry::ENVS.iter().filter(|e| e.family == Family::SafetyGym).map(|e| e.name).collect();
+    assert_eq!(names.len(), 4);
+    for robot in [Robot::Point, Robot::Car] {
+        for sparse in [false, true] {
+            let cfg = SafetyGymConfig { robot, sparse, full_observation: false };
+            assert!(names.contains(&cfg.name()), "{} is not registered", cfg.name());
+        }
+    }
+    for name in names {
         assert_eq!(SafetyGym::from_name(name, false).unwrap().spec().name, name);
     }
     assert!(matches!(SafetyGym::from_name("AntGoal1", false), Err(SimError::UnknownEnv(_))));
