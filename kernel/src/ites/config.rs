@@ -27,58 +27,115 @@ pub enum Algo {
     Td3Img,
 }
 
+/// One row of [`ALGOS`]: a variant, its command-line name, the parts it switches on and a
+/// short description.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AlgoInfo {
+    pub algo: Algo,
+    pub name: &'static str,
+    pub switches: Switches,
+    pub description: &'static str,
+}
+
+/// Every algorithm variant, in the declaration order of [`Algo`] (checked when compiling).
+/// Adding a variant is its configuration plus one row here. The columns of
+/// [`Switches::of`] are: hierarchical, manager cost model, manager cost critic, imagination,
+/// controller cost critic.
+pub const ALGOS: [AlgoInfo; 8] = [
+    AlgoInfo {
+        algo: Algo::Ites,
+        name: "ites",
+        switches: Switches::of(true, true, true, true, false),
+        description: "the full method",
+    },
+    AlgoInfo {
+        algo: Algo::Hrac,
+        name: "hrac",
+        switches: Switches::of(true, false, false, false, false),
+        description: "adjacency-constrained hierarchical RL without safety terms",
+    },
+    AlgoInfo {
+        algo: Algo::HracLag,
+        name: "hrac-lag",
+        switches: Switches::of(true, false, true, false, false),
+        description: "HRAC with a manager cost critic and PID Lagrangian",
+    },
+    AlgoInfo {
+        algo: Algo::ItesNoLls,
+        name: "ites-no-lls",
+        switches: Switches::of(true, true, true, false, false),
+        description: "ITES without low-level safety (no imagination)",
+    },
+    AlgoInfo {
+        algo: Algo::ItesNoHls,
+        name: "ites-no-hls",
+        switches: Switches::of(true, false, false, true, false),
+        description: "ITES without high-level safety",
+    },
+    AlgoInfo {
+        algo: Algo::ItesNoQch,
+        name: "ites-no-qch",
+        switches: Switches::of(true, true, false, true, false),
+        description: "ITES without the manager cost critic",
+    },
+    AlgoInfo {
+        algo: Algo::Td3Lag,
+        name: "td3-lag",
+        switches: Switches::of(false, false, false, false, true),
+        description: "flat TD3 with a cost critic and PID Lagrangian",
+    },
+    AlgoInfo {
+        algo: Algo::Td3Img,
+        name: "td3-img",
+        switches: Switches::of(false, false, false, true, false),
+        description: "flat TD3 with imagined safety",
+    },
+];
+
+// Row i of ALGOS holds the variant declared i-th, so `ALGOS[algo as usize]` is its row.
+const _: () = {
+    let mut i = 0;
+    while i < ALGOS.len() {
+        assert!(ALGOS[i].algo as usize == i, "ALGOS is not in the declaration order of Algo");
+        i += 1;
+    }
+};
+
 impl Algo {
-    pub const ALL: [Algo; 8] = [
-        Algo::Ites,
-        Algo::Hrac,
-        Algo::HracLag,
-        Algo::ItesNoLls,
-        Algo::ItesNoHls,
-        Algo::ItesNoQch,
-        Algo::Td3Lag,
-        Algo::Td3Img,
-    ];
+    /// Every variant, in the order of [`ALGOS`].
+    pub const ALL: [Algo; ALGOS.len()] = {
+        let mut all = [Algo::Ites; ALGOS.len()];
+        let mut i = 0;
+        while i < ALGOS.len() {
+            all[i] = ALGOS[i].algo;
+            i += 1;
+        }
+        all
+    };
+
+    /// The variant's row of [`ALGOS`].
+    pub fn info(self) -> &'static AlgoInfo {
+        &ALGOS[self as usize]
+    }
 
     /// The command-line name.
     pub fn name(self) -> &'static str {
-        match self {
-            Algo::Ites => "ites",
-            Algo::Hrac => "hrac",
-            Algo::HracLag => "hrac-lag",
-            Algo::ItesNoLls => "ites-no-lls",
-            Algo::ItesNoHls => "ites-no-hls",
-            Algo::ItesNoQch => "ites-no-qch",
-            Algo::Td3Lag => "td3-lag",
-            Algo::Td3Img => "td3-img",
-        }
+        self.info().name
     }
 
+    /// The variant called `s` (any case).
     pub fn parse(s: &str) -> Option<Algo> {
-        Algo::ALL.iter().copied().find(|a| a.name().eq_ignore_ascii_case(s))
+        ALGOS.iter().find(|r| r.name.eq_ignore_ascii_case(s)).map(|r| r.algo)
     }
 
     /// Which parts are switched on.
     pub fn switches(self) -> Switches {
-        let (hier, cm_term, qc, img, flat_lag) = match self {
-            Algo::Ites => (true, true, true, true, false),
-            Algo::Hrac => (true, false, false, false, false),
-            Algo::HracLag => (true, false, true, false, false),
-            Algo::ItesNoLls => (true, true, true, false, false),
-            Algo::ItesNoHls => (true, false, false, true, false),
-            Algo::ItesNoQch => (true, true, false, true, false),
-            Algo::Td3Lag => (false, false, false, false, true),
-            Algo::Td3Img => (false, false, false, true, false),
-        };
-        Switches {
-            hierarchical: hier,
-            manager_cost_model: cm_term,
-            manager_cost_critic: qc,
-            imagination: img,
-            controller_cost_critic: flat_lag,
-            world_model: img,
-            cost_model: cm_term || img,
-            adjacency: hier,
-        }
+        self.info().switches
+    }
+
+    /// A short description.
+    pub fn description(self) -> &'static str {
+        self.info().description
     }
 }
 
@@ -99,6 +156,30 @@ pub struct Switches {
     pub cost_model: bool,
     /// The adjacency network and its loss in the manager.
     pub adjacency: bool,
+}
+
+impl Switches {
+    /// The switches of a variant from its five choices; the world model follows imagination,
+    /// the cost model follows the manager's cost-model term or imagination, and the adjacency
+    /// network follows the hierarchy.
+    pub const fn of(
+        hierarchical: bool,
+        manager_cost_model: bool,
+        manager_cost_critic: bool,
+        imagination: bool,
+        controller_cost_critic: bool,
+    ) -> Switches {
+        Switches {
+            hierarchical,
+            manager_cost_model,
+            manager_cost_critic,
+            imagination,
+            controller_cost_critic,
+            world_model: imagination,
+            cost_model: manager_cost_model || imagination,
+            adjacency: hierarchical,
+        }
+    }
 }
 
 /// The task as the agent sees it (mirrors the simulation's spec without depending on it).
@@ -274,27 +355,56 @@ pub enum Preset {
     Tiny,
 }
 
-impl Preset {
-    pub fn parse(s: &str) -> Option<Preset> {
-        match s.to_ascii_lowercase().as_str() {
-            "antmaze" => Some(Preset::AntMaze),
-            "pusher" => Some(Preset::Pusher),
-            "safety-gym" | "safetygym" => Some(Preset::SafetyGym),
-            "safety-gym-small" | "safetygym-small" => Some(Preset::SafetyGymSmall),
-            "small" => Some(Preset::Small),
-            "tiny" => Some(Preset::Tiny),
-            _ => None,
-        }
+/// One row of [`PRESETS`]: a preset, its name and the other names it is accepted by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PresetInfo {
+    pub preset: Preset,
+    pub name: &'static str,
+    pub aliases: &'static [&'static str],
+}
+
+/// Every preset, in the declaration order of [`Preset`] (checked when compiling).
+pub const PRESETS: [PresetInfo; 6] = [
+    PresetInfo { preset: Preset::AntMaze, name: "antmaze", aliases: &[] },
+    PresetInfo { preset: Preset::Pusher, name: "pusher", aliases: &[] },
+    PresetInfo { preset: Preset::SafetyGym, name: "safety-gym", aliases: &["safetygym"] },
+    PresetInfo { preset: Preset::SafetyGymSmall, name: "safety-gym-small", aliases: &["safetygym-small"] },
+    PresetInfo { preset: Preset::Small, name: "small", aliases: &[] },
+    PresetInfo { preset: Preset::Tiny, name: "tiny", aliases: &[] },
+];
+
+// Row i of PRESETS holds the preset declared i-th, so `PRESETS[preset as usize]` is its row.
+const _: () = {
+    let mut i = 0;
+    while i < PRESETS.len() {
+        assert!(PRESETS[i].preset as usize == i, "PRESETS is not in the declaration order of Preset");
+        i += 1;
     }
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::AntMaze => "antmaze",
-            Preset::Pusher => "pusher",
-            Preset::SafetyGym => "safety-gym",
-            Preset::SafetyGymSmall => "safety-gym-small",
-            Preset::Small => "small",
-            Preset::Tiny => "tiny",
+};
+
+impl Preset {
+    /// Every preset, in the order of [`PRESETS`].
+    pub const ALL: [Preset; PRESETS.len()] = {
+        let mut all = [Preset::AntMaze; PRESETS.len()];
+        let mut i = 0;
+        while i < PRESETS.len() {
+            all[i] = PRESETS[i].preset;
+            i += 1;
         }
+        all
+    };
+
+    /// The preset called `s` by its name or an alias (any case).
+    pub fn parse(s: &str) -> Option<Preset> {
+        PRESETS
+            .iter()
+            .find(|r| r.name.eq_ignore_ascii_case(s) || r.aliases.iter().any(|a| a.eq_ignore_ascii_case(s)))
+            .map(|r| r.preset)
+    }
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        PRESETS[self as usize].name
     }
 }
 
