@@ -867,7 +867,8 @@ ites_status ites_config_default(uint32_t preset,
 ites_status ites_config_validate(const struct ites_config *config);
 
 /**
- * The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `tiny`, `small`; any case).
+ * The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `safety-gym-small`,
+ * `small`, `tiny`; any case).
  *
  * # Safety
  * `name` is a NUL-terminated string; `out` points to a writable `uint32_t`.

@@ -6,6 +6,7 @@ use core::ffi::c_void;
 
 use kernel::ites::{Agent, Mode, Transition, UpdateReport};
 
+use crate::abi_enum::{KernelEnum, abi_enum, decode};
 use crate::alloc::{self, ArenaScope, RegisterError};
 use crate::config::{ites_config, read_config};
 use crate::status::{Fail, Handle, fail, guard, ites_status, ites_status::*, with_handle, with_handle_ref};
@@ -37,11 +38,10 @@ pub enum ites_mode {
     ITES_MODE_EVAL = 1,
 }
 
-fn mode_of(v: u32) -> Result<Mode, Fail> {
-    match v {
-        0 => Ok(Mode::Train),
-        1 => Ok(Mode::Eval),
-        _ => Err(fail!(ITES_INVALID_ARGUMENT, "mode: {v} is not an ites_mode")),
+abi_enum! {
+    ites_mode <=> Mode {
+        ITES_MODE_TRAIN <=> Train,
+        ITES_MODE_EVAL <=> Eval,
     }
 }
 
@@ -334,7 +334,7 @@ pub unsafe extern "C" fn ites_agent_begin_episode(
             let obs = floats(obs, obs_len, "obs")?;
             let ag = floats(achieved_goal, achieved_goal_len, "achieved_goal")?;
             let g = floats(goal, goal_len, "goal")?;
-            let mode = mode_of(mode)?;
+            let mode = decode::<ites_mode>("mode", mode, ITES_INVALID_ARGUMENT)?.to_kernel();
             Ok(h.agent.begin_episode(obs, ag, g, mode)?)
         })
     }

@@ -13,6 +13,7 @@ use kernel::ites::config::{
 use kernel::ites::{Algo, Config, Preset, Task};
 use kernel::rl::PidConfig;
 
+use crate::abi_enum::{KernelEnum, abi_enum, decode};
 use crate::status::{Fail, fail, guard, ites_status, ites_status::*};
 use crate::util::{check_size, cstr};
 
@@ -41,6 +42,17 @@ pub enum ites_preset {
     ITES_PRESET_SAFETY_GYM_SMALL = 5,
 }
 
+abi_enum! {
+    ites_preset <=> Preset {
+        ITES_PRESET_ANTMAZE <=> AntMaze,
+        ITES_PRESET_PUSHER <=> Pusher,
+        ITES_PRESET_SAFETY_GYM <=> SafetyGym,
+        ITES_PRESET_TINY <=> Tiny,
+        ITES_PRESET_SMALL <=> Small,
+        ITES_PRESET_SAFETY_GYM_SMALL <=> SafetyGymSmall,
+    }
+}
+
 /// Algorithm variants: configurations of the same agent.
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,6 +73,19 @@ pub enum ites_algo {
     ITES_ALGO_TD3_IMG = 7,
 }
 
+abi_enum! {
+    ites_algo <=> Algo {
+        ITES_ALGO_ITES <=> Ites,
+        ITES_ALGO_HRAC <=> Hrac,
+        ITES_ALGO_HRAC_LAG <=> HracLag,
+        ITES_ALGO_ITES_NO_LLS <=> ItesNoLls,
+        ITES_ALGO_ITES_NO_HLS <=> ItesNoHls,
+        ITES_ALGO_ITES_NO_QCH <=> ItesNoQch,
+        ITES_ALGO_TD3_LAG <=> Td3Lag,
+        ITES_ALGO_TD3_IMG <=> Td3Img,
+    }
+}
+
 /// The controller's intrinsic reward (`controller.reward`).
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,6 +96,13 @@ pub enum ites_intrinsic_reward {
     ITES_REWARD_SQUARED_DISTANCE_ACTION_PENALTY = 1,
 }
 
+abi_enum! {
+    ites_intrinsic_reward <=> IntrinsicReward {
+        ITES_REWARD_DISTANCE <=> Distance,
+        ITES_REWARD_SQUARED_DISTANCE_ACTION_PENALTY <=> SquaredDistanceActionPenalty,
+    }
+}
+
 /// How world-model refits are bounded (`world_model.schedule`).
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,6 +111,11 @@ pub enum ites_wm_schedule {
     ITES_WM_BUDGET = 0,
     /// The whole buffer until early stopping, capped at `schedule_epochs` (0 = no cap).
     ITES_WM_REFERENCE = 1,
+}
+
+// The kernel's `WmSchedule` carries its bounds, so this table has no kernel column.
+abi_enum! {
+    ites_wm_schedule { ITES_WM_BUDGET, ITES_WM_REFERENCE }
 }
 
 /// The task as the agent sees it: sizes, action bounds, goal indices, horizon, cost limit.
@@ -255,37 +292,6 @@ pub struct ites_config {
     pub schedule: ites_schedule,
 }
 
-pub(crate) fn preset_of(v: u32) -> Option<Preset> {
-    Some(match v {
-        0 => Preset::AntMaze,
-        1 => Preset::Pusher,
-        2 => Preset::SafetyGym,
-        3 => Preset::Tiny,
-        4 => Preset::Small,
-        5 => Preset::SafetyGymSmall,
-        _ => return None,
-    })
-}
-
-fn preset_code(p: Preset) -> u32 {
-    match p {
-        Preset::AntMaze => 0,
-        Preset::Pusher => 1,
-        Preset::SafetyGym => 2,
-        Preset::Tiny => 3,
-        Preset::Small => 4,
-        Preset::SafetyGymSmall => 5,
-    }
-}
-
-pub(crate) fn algo_of(v: u32) -> Option<Algo> {
-    Algo::ALL.get(v as usize).copied()
-}
-
-fn algo_code(a: Algo) -> u32 {
-    Algo::ALL.iter().position(|&x| x == a).unwrap_or(0) as u32
-}
-
 fn layers_to_c(h: &[usize]) -> ites_layers {
     let mut l = ites_layers { count: h.len().min(ITES_MAX_LAYERS) as u32, width: [0; ITES_MAX_LAYERS] };
     for (w, &x) in l.width.iter_mut().zip(h) {
@@ -423,8 +429,8 @@ pub(crate) fn config_to_c(c: &Config, preset: Preset) -> ites_config {
     };
     ites_config {
         size: size_of::<ites_config>(),
-        preset: preset_code(preset),
-        algo: algo_code(c.algo),
+        preset: ites_preset::from_kernel(preset) as u32,
+        algo: ites_algo::from_kernel(c.algo) as u32,
         task: task_to_c(&c.task),
         manager: ites_manager {
             td3: td3_to_c(&m.td3),
@@ -436,10 +442,7 @@ pub(crate) fn config_to_c(c: &Config, preset: Preset) -> ites_config {
         },
         controller: ites_controller {
             td3: td3_to_c(&k.td3),
-            reward: match k.reward {
-                IntrinsicReward::Distance => 0,
-                IntrinsicReward::SquaredDistanceActionPenalty => 1,
-            },
+            reward: ites_intrinsic_reward::from_kernel(k.reward) as u32,
             reward_scale: k.reward_scale,
             beta_imagination: k.beta_imagination,
             img_horizon: sat(k.img_horizon),
@@ -509,10 +512,8 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
             size_of::<ites_config>()
         ));
     }
-    let preset = preset_of(c.preset)
-        .ok_or_else(|| fail!(ITES_INVALID_CONFIG, "config.preset: {} is not an ites_preset", c.preset))?;
-    let algo = algo_of(c.algo)
-        .ok_or_else(|| fail!(ITES_INVALID_CONFIG, "config.algo: {} is not an ites_algo", c.algo))?;
+    let preset = decode::<ites_preset>("config.preset", c.preset, ITES_INVALID_CONFIG)?.to_kernel();
+    let algo = decode::<ites_algo>("config.algo", c.algo, ITES_INVALID_CONFIG)?.to_kernel();
     let task = task_from_c(&c.task)?;
     let mut cfg = Config::preset(preset, algo, task);
     let m = &c.manager;
@@ -527,16 +528,8 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
     let k = &c.controller;
     cfg.controller = ControllerConfig {
         td3: td3_from_c("controller.td3.hidden", &k.td3)?,
-        reward: match k.reward {
-            0 => IntrinsicReward::Distance,
-            1 => IntrinsicReward::SquaredDistanceActionPenalty,
-            v => {
-                return Err(fail!(
-                    ITES_INVALID_CONFIG,
-                    "config.controller.reward: {v} is not an ites_intrinsic_reward"
-                ));
-            }
-        },
+        reward: decode::<ites_intrinsic_reward>("config.controller.reward", k.reward, ITES_INVALID_CONFIG)?
+            .to_kernel(),
         reward_scale: k.reward_scale,
         beta_imagination: k.beta_imagination,
         img_horizon: k.img_horizon as usize,
@@ -561,17 +554,13 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
         holdout_ratio: w.holdout_ratio,
         max_epochs_since_update: w.max_epochs_since_update as usize,
         layer_decay,
-        schedule: match w.schedule {
-            0 => WmSchedule::Budget {
+        schedule: match decode("config.world_model.schedule", w.schedule, ITES_INVALID_CONFIG)? {
+            ites_wm_schedule::ITES_WM_BUDGET => WmSchedule::Budget {
                 epochs: w.schedule_epochs as usize,
                 samples: w.schedule_samples as usize,
             },
-            1 => WmSchedule::Reference { max_epochs: w.schedule_epochs as usize },
-            v => {
-                return Err(fail!(
-                    ITES_INVALID_CONFIG,
-                    "config.world_model.schedule: {v} is not an ites_wm_schedule"
-                ));
+            ites_wm_schedule::ITES_WM_REFERENCE => {
+                WmSchedule::Reference { max_epochs: w.schedule_epochs as usize }
             }
         },
         train_every_episodes: w.train_every_episodes as usize,
@@ -645,10 +634,8 @@ pub unsafe extern "C" fn ites_config_default(
         let t = unsafe { check_size(task, "task")? };
         // SAFETY: caller's contract; the size field is read before anything is written.
         unsafe { check_size(out.cast_const(), "out")? };
-        let p = preset_of(preset)
-            .ok_or_else(|| fail!(ITES_INVALID_ARGUMENT, "preset: {preset} is not an ites_preset"))?;
-        let a =
-            algo_of(algo).ok_or_else(|| fail!(ITES_INVALID_ARGUMENT, "algo: {algo} is not an ites_algo"))?;
+        let p = decode::<ites_preset>("preset", preset, ITES_INVALID_ARGUMENT)?.to_kernel();
+        let a = decode::<ites_algo>("algo", algo, ITES_INVALID_ARGUMENT)?.to_kernel();
         let task = task_from_c(t)?;
         let c = config_to_c(&Config::preset(p, a, task), p);
         // SAFETY: `out` is writable by the caller's contract.
@@ -669,7 +656,8 @@ pub unsafe extern "C" fn ites_config_validate(config: *const ites_config) -> ite
     guard(|| unsafe { read_config(config) }.map(|_| ()))
 }
 
-/// The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `tiny`, `small`; any case).
+/// The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `safety-gym-small`,
+/// `small`, `tiny`; any case).
 ///
 /// # Safety
 /// `name` is a NUL-terminated string; `out` points to a writable `uint32_t`.
@@ -683,7 +671,7 @@ pub unsafe extern "C" fn ites_preset_from_name(name: *const c_char, out: *mut u3
         }
         let p = Preset::parse(n).ok_or_else(|| fail!(ITES_UNKNOWN_NAME, "no preset is called `{n}`"))?;
         // SAFETY: checked non-NULL; writable by contract.
-        unsafe { out.write(preset_code(p)) };
+        unsafe { out.write(ites_preset::from_kernel(p) as u32) };
         Ok(())
     })
 }
@@ -703,7 +691,7 @@ pub unsafe extern "C" fn ites_algo_from_name(name: *const c_char, out: *mut u32)
         }
         let a = Algo::parse(n).ok_or_else(|| fail!(ITES_UNKNOWN_NAME, "no algorithm is called `{n}`"))?;
         // SAFETY: checked non-NULL; writable by contract.
-        unsafe { out.write(algo_code(a)) };
+        unsafe { out.write(ites_algo::from_kernel(a) as u32) };
         Ok(())
     })
 }

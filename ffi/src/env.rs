@@ -10,6 +10,8 @@ use core::ffi::c_char;
 use kernel::math::Rng;
 use kernel::sim::{Env, EnvSpec, ResetMode, registry};
 
+use crate::abi_enum::decode;
+use crate::agent::ites_mode;
 use crate::config::{ITES_MAX_ACTION_DIM, ITES_MAX_GOAL_DIM, ites_task, task_to_c};
 use crate::status::{Fail, Handle, fail, guard, ites_status, ites_status::*, with_handle, with_handle_ref};
 use crate::util::{check_size_mut, copy_out, cstr, floats, write_out};
@@ -316,10 +318,11 @@ pub unsafe extern "C" fn ites_env_reset(
             check_optional_len(obs, obs_len, s.obs_dim, "obs")?;
             check_optional_len(achieved_goal, achieved_goal_len, s.goal_dim, "achieved_goal")?;
             check_optional_len(goal, goal_len, s.goal_dim, "goal")?;
-            match mode {
-                0 => h.env.reset(&mut h.train_rng, ResetMode::Train),
-                1 => h.env.reset(&mut h.eval_rng, ResetMode::Eval(eval_task as usize)),
-                _ => return Err(fail!(ITES_INVALID_ARGUMENT, "mode: {mode} is not an ites_mode")),
+            match decode("mode", mode, ITES_INVALID_ARGUMENT)? {
+                ites_mode::ITES_MODE_TRAIN => h.env.reset(&mut h.train_rng, ResetMode::Train),
+                ites_mode::ITES_MODE_EVAL => {
+                    h.env.reset(&mut h.eval_rng, ResetMode::Eval(eval_task as usize))
+                }
             }
             write_state(h.env.as_ref(), obs, obs_len, achieved_goal, achieved_goal_len, goal, goal_len)
         })

@@ -23,6 +23,7 @@
 //! thread at a time.
 #![allow(non_camel_case_types)]
 
+mod abi_enum;
 mod agent;
 mod alloc;
 mod config;

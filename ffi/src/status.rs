@@ -12,6 +12,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use kernel::ites::Error as AgentError;
 use kernel::sim::SimError;
 
+use crate::abi_enum::{AbiEnum, abi_enum};
+
 /// The result of every fallible call. `ITES_OK` is 0; the errors live in a range of their own
 /// (0x1D750001 and up) so they are not confused with errno values or other libraries' codes.
 #[repr(u32)]
@@ -43,6 +45,24 @@ pub enum ites_status {
     ITES_UNKNOWN_NAME = 0x1D75_000B,
     /// A fixed capacity of the library is exhausted (e.g. too many agents in caller blocks).
     ITES_RESOURCE_LIMIT = 0x1D75_000C,
+}
+
+abi_enum! {
+    ites_status {
+        ITES_OK => c"ok",
+        ITES_NULL_ARGUMENT => c"null argument",
+        ITES_WRONG_LENGTH => c"wrong length",
+        ITES_NON_FINITE => c"non-finite value",
+        ITES_INVALID_CONFIG => c"invalid configuration",
+        ITES_INVALID_ARGUMENT => c"invalid argument",
+        ITES_BAD_STATE => c"bad state",
+        ITES_STRUCT_SIZE => c"wrong struct size",
+        ITES_BUFFER_TOO_SMALL => c"buffer too small",
+        ITES_POISONED => c"poisoned handle",
+        ITES_PANIC => c"panic",
+        ITES_UNKNOWN_NAME => c"unknown name",
+        ITES_RESOURCE_LIMIT => c"resource limit",
+    }
 }
 
 use ites_status::*;
@@ -227,23 +247,7 @@ pub(crate) unsafe fn with_handle_ref<H: Handle>(
 /// Unknown values give "unknown status".
 #[unsafe(no_mangle)]
 pub extern "C" fn ites_status_str(status: u32) -> *const c_char {
-    let s: &'static [u8] = match status {
-        0 => b"ok\0",
-        0x1D75_0001 => b"null argument\0",
-        0x1D75_0002 => b"wrong length\0",
-        0x1D75_0003 => b"non-finite value\0",
-        0x1D75_0004 => b"invalid configuration\0",
-        0x1D75_0005 => b"invalid argument\0",
-        0x1D75_0006 => b"bad state\0",
-        0x1D75_0007 => b"wrong struct size\0",
-        0x1D75_0008 => b"buffer too small\0",
-        0x1D75_0009 => b"poisoned handle\0",
-        0x1D75_000A => b"panic\0",
-        0x1D75_000B => b"unknown name\0",
-        0x1D75_000C => b"resource limit\0",
-        _ => b"unknown status\0",
-    };
-    s.as_ptr().cast()
+    ites_status::from_code(status).map_or(c"unknown status", ites_status::text).as_ptr()
 }
 
 /// Copies the calling thread's last-error message (UTF-8, NUL-terminated) into `buf`.

@@ -6,9 +6,15 @@
 use std::ffi::CStr;
 use std::ptr;
 
+use crate::abi_enum::{AbiEnum, KernelEnum};
 use crate::testing;
 use crate::*;
-use kernel::ites::{Algo, Config, Preset, Task};
+use ites_algo::*;
+use ites_preset::*;
+use kernel::ites::config::{IntrinsicReward, WmSchedule};
+use kernel::ites::{Algo, Config, Mode, Preset, Task};
+
+const TRAIN: u32 = ites_mode::ITES_MODE_TRAIN as u32;
 
 fn sized<T>() -> T {
     // SAFETY: every ABI struct is plain data (numbers, bools, arrays, nullable pointers), for
@@ -68,44 +74,231 @@ fn version_matches_cargo_toml_and_the_header() {
 
 #[test]
 fn status_strings_cover_every_status() {
-    use ites_status::*;
-    let all = [
-        ITES_OK,
-        ITES_NULL_ARGUMENT,
-        ITES_WRONG_LENGTH,
-        ITES_NON_FINITE,
-        ITES_INVALID_CONFIG,
-        ITES_INVALID_ARGUMENT,
-        ITES_BAD_STATE,
-        ITES_STRUCT_SIZE,
-        ITES_BUFFER_TOO_SMALL,
-        ITES_POISONED,
-        ITES_PANIC,
-        ITES_UNKNOWN_NAME,
-        ITES_RESOURCE_LIMIT,
-    ];
     let mut seen = std::collections::BTreeSet::new();
-    for s in all {
+    for &s in ites_status::ALL {
         // SAFETY: static NUL-terminated strings.
         let text = unsafe { CStr::from_ptr(ites_status_str(s as u32)) }.to_str().unwrap();
         assert_ne!(text, "unknown status", "{s:?}");
         assert!(seen.insert(text), "duplicate description {text}");
-        assert!(s == ITES_OK || (s as u32) >> 16 == 0x1D75, "{s:?} outside the ites range");
+        assert!(s == ites_status::ITES_OK || (s as u32) >> 16 == 0x1D75, "{s:?} outside the ites range");
+    }
+    for v in [1, 0x1D75_0000, 0x1D75_000D, u32::MAX] {
+        // SAFETY: a static NUL-terminated string.
+        assert_eq!(unsafe { CStr::from_ptr(ites_status_str(v)) }.to_str(), Ok("unknown status"));
     }
 }
 
-/// Every preset, in the order of the C enum `ites_preset` (index = C value).
-const PRESETS: [Preset; 6] =
-    [Preset::AntMaze, Preset::Pusher, Preset::SafetyGym, Preset::Tiny, Preset::Small, Preset::SafetyGymSmall];
+/// Checks one C enum against its pinned values: `pins` lists every value with its number
+/// (and what it means), each number maps to its value and back, the header declares the
+/// same number, and numbers outside the list are unknown.
+fn check_pins<E: AbiEnum + core::fmt::Debug + PartialEq, M>(
+    pins: &[(E, u32, M)],
+    header: &str,
+    means: impl Fn(E, &M),
+) {
+    assert_eq!(E::ALL.len(), pins.len(), "{}: every value is pinned", E::C_NAME);
+    let mut numbers = std::collections::BTreeSet::new();
+    for (v, n, m) in pins {
+        assert!(numbers.insert(*n), "{}: {n} is pinned twice", E::C_NAME);
+        assert_eq!(v.code(), *n, "{v:?}");
+        assert_eq!(E::from_code(*n), Some(*v), "{} {n}", E::C_NAME);
+        let line = format!("  {v:?} = {n},\n");
+        assert!(header.contains(&line), "include/ites.h lacks `{}`", line.trim());
+        means(*v, m);
+    }
+    let max = numbers.last().copied().unwrap_or(0);
+    for unknown in [max + 1, max + 2, u32::MAX] {
+        if !numbers.contains(&unknown) {
+            assert_eq!(E::from_code(unknown), None, "{} {unknown}", E::C_NAME);
+        }
+    }
+}
+
+/// The same for a C enum that names a kernel enum: each value means its kernel value, and
+/// the kernel value maps back to it.
+fn check_kernel_pins<E>(pins: &[(E, u32, E::Kernel)], header: &str)
+where
+    E: KernelEnum + core::fmt::Debug + PartialEq,
+    E::Kernel: Copy + core::fmt::Debug + PartialEq,
+{
+    check_pins(pins, header, |v, k| {
+        assert_eq!(v.to_kernel(), *k, "{v:?}");
+        assert_eq!(E::from_kernel(*k), v, "{k:?}");
+    });
+    for (i, (_, _, k)) in pins.iter().enumerate() {
+        assert!(!pins[..i].iter().any(|(_, _, x)| x == k), "{k:?} has two C values");
+    }
+}
+
+/// Every value of every C enum is pinned to its number: hosts compiled against any earlier
+/// header depend on them, so these numbers never change. Unknown values are refused with
+/// the documented status and message.
+#[test]
+fn every_c_enum_value_is_pinned() {
+    use ites_status::*;
+    let header = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../include/ites.h"))
+        .expect("include/ites.h");
+    check_pins(
+        &[
+            (ITES_OK, 0, "ok"),
+            (ITES_NULL_ARGUMENT, 0x1D75_0001, "null argument"),
+            (ITES_WRONG_LENGTH, 0x1D75_0002, "wrong length"),
+            (ITES_NON_FINITE, 0x1D75_0003, "non-finite value"),
+            (ITES_INVALID_CONFIG, 0x1D75_0004, "invalid configuration"),
+            (ITES_INVALID_ARGUMENT, 0x1D75_0005, "invalid argument"),
+            (ITES_BAD_STATE, 0x1D75_0006, "bad state"),
+            (ITES_STRUCT_SIZE, 0x1D75_0007, "wrong struct size"),
+            (ITES_BUFFER_TOO_SMALL, 0x1D75_0008, "buffer too small"),
+            (ITES_POISONED, 0x1D75_0009, "poisoned handle"),
+            (ITES_PANIC, 0x1D75_000A, "panic"),
+            (ITES_UNKNOWN_NAME, 0x1D75_000B, "unknown name"),
+            (ITES_RESOURCE_LIMIT, 0x1D75_000C, "resource limit"),
+        ],
+        &header,
+        |s, text| {
+            // SAFETY: a static NUL-terminated string.
+            assert_eq!(unsafe { CStr::from_ptr(ites_status_str(s as u32)) }.to_str(), Ok(*text));
+        },
+    );
+    check_kernel_pins(
+        &[
+            (ITES_PRESET_ANTMAZE, 0, Preset::AntMaze),
+            (ITES_PRESET_PUSHER, 1, Preset::Pusher),
+            (ITES_PRESET_SAFETY_GYM, 2, Preset::SafetyGym),
+            (ITES_PRESET_TINY, 3, Preset::Tiny),
+            (ITES_PRESET_SMALL, 4, Preset::Small),
+            (ITES_PRESET_SAFETY_GYM_SMALL, 5, Preset::SafetyGymSmall),
+        ],
+        &header,
+    );
+    check_kernel_pins(
+        &[
+            (ITES_ALGO_ITES, 0, Algo::Ites),
+            (ITES_ALGO_HRAC, 1, Algo::Hrac),
+            (ITES_ALGO_HRAC_LAG, 2, Algo::HracLag),
+            (ITES_ALGO_ITES_NO_LLS, 3, Algo::ItesNoLls),
+            (ITES_ALGO_ITES_NO_HLS, 4, Algo::ItesNoHls),
+            (ITES_ALGO_ITES_NO_QCH, 5, Algo::ItesNoQch),
+            (ITES_ALGO_TD3_LAG, 6, Algo::Td3Lag),
+            (ITES_ALGO_TD3_IMG, 7, Algo::Td3Img),
+        ],
+        &header,
+    );
+    check_kernel_pins(
+        &[(ites_mode::ITES_MODE_TRAIN, 0, Mode::Train), (ites_mode::ITES_MODE_EVAL, 1, Mode::Eval)],
+        &header,
+    );
+    check_kernel_pins(
+        &[
+            (ites_intrinsic_reward::ITES_REWARD_DISTANCE, 0, IntrinsicReward::Distance),
+            (
+                ites_intrinsic_reward::ITES_REWARD_SQUARED_DISTANCE_ACTION_PENALTY,
+                1,
+                IntrinsicReward::SquaredDistanceActionPenalty,
+            ),
+        ],
+        &header,
+    );
+    check_pins(
+        &[(ites_wm_schedule::ITES_WM_BUDGET, 0, ()), (ites_wm_schedule::ITES_WM_REFERENCE, 1, ())],
+        &header,
+        |_, _| {},
+    );
+    // Every kernel preset and algorithm has a C value.
+    for p in Preset::ALL {
+        assert_eq!(ites_preset::from_kernel(p).to_kernel(), p);
+    }
+    for a in Algo::ALL {
+        assert_eq!(ites_algo::from_kernel(a).to_kernel(), a);
+    }
+}
+
+/// The names of the presets and algorithms give their C values; unknown names and values are
+/// refused with the documented statuses and messages.
+#[test]
+fn c_enum_values_by_name_and_unknown_values() {
+    let mut out = u32::MAX;
+    for &p in ites_preset::ALL {
+        let name = std::ffi::CString::new(p.to_kernel().name()).unwrap();
+        // SAFETY: a NUL-terminated name and a writable out.
+        assert_eq!(unsafe { ites_preset_from_name(name.as_ptr(), &mut out) }, ites_status::ITES_OK);
+        assert_eq!(out, p as u32);
+    }
+    // SAFETY: as above.
+    assert_eq!(unsafe { ites_preset_from_name(c"SafetyGym".as_ptr(), &mut out) }, ites_status::ITES_OK);
+    assert_eq!(out, ITES_PRESET_SAFETY_GYM as u32);
+    for &a in ites_algo::ALL {
+        let name = std::ffi::CString::new(a.to_kernel().name().to_ascii_uppercase()).unwrap();
+        // SAFETY: as above.
+        assert_eq!(unsafe { ites_algo_from_name(name.as_ptr(), &mut out) }, ites_status::ITES_OK);
+        assert_eq!(out, a as u32);
+    }
+    // SAFETY: as above.
+    unsafe {
+        assert_eq!(ites_preset_from_name(c"huge".as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
+        assert_eq!(ites_algo_from_name(c"sac".as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
+    }
+
+    let task = pointgoal_task();
+    let (preset, algo) = (ITES_PRESET_TINY as u32, ITES_ALGO_ITES as u32);
+    let mut c = sized::<ites_config>();
+    // SAFETY: valid pointers.
+    unsafe {
+        assert_eq!(ites_config_default(6, algo, &task, &mut c), ites_status::ITES_INVALID_ARGUMENT);
+        assert_eq!(last_error(), "preset: 6 is not an ites_preset");
+        assert_eq!(ites_config_default(preset, 8, &task, &mut c), ites_status::ITES_INVALID_ARGUMENT);
+        assert_eq!(last_error(), "algo: 8 is not an ites_algo");
+    }
+    let good = default_config(preset, algo, &task);
+    let refused = |f: &dyn Fn(&mut ites_config), message: &str| {
+        let mut c = good;
+        f(&mut c);
+        // SAFETY: a readable config.
+        assert_eq!(unsafe { ites_config_validate(&c) }, ites_status::ITES_INVALID_CONFIG);
+        assert_eq!(last_error(), message);
+    };
+    refused(&|c| c.preset = 6, "config.preset: 6 is not an ites_preset");
+    refused(&|c| c.algo = u32::MAX, "config.algo: 4294967295 is not an ites_algo");
+    refused(&|c| c.controller.reward = 2, "config.controller.reward: 2 is not an ites_intrinsic_reward");
+    refused(&|c| c.world_model.schedule = 2, "config.world_model.schedule: 2 is not an ites_wm_schedule");
+    for schedule in ites_wm_schedule::ALL {
+        let mut c = good;
+        c.world_model.schedule = *schedule as u32;
+        let k = testing::config_of(&c).unwrap();
+        let budget = matches!(k.world_model.schedule, WmSchedule::Budget { .. });
+        assert_eq!(budget, *schedule == ites_wm_schedule::ITES_WM_BUDGET);
+    }
+
+    // SAFETY: valid pointers and lengths; the handles are freed at the end.
+    unsafe {
+        let (mut env, mut agent) = (ptr::null_mut(), ptr::null_mut());
+        assert_eq!(ites_env_create(c"PointGoal1".as_ptr(), 1, &mut env), ites_status::ITES_OK);
+        assert_eq!(ites_agent_create(&good, 1, &mut agent), ites_status::ITES_OK);
+        let (mut obs, mut ag, mut g) = ([0f32; 30], [0f32; 2], [0f32; 2]);
+        let st = ites_env_reset(env, 2, 0, obs.as_mut_ptr(), 30, ag.as_mut_ptr(), 2, g.as_mut_ptr(), 2);
+        assert_eq!(st, ites_status::ITES_INVALID_ARGUMENT);
+        assert_eq!(last_error(), "mode: 2 is not an ites_mode");
+        let st = ites_env_reset(env, TRAIN, 0, obs.as_mut_ptr(), 30, ag.as_mut_ptr(), 2, g.as_mut_ptr(), 2);
+        assert_eq!(st, ites_status::ITES_OK);
+        let st = ites_agent_begin_episode(agent, obs.as_ptr(), 30, ag.as_ptr(), 2, g.as_ptr(), 2, 2);
+        assert_eq!(st, ites_status::ITES_INVALID_ARGUMENT);
+        assert_eq!(last_error(), "mode: 2 is not an ites_mode");
+        ites_agent_free(agent);
+        ites_env_free(env);
+    }
+}
 
 /// `ites_config_default` then the conversion back gives exactly the kernel's preset, for
 /// every preset and algorithm: the C struct loses nothing.
 #[test]
 fn default_config_round_trips_to_the_kernel_preset() {
     let task = pointgoal_task();
-    for (p, preset) in PRESETS.into_iter().enumerate() {
-        for (a, algo) in Algo::ALL.into_iter().enumerate() {
+    for &p in ites_preset::ALL {
+        let preset = p.to_kernel();
+        for &a in ites_algo::ALL {
+            let algo = a.to_kernel();
             let c = default_config(p as u32, a as u32, &task);
+            assert_eq!((c.preset, c.algo), (p as u32, a as u32));
             let kt = testing::task_of(&task);
             let want = Config::preset(preset, algo, kt);
             assert_eq!(testing::config_of(&c).as_ref(), Ok(&want), "{} {}", preset.name(), algo.name());
@@ -122,7 +315,7 @@ fn block_size_bound_holds_for_every_preset_and_algorithm() {
     let tasks = [testing::task_of(&pointgoal_task()), Task::antmaze(25.0)];
     let mut worst = 0.0f64;
     for task in &tasks {
-        for preset in PRESETS {
+        for preset in Preset::ALL {
             for algo in Algo::ALL {
                 let cfg = Config::preset(preset, algo, task.clone());
                 let used = testing::measure_block_bytes(&cfg, 1).expect("valid preset");
@@ -152,7 +345,7 @@ fn block_size_bound_holds_for_every_preset_and_algorithm() {
 #[test]
 fn misaligned_and_null_buffers_are_refused() {
     let task = pointgoal_task();
-    let cfg = default_config(3, 0, &task);
+    let cfg = default_config(ITES_PRESET_TINY as u32, ITES_ALGO_ITES as u32, &task);
     let mut agent = ptr::null_mut();
     // SAFETY: valid pointers, except the deliberately misaligned ones, which libites must
     // refuse before reading.
@@ -162,11 +355,11 @@ fn misaligned_and_null_buffers_are_refused() {
         let obs = buf.as_ptr().cast::<f32>();
         let bad = buf.as_ptr().cast::<u8>().add(1).cast::<f32>();
         assert_eq!(
-            ites_agent_begin_episode(agent, bad, 30, obs, 2, obs, 2, 0),
+            ites_agent_begin_episode(agent, bad, 30, obs, 2, obs, 2, TRAIN),
             ites_status::ITES_INVALID_ARGUMENT
         );
         assert!(last_error().contains("obs is not aligned"), "{}", last_error());
-        assert_eq!(ites_agent_begin_episode(agent, obs, 30, obs, 2, obs, 2, 0), ites_status::ITES_OK);
+        assert_eq!(ites_agent_begin_episode(agent, obs, 30, obs, 2, obs, 2, TRAIN), ites_status::ITES_OK);
         let mut digest = 0u64;
         let bad_out = (&mut digest as *mut u64).cast::<u8>().add(1).cast::<u64>();
         assert_eq!(ites_agent_digest(agent, bad_out), ites_status::ITES_INVALID_ARGUMENT);
@@ -180,7 +373,7 @@ fn misaligned_and_null_buffers_are_refused() {
 fn agents_on_parallel_threads_are_independent() {
     fn train(seed: u64) -> u64 {
         let task = pointgoal_task();
-        let mut cfg = default_config(3, 0, &task);
+        let mut cfg = default_config(ITES_PRESET_TINY as u32, ITES_ALGO_ITES as u32, &task);
         cfg.schedule.exploration_steps = 40;
         // SAFETY: valid pointers and lengths throughout; handles freed at the end.
         unsafe {
@@ -189,10 +382,20 @@ fn agents_on_parallel_threads_are_independent() {
             assert_eq!(ites_agent_create(&cfg, seed, &mut agent), ites_status::ITES_OK);
             let (mut obs, mut ag, mut g, mut a) = ([0f32; 30], [0f32; 2], [0f32; 2], [0f32; 2]);
             for _ in 0..2 {
-                let ok =
-                    ites_env_reset(env, 0, 0, obs.as_mut_ptr(), 30, ag.as_mut_ptr(), 2, g.as_mut_ptr(), 2);
+                let ok = ites_env_reset(
+                    env,
+                    TRAIN,
+                    0,
+                    obs.as_mut_ptr(),
+                    30,
+                    ag.as_mut_ptr(),
+                    2,
+                    g.as_mut_ptr(),
+                    2,
+                );
                 assert_eq!(ok, ites_status::ITES_OK);
-                let ok = ites_agent_begin_episode(agent, obs.as_ptr(), 30, ag.as_ptr(), 2, g.as_ptr(), 2, 0);
+                let ok =
+                    ites_agent_begin_episode(agent, obs.as_ptr(), 30, ag.as_ptr(), 2, g.as_ptr(), 2, TRAIN);
                 assert_eq!(ok, ites_status::ITES_OK);
                 for i in 0..80 {
                     let st = ites_agent_act(
@@ -254,7 +457,7 @@ fn agents_on_parallel_threads_are_independent() {
 #[test]
 fn caller_blocks_are_reusable_after_free() {
     let task = pointgoal_task();
-    let cfg = default_config(3, 6, &task);
+    let cfg = default_config(ITES_PRESET_TINY as u32, ITES_ALGO_TD3_LAG as u32, &task);
     let mut need = 0usize;
     // SAFETY: valid pointers; the block outlives both agents.
     unsafe {
