@@ -260,25 +260,6 @@ fn invalid_configuration_names_the_field() {
     }
 }
 
-#[test]
-fn memory_bytes_matches_what_the_agent_allocates() {
-    for algo in Algo::ALL {
-        let cfg = tiny(algo);
-        let before = counting_alloc::snapshot().live;
-        let agent = Agent::new(&cfg, 3).unwrap();
-        let live = counting_alloc::snapshot().live - before;
-        let est = cfg.memory_bytes() as i64;
-        // The estimate covers the arenas and buffers; small bookkeeping (config clone,
-        // names) is allowed to differ by a few percent.
-        assert!(
-            (live - est).abs() as f64 <= 0.05 * live as f64 + 4096.0,
-            "{}: live {live} vs estimate {est}",
-            algo.name()
-        );
-        drop(agent);
-    }
-}
-
 /// A frozen digest of the weights and the action stream after a short run through every
 /// phase (warm-up, pretraining, world-model refits, cost model, manager, adjacency). The
 /// test suite runs this test in the dev profile and again in an optimised build: both must

@@ -1,4 +1,5 @@
-//! No allocation in `act`, `step` and `update` at the full presets (antmaze, pusher,
+//! `Agent::memory_bytes` equals, to the byte, what a created agent holds, at every preset ×
+//! algorithm; and no allocation in `act`, `step` and `update` at the full presets (antmaze, pusher,
 //! safety-gym, small) for ITES: the reference's network and buffer sizes, through warm-up,
 //! pretraining, world-model refits, cost-model training, manager updates and the adjacency
 //! refresh. (Every variant is covered at the tiny preset in ites_agent.rs.) Episodes are
@@ -106,5 +107,36 @@ fn full_presets_allocate_nothing_after_creation() {
             preset.name()
         );
         assert_eq!(allocs, 0, "{}: allocations after creation", preset.name());
+    }
+}
+
+/// The predicted bytes equal the heap bytes a created agent holds, exactly, for every preset
+/// and algorithm (on each preset's kind of task).
+#[test]
+fn predicted_bytes_equal_what_every_preset_and_algorithm_holds() {
+    let cases = [
+        (Preset::AntMaze, task(30, vec![0, 1], 8, false, 30.0)),
+        (Preset::Pusher, task(20, vec![17, 18, 19], 7, true, 2.0)),
+        (Preset::SafetyGym, task(30, vec![0, 1], 2, false, 1.0)),
+        (Preset::SafetyGymSmall, task(42, vec![0, 1], 2, false, 1.0)),
+        (Preset::Small, task(4, vec![0, 1], 2, false, 1.0)),
+        (Preset::Tiny, task(4, vec![0, 1], 2, false, 1.0)),
+    ];
+    assert_eq!(cases.len(), Preset::ALL.len(), "a case per preset");
+    for (preset, t) in cases {
+        for algo in Algo::ALL {
+            let cfg = Config::preset(preset, algo, t.clone());
+            let predicted = Agent::memory_bytes(&cfg);
+            let before = counting_alloc::snapshot().live;
+            let agent = Agent::new(&cfg, 1).unwrap();
+            let held = counting_alloc::snapshot().live - before;
+            assert_eq!(held, predicted as i64, "{} {}: held vs predicted bytes", preset.name(), algo.name());
+            drop(agent);
+            // The query itself allocates nothing.
+            let ((), allocs) = counting_alloc::count(|| {
+                std::hint::black_box(Agent::memory_bytes(&cfg));
+            });
+            assert_eq!(allocs, 0, "{} {}: the memory query allocates", preset.name(), algo.name());
+        }
     }
 }

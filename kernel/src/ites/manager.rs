@@ -308,8 +308,9 @@ impl ActorLossScratch {
             dp: vec![0.0; n],
         }
     }
+    /// Heap bytes [`ActorLossScratch::new`] allocates.
     pub fn memory_bytes(n: usize, obs: usize, goal: usize) -> usize {
-        4 * (5 * n * goal + n * (obs + 2 * goal) + n)
+        (4 * n * goal + n * (obs + 2 * goal) + n) * size_of::<f32>()
     }
 }
 

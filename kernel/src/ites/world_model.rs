@@ -33,7 +33,7 @@ use super::config::{WmSchedule, WorldModelConfig};
 use super::error::{Error, check_input};
 use crate::math::Rng;
 use crate::nn::optim::digest_continue;
-use crate::nn::{Activation, AdamConfig, Ensemble, Init, MlpSpec};
+use crate::nn::{Activation, AdamConfig, Ensemble, Init, MlpSizes, MlpSpec, OutAct};
 use crate::rl::ReplayRing;
 
 /// The most members a world model may have (the configuration allows 1 ..= 64).
@@ -159,6 +159,18 @@ impl Sizes {
         MlpSpec::new(self.inputs(), hidden, 2 * self.obs)
             .hidden_act(Activation::Swish)
             .init(Init::TruncatedNormal)
+    }
+
+    /// The sizes of [`Sizes::spec`], formed without allocating.
+    fn net_sizes<'a>(&self, hidden: &'a [usize]) -> MlpSizes<'a> {
+        MlpSizes {
+            inputs: self.inputs(),
+            hidden,
+            outputs: 2 * self.obs,
+            hidden_aux: Activation::Swish.needs_aux(),
+            out_aux: OutAct::Identity.needs_aux(),
+            scales: 0,
+        }
     }
 
     fn slot_rows(&self) -> Vec<usize> {
@@ -287,9 +299,13 @@ impl WorldModel {
         let z = Sizes::new(cfg, obs_dim, action_dim, imagine_rows, imagine_slots);
         let (inp, d) = (z.inputs(), obs_dim);
         let f = size_of::<f32>();
-        let spec = z.spec(&cfg.hidden);
-        let ens = Ensemble::memory_bytes_slot_rows(&spec, cfg.members, &z.slot_rows())
-            + Ensemble::untransposed_weights_bytes(&spec, cfg.members);
+        let net = z.net_sizes(&cfg.hidden);
+        // The slots of `slot_rows`: the training slot and the imagination slots.
+        let slots = 1 + z.imagine_slots;
+        let max_rows = if z.imagine_slots > 0 { z.rows0.max(z.imagine_rows) } else { z.rows0 };
+        let total_rows = z.rows0 + z.imagine_slots * z.imagine_rows;
+        let ens = Ensemble::memory_bytes_of(&net, cfg.members, slots, max_rows, total_rows)
+            + Ensemble::untransposed_weights_bytes_of(&net, cfg.members);
         let ring = ReplayRing::memory_bytes(2 * obs_dim + action_dim, cfg.capacity);
         let scaler = 2 * inp * f + 2 * d * f;
         let train = (z.rows0 * inp + z.rows0 * d + cfg.batch * 2 * d) * f

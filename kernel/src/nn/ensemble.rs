@@ -5,7 +5,7 @@ use core::fmt;
 use super::activation::OutAct;
 use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
-use super::spec::{MlpSpec, Shape, init_params};
+use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
 use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
 use crate::math::Rng;
 
@@ -178,11 +178,28 @@ impl Ensemble {
         max_rows: usize,
         total: usize,
     ) -> usize {
+        Ensemble::memory_bytes_of(&spec.sizes(), members, slots, max_rows, total)
+    }
+
+    /// Heap bytes of an ensemble of `members` networks of sizes `z` with `slots` slots
+    /// holding `total` rows, the largest `max_rows`, computed without allocating.
+    pub fn memory_bytes_of(
+        z: &MlpSizes<'_>,
+        members: usize,
+        slots: usize,
+        max_rows: usize,
+        total: usize,
+    ) -> usize {
         // One member with the same slots, minus what the ensemble does not duplicate.
-        let one = super::Mlp::memory_bytes_of(&spec.sizes(), slots, max_rows, total);
-        let np = spec.param_count();
+        let one = super::Mlp::memory_bytes_of(z, slots, max_rows, total);
+        let np = z.param_count();
         one + 4 * (members - 1) * np * size_of::<f32>()
             + (total + 2 * slots + slots * (members + 1) + members) * size_of::<usize>()
+    }
+
+    /// Heap bytes of [`Ensemble::with_untransposed_weights`] for networks of sizes `z`.
+    pub fn untransposed_weights_bytes_of(z: &MlpSizes<'_>, members: usize) -> usize {
+        members * z.param_count() * size_of::<f32>()
     }
 
     /// Number of members.

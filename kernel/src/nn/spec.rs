@@ -178,7 +178,7 @@ impl MlpSizes<'_> {
 
     /// Heap bytes a spec of these sizes owns (its hidden widths and output scales).
     pub fn spec_heap_bytes(&self) -> usize {
-        self.hidden.len() * size_of::<usize>() + self.scales * size_of::<f32>()
+        size_of_val(self.hidden) + self.scales * size_of::<f32>()
     }
 }
 
