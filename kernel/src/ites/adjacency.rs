@@ -105,6 +105,13 @@ pub struct Adjacency {
     /// Whether `push` appends to the last episode (false: not begun, or the buffer filled).
     recording: bool,
     dropped_steps: usize,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The adjacency module's per-call buffers (nothing in them outlives a call).
+#[derive(Clone, Debug)]
+struct Scratch {
     /// Scratch: cell index of each step of one trajectory (`u32::MAX`: not registered).
     step_cells: Vec<u32>,
     /// Packed pairs `i << 16 | j` (`i < j`), shuffled per epoch.
@@ -199,12 +206,14 @@ impl Adjacency {
             n_traj: 0,
             recording: false,
             dropped_steps: 0,
-            step_cells: vec![0; cfg.trajectory_capacity],
-            perm: vec![0; max_pairs(mc)],
-            labels: vec![0.0; cfg.batch],
-            de_x: vec![0.0; cfg.batch.max(max_query_rows) * e],
-            de_y: vec![0.0; cfg.batch.max(max_query_rows) * e],
-            xq: vec![0.0; max_query_rows * goal_dim],
+            scratch: Scratch {
+                step_cells: vec![0; cfg.trajectory_capacity],
+                perm: vec![0; max_pairs(mc)],
+                labels: vec![0.0; cfg.batch],
+                de_x: vec![0.0; cfg.batch.max(max_query_rows) * e],
+                de_y: vec![0.0; cfg.batch.max(max_query_rows) * e],
+                xq: vec![0.0; max_query_rows * goal_dim],
+            },
         }
     }
 
@@ -391,22 +400,22 @@ impl Adjacency {
             let a = self.starts[t] as usize;
             let b = if t + 1 < self.n_traj { self.starts[t + 1] as usize } else { self.traj_len };
             let len = b - a;
-            self.step_cells[..len].fill(UNSEEN);
+            self.scratch.step_cells[..len].fill(UNSEEN);
             for i in 0..len {
                 for j in 1..c.min(len - i) {
                     let mut ids = [0u32; 2];
                     for (id, s) in ids.iter_mut().zip([a + i, a + i + j]) {
                         let k = s - a;
-                        if self.step_cells[k] == UNSEEN {
+                        if self.scratch.step_cells[k] == UNSEEN {
                             let mut cell = [0i32; MAX_GOAL_DIM];
                             let cell = &mut cell[..gd];
                             for (o, &v) in cell.iter_mut().zip(&self.traj[s * gd..(s + 1) * gd]) {
                                 *o = discretize(v, self.discretization);
                             }
                             let r = self.intern(cell, &mut rep.new_cells);
-                            self.step_cells[k] = r.unwrap_or(DROPPED);
+                            self.scratch.step_cells[k] = r.unwrap_or(DROPPED);
                         }
-                        *id = self.step_cells[k];
+                        *id = self.scratch.step_cells[k];
                     }
                     if ids[0] == DROPPED || ids[1] == DROPPED {
                         rep.dropped_pairs += 1;
@@ -437,16 +446,16 @@ impl Adjacency {
             let mut k = 0;
             for i in 0..n {
                 for j in i + 1..n {
-                    self.perm[k] = ((i as u32) << 16) | j as u32;
+                    self.scratch.perm[k] = ((i as u32) << 16) | j as u32;
                     k += 1;
                 }
             }
-            rng.shuffle(&mut self.perm[..np]);
+            rng.shuffle(&mut self.scratch.perm[..np]);
             let mut sum = 0.0f64;
             let mut batches = 0usize;
             for chunk_start in (0..np).step_by(self.batch) {
                 let nb = self.batch.min(np - chunk_start);
-                let pairs = &self.perm[chunk_start..chunk_start + nb];
+                let pairs = &self.scratch.perm[chunk_start..chunk_start + nb];
                 {
                     let x = self.net.input_mut(SLOT_X, nb);
                     for (row, &pk) in x.chunks_exact_mut(gd).zip(pairs) {
@@ -461,7 +470,7 @@ impl Adjacency {
                         row.copy_from_slice(&self.cell_x[j * gd..(j + 1) * gd]);
                     }
                 }
-                for (l, &pk) in self.labels.iter_mut().zip(pairs) {
+                for (l, &pk) in self.scratch.labels.iter_mut().zip(pairs) {
                     let (i, j) = ((pk >> 16) as usize, (pk & 0xFFFF) as usize);
                     *l = self.adj[i * mc + j] as f32;
                 }
@@ -470,16 +479,16 @@ impl Adjacency {
                 let loss = contrastive(
                     self.net.output(SLOT_X),
                     self.net.output(SLOT_Y),
-                    &self.labels[..nb],
+                    &self.scratch.labels[..nb],
                     self.margin_pos,
                     self.margin_neg,
                     e,
-                    &mut self.de_x[..nb * e],
-                    &mut self.de_y[..nb * e],
+                    &mut self.scratch.de_x[..nb * e],
+                    &mut self.scratch.de_y[..nb * e],
                 );
                 self.net.zero_grad();
-                self.net.backward(SLOT_X, &self.de_x[..nb * e], None, true);
-                self.net.backward(SLOT_Y, &self.de_y[..nb * e], None, true);
+                self.net.backward(SLOT_X, &self.scratch.de_x[..nb * e], None, true);
+                self.net.backward(SLOT_Y, &self.scratch.de_y[..nb * e], None, true);
                 self.net.adam_step(&self.adam);
                 sum += loss as f64;
                 batches += 1;
@@ -527,11 +536,11 @@ impl Adjacency {
         if n == 0 {
             return 0.0;
         }
-        for ((x, &a), &d) in self.xq[..n * gd].iter_mut().zip(ag).zip(u) {
+        for ((x, &a), &d) in self.scratch.xq[..n * gd].iter_mut().zip(ag).zip(u) {
             *x = a + d;
         }
         self.net.forward(SLOT_AG, ag, n);
-        self.net.forward(SLOT_SG, &self.xq[..n * gd], n);
+        self.net.forward(SLOT_SG, &self.scratch.xq[..n * gd], n);
         let e = self.net.outputs();
         let margin = (self.margin_pos + self.margin_neg) / 2.0;
         let inv_n = (1.0 / n as f64) as f32;
@@ -546,7 +555,7 @@ impl Adjacency {
             }
             let dist = ss.sqrt();
             let h = dist - margin;
-            let g = &mut self.de_y[r * e..(r + 1) * e];
+            let g = &mut self.scratch.de_y[r * e..(r + 1) * e];
             if h > 0.0 {
                 sum += h as f64;
                 // d dist / d A(ag + u) = −(A(ag) − A(ag + u) + eps) / dist.
@@ -558,7 +567,7 @@ impl Adjacency {
                 g.fill(0.0);
             }
         }
-        self.net.backward(SLOT_SG, &self.de_y[..n * e], Some(du), false);
+        self.net.backward(SLOT_SG, &self.scratch.de_y[..n * e], Some(du), false);
         (sum / n as f64) as f32
     }
 

@@ -9,10 +9,10 @@
 
 use super::adjacency::Adjacency;
 use super::config::{Config, IntrinsicReward, Switches, Task};
-use super::controller::{Controller, Horizon};
+use super::controller::{Controller, Horizon, Step};
 use super::cost_model::CostModel;
 use super::error::{Error, check_input};
-use super::manager::Manager;
+use super::manager::{Manager, Segment};
 use super::world_model::WorldModel;
 use crate::math::{FlushDenormals, Rng};
 use crate::rl::CostWindow;
@@ -385,17 +385,18 @@ impl Agent {
         if let Some(m) = &mut self.manager
             && self.ep.seg_steps > 0
         {
-            m.store(
-                &self.ep.seg_s,
-                &self.ep.s,
-                &self.ep.seg_ag,
-                &self.ep.ag,
-                &self.ep.seg_g,
-                &self.ep.seg_sg,
-                self.ep.seg_reward,
+            let e = &self.ep;
+            m.store(&Segment {
+                s: &e.seg_s,
+                s2: &e.s,
+                ag: &e.seg_ag,
+                ag2: &e.ag,
+                g: &e.seg_g,
+                sg: &e.seg_sg,
+                reward: e.seg_reward,
                 done,
-                self.ep.seg_cost,
-            );
+                cost: e.seg_cost,
+            });
         }
     }
 
@@ -502,17 +503,17 @@ impl Agent {
                 if let Some(adj) = &mut self.adjacency {
                     let _ = adj.push(ag2);
                 }
-                self.controller.store(
-                    &self.ep.s,
+                self.controller.store(&Step {
+                    s: &self.ep.s,
                     s2,
-                    &self.ep.ag,
+                    ag: &self.ep.ag,
                     ag2,
-                    &self.scratch.sg_next,
-                    &self.ep.a,
-                    r_l,
-                    tr.done,
-                    tr.cost,
-                );
+                    sg2: &self.scratch.sg_next,
+                    a: &self.ep.a,
+                    reward: r_l,
+                    done: tr.done,
+                    cost: tr.cost,
+                });
                 self.counters.steps_since_manager += 1;
                 self.counters.steps_since_eval += 1;
             }

@@ -29,9 +29,9 @@
 use super::adjacency::Adjacency;
 use super::agent::{Agent, Mode};
 use super::config::{Algo, Config, Preset, Task, WmSchedule};
-use super::controller::{Controller, Horizon};
+use super::controller::{Controller, Horizon, Step};
 use super::cost_model::CostModel;
-use super::manager::Manager;
+use super::manager::{Manager, Segment};
 use super::world_model::{WorldModel, bench_minibatch};
 use crate::math::Rng;
 use std::fmt::Write;
@@ -173,9 +173,29 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
         fill(&mut data, &mut sg, -10.0, 10.0);
         let r = data.range_f32(-1.0, 0.0);
         let c = (data.range_f32(0.0, 1.0) < 0.2) as u8 as f32;
-        controller.store(&s, &s2, &ag, &ag2, &sg, &a, r, i % 500 == 499, c);
+        controller.store(&Step {
+            s: &s,
+            s2: &s2,
+            ag: &ag,
+            ag2: &ag2,
+            sg2: &sg,
+            a: &a,
+            reward: r,
+            done: i % 500 == 499,
+            cost: c,
+        });
         if i % 10 == 0 {
-            manager.store(&s, &s2, &ag, &ag2, &g, &sg, 10.0 * r, i % 500 == 490, c);
+            manager.store(&Segment {
+                s: &s,
+                s2: &s2,
+                ag: &ag,
+                ag2: &ag2,
+                g: &g,
+                sg: &sg,
+                reward: 10.0 * r,
+                done: i % 500 == 490,
+                cost: c,
+            });
         }
     }
     for _ in 0..4 {

@@ -33,6 +33,23 @@ pub struct ControllerReport {
     pub imagined_safety: f32,
 }
 
+/// One transition, as [`Controller::store`] keeps it.
+#[derive(Clone, Copy, Debug)]
+pub struct Step<'a> {
+    /// The state and next state, and the achieved goals before and after.
+    pub s: &'a [f32],
+    pub s2: &'a [f32],
+    pub ag: &'a [f32],
+    pub ag2: &'a [f32],
+    /// The subgoal after the transition.
+    pub sg2: &'a [f32],
+    pub a: &'a [f32],
+    /// The intrinsic reward, whether the episode ended, and the cost.
+    pub reward: f32,
+    pub done: bool,
+    pub cost: f32,
+}
+
 /// The imagination horizon of an actor step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Horizon {
@@ -252,22 +269,10 @@ impl Controller {
         }
     }
 
-    /// Stores one transition (with the post-transition subgoal `sg2`).
-    #[allow(clippy::too_many_arguments)]
-    pub fn store(
-        &mut self,
-        s: &[f32],
-        s2: &[f32],
-        ag: &[f32],
-        ag2: &[f32],
-        sg2: &[f32],
-        a: &[f32],
-        r: f32,
-        done: bool,
-        cost: f32,
-    ) {
-        let flags = [r, if done { 1.0 } else { 0.0 }, cost];
-        self.td3.ring.push_parts(&[s, s2, ag, ag2, sg2, a, &flags]);
+    /// Stores one transition.
+    pub fn store(&mut self, st: &Step<'_>) {
+        let fields: [&[f32]; 6] = [st.s, st.s2, st.ag, st.ag2, st.sg2, st.a];
+        self.td3.store_with_outcome(&fields, st.reward, st.done, st.cost);
     }
 
     /// `iterations` training iterations (module docs). The world and cost models are used

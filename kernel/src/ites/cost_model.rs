@@ -62,6 +62,13 @@ pub struct CostModel {
     traj_label: Vec<u8>,
     traj_len: usize,
     traj_dropped: usize,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The cost model's per-call buffers (nothing in them outlives a call).
+#[derive(Clone, Debug)]
+struct Scratch {
     /// Step indices of one class (ascending), `T` entries.
     class_steps: Vec<u32>,
     /// Open-addressing set of drawn pair keys (`key + 1`; 0 = empty), a power of two ≥ `T`.
@@ -151,12 +158,14 @@ impl CostModel {
             traj_label: vec![0; episode_len],
             traj_len: 0,
             traj_dropped: 0,
-            class_steps: vec![0; episode_len],
-            drawn: vec![0; drawn_capacity(episode_len)],
-            batch_idx: vec![0; cfg.batch],
-            targets: vec![0.0; cfg.batch],
-            dp: vec![0.0; cfg.batch.max(max_query_rows)],
-            dx: vec![0.0; max_query_rows * inputs],
+            scratch: Scratch {
+                class_steps: vec![0; episode_len],
+                drawn: vec![0; drawn_capacity(episode_len)],
+                batch_idx: vec![0; cfg.batch],
+                targets: vec![0.0; cfg.batch],
+                dp: vec![0.0; cfg.batch.max(max_query_rows)],
+                dx: vec![0.0; max_query_rows * inputs],
+            },
         }
     }
 
@@ -305,23 +314,23 @@ impl CostModel {
         let mut m = 0;
         for (j, &l) in self.traj_label[..t].iter().enumerate() {
             if l == label {
-                self.class_steps[m] = j as u32;
+                self.scratch.class_steps[m] = j as u32;
                 m += 1;
             }
         }
         let total = (t as u64) * (m as u64);
-        self.drawn.fill(0);
+        self.scratch.drawn.fill(0);
         let (gd, od) = (self.goal_dim, self.obs_dim);
         for top in total - n as u64..total {
             let r = rng.below(top + 1);
-            let key = if set_insert(&mut self.drawn, r) {
+            let key = if set_insert(&mut self.scratch.drawn, r) {
                 r
             } else {
-                set_insert(&mut self.drawn, top);
+                set_insert(&mut self.scratch.drawn, top);
                 top
             };
             let i = (key / m as u64) as usize;
-            let j = self.class_steps[(key % m as u64) as usize] as usize;
+            let j = self.scratch.class_steps[(key % m as u64) as usize] as usize;
             let (tg, ts) = (&self.traj_g, &self.traj_s);
             self.ring.push_with(|rec| {
                 rec[..gd].copy_from_slice(&tg[j * gd..(j + 1) * gd]);
@@ -342,16 +351,16 @@ impl CostModel {
         let slot = self.query_slots;
         let mut total = 0.0f64;
         for _ in 0..iterations {
-            let nb = self.ring.sample(rng, self.batch, &mut self.batch_idx);
-            let idx = &self.batch_idx[..nb];
+            let nb = self.ring.sample(rng, self.batch, &mut self.scratch.batch_idx);
+            let idx = &self.scratch.batch_idx[..nb];
             self.ring.gather(idx, 0..inputs, self.net.input_mut(slot, nb));
-            for (t, &i) in self.targets.iter_mut().zip(idx) {
+            for (t, &i) in self.scratch.targets.iter_mut().zip(idx) {
                 *t = self.ring.get(i)[inputs];
             }
             let p = self.net.forward_staged(slot, nb);
-            total += loss::bce(p, &self.targets[..nb], &mut self.dp[..nb]) as f64;
+            total += loss::bce(p, &self.scratch.targets[..nb], &mut self.scratch.dp[..nb]) as f64;
             self.net.zero_grad();
-            self.net.backward(slot, &self.dp[..nb], None, true);
+            self.net.backward(slot, &self.scratch.dp[..nb], None, true);
             self.net.adam_step(&self.adam);
         }
         (total / iterations as f64) as f32
@@ -395,7 +404,7 @@ impl CostModel {
             "CostModel::backward_input: ds has {} entries, expected 0 or {n} × {od}",
             ds.len()
         );
-        let dx = &mut self.dx[..n * (gd + od)];
+        let dx = &mut self.scratch.dx[..n * (gd + od)];
         self.net.backward(slot, dp, Some(dx), false);
         for (r, row) in dx.chunks_exact(gd + od).enumerate() {
             dg[r * gd..(r + 1) * gd].copy_from_slice(&row[..gd]);

@@ -66,6 +66,23 @@ impl Td3Records for ManagerRecord {
     }
 }
 
+/// A closed manager segment, as [`Manager::store`] keeps it.
+#[derive(Clone, Copy, Debug)]
+pub struct Segment<'a> {
+    /// The state, next state, achieved goals and goal at the segment's start and end.
+    pub s: &'a [f32],
+    pub s2: &'a [f32],
+    pub ag: &'a [f32],
+    pub ag2: &'a [f32],
+    pub g: &'a [f32],
+    /// The subgoal proposed at the start.
+    pub sg: &'a [f32],
+    /// The segment's scaled reward, whether the episode ended, and its cost.
+    pub reward: f32,
+    pub done: bool,
+    pub cost: f32,
+}
+
 /// Losses of one manager training call (means over its iterations).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ManagerReport {
@@ -195,21 +212,9 @@ impl Manager {
     }
 
     /// Stores one closed segment.
-    #[allow(clippy::too_many_arguments)]
-    pub fn store(
-        &mut self,
-        s: &[f32],
-        s2: &[f32],
-        ag: &[f32],
-        ag2: &[f32],
-        g: &[f32],
-        sg: &[f32],
-        reward: f32,
-        done: bool,
-        cost: f32,
-    ) {
-        let flags = [reward, if done { 1.0 } else { 0.0 }, cost];
-        self.td3.ring.push_parts(&[s, s2, ag, ag2, g, sg, &flags]);
+    pub fn store(&mut self, seg: &Segment<'_>) {
+        let fields: [&[f32]; 6] = [seg.s, seg.s2, seg.ag, seg.ag2, seg.g, seg.sg];
+        self.td3.store_with_outcome(&fields, seg.reward, seg.done, seg.cost);
     }
 
     /// `iterations` training iterations. `j_c` is the mean cost of the recent episodes.

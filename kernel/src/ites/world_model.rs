@@ -194,7 +194,7 @@ fn holdout_count(n: usize, ratio: f32) -> usize {
 /// The Gaussian dynamics ensemble with its buffer, scaler, elites and scratch.
 #[derive(Clone, Debug)]
 pub struct WorldModel {
-    z: Sizes,
+    sizes: Sizes,
     adam: AdamConfig,
     ens: Ensemble,
     /// Records `[s, a, s']`.
@@ -204,23 +204,29 @@ pub struct WorldModel {
     sd: Vec<f32>,
     max_lv: Vec<f32>,
     min_lv: Vec<f32>,
-    // Training scratch.
-    x: Vec<f32>,
-    y: Vec<f32>,
-    grad: Vec<f32>,
     /// Ring indices of the last refit's data set: holdout first, then the training split.
     data: Vec<u32>,
     n_data: usize,
     n_hold: usize,
-    /// Per-member permutations of the training split (`members × n_train`).
-    perms: Vec<u32>,
-    // Imagination scratch.
-    ix: Vec<f32>,
-    iout: Vec<f32>,
-    idx: Vec<f32>,
     elites: [u8; MAX_MEMBERS],
     holdout_mse: [f32; MAX_MEMBERS],
     trained: bool,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The world model's per-call buffers: training minibatches, the per-member permutations of a refit's training split, and the imagination's inputs, outputs and input gradients.
+#[derive(Clone, Debug)]
+struct Scratch {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    grad: Vec<f32>,
+    /// Per-member permutations of the training split (`members × n_train`).
+    perms: Vec<u32>,
+    ix: Vec<f32>,
+    iout: Vec<f32>,
+    /// The imagination's input gradients (`imagine_rows × (obs + act)`).
+    d_input: Vec<f32>,
 }
 
 impl WorldModel {
@@ -263,7 +269,7 @@ impl WorldModel {
             *e = i as u8;
         }
         WorldModel {
-            z,
+            sizes: z,
             adam: AdamConfig::new(cfg.lr as f64),
             ens,
             ring: ReplayRing::new(2 * obs_dim + action_dim, cfg.capacity),
@@ -271,19 +277,21 @@ impl WorldModel {
             sd: vec![1.0; inp],
             max_lv: vec![MAX_LOGVAR; d],
             min_lv: vec![MIN_LOGVAR; d],
-            x: vec![0.0; z.rows0 * inp],
-            y: vec![0.0; z.rows0 * d],
-            grad: vec![0.0; cfg.batch * 2 * d],
             data: vec![0; z.data_max],
             n_data: 0,
             n_hold: 0,
-            perms: vec![0; cfg.members * z.train_max],
-            ix: vec![0.0; imagine_rows * inp],
-            iout: vec![0.0; imagine_rows * d],
-            idx: vec![0.0; imagine_rows * inp],
             elites,
             holdout_mse: [f32::NAN; MAX_MEMBERS],
             trained: false,
+            scratch: Scratch {
+                x: vec![0.0; z.rows0 * inp],
+                y: vec![0.0; z.rows0 * d],
+                grad: vec![0.0; cfg.batch * 2 * d],
+                perms: vec![0; cfg.members * z.train_max],
+                ix: vec![0.0; imagine_rows * inp],
+                iout: vec![0.0; imagine_rows * d],
+                d_input: vec![0.0; imagine_rows * inp],
+            },
         }
     }
 
@@ -316,38 +324,38 @@ impl WorldModel {
 
     /// State dimension.
     pub fn obs_dim(&self) -> usize {
-        self.z.obs
+        self.sizes.obs
     }
 
     /// Action dimension.
     pub fn action_dim(&self) -> usize {
-        self.z.act
+        self.sizes.act
     }
 
     /// Number of members.
     pub fn members(&self) -> usize {
-        self.z.members
+        self.sizes.members
     }
 
     /// Number of imagination slots.
     pub fn imagine_slots(&self) -> usize {
-        self.z.imagine_slots
+        self.sizes.imagine_slots
     }
 
     /// Rows per imagination slot.
     pub fn imagine_rows(&self) -> usize {
-        self.z.imagine_rows
+        self.sizes.imagine_rows
     }
 
     /// Rows [`WorldModel::predict_member`] accepts at once.
     pub fn predict_rows(&self) -> usize {
-        self.z.rows0
+        self.sizes.rows0
     }
 
     /// Stores the transition `(s, a, s')`, overwriting the oldest when the buffer is full.
     /// Wrong lengths or non-finite values are an error and leave the model unchanged.
     pub fn add(&mut self, s: &[f32], a: &[f32], s_next: &[f32]) -> Result<(), Error> {
-        let (d, k) = (self.z.obs, self.z.act);
+        let (d, k) = (self.sizes.obs, self.sizes.act);
         check_input("world_model.s", s, d)?;
         check_input("world_model.a", a, k)?;
         check_input("world_model.s_next", s_next, d)?;
@@ -371,7 +379,7 @@ impl WorldModel {
 
     /// The `i`-th transition held (0 = oldest) as `(s, a, s')`.
     pub fn transition(&self, i: usize) -> (&[f32], &[f32], &[f32]) {
-        let (d, k) = (self.z.obs, self.z.act);
+        let (d, k) = (self.sizes.obs, self.sizes.act);
         let r = self.ring.get(i);
         (&r[..d], &r[d..d + k], &r[d + k..])
     }
@@ -389,12 +397,12 @@ impl WorldModel {
 
     /// The elites (lowest holdout MSE first); members `0 .. elites` before the first refit.
     pub fn elites(&self) -> &[u8] {
-        &self.elites[..self.z.n_elites]
+        &self.elites[..self.sizes.n_elites]
     }
 
     /// Every member's holdout MSE after the last epoch (NaN before the first refit).
     pub fn holdout_mse(&self) -> &[f32] {
-        &self.holdout_mse[..self.z.members]
+        &self.holdout_mse[..self.sizes.members]
     }
 
     /// The input scaler `(mean, std)` over `[s, a]` (0 and 1 before the first refit).
@@ -433,8 +441,8 @@ impl WorldModel {
             l2: self.ens.l2_penalty(),
             last_improved_epoch: None,
             early_stopped: false,
-            members: self.z.members,
-            n_elites: self.z.n_elites,
+            members: self.sizes.members,
+            n_elites: self.sizes.n_elites,
             holdout_mse: self.holdout_mse,
             elites: self.elites,
         };
@@ -447,12 +455,12 @@ impl WorldModel {
         rep.train_samples = n_train;
         rep.holdout_samples = self.n_hold;
 
-        let e_n = self.z.members;
+        let e_n = self.sizes.members;
         let mut best = [INITIAL_BEST; MAX_MEMBERS];
         let mut since = 0usize;
         for epoch in 0.. {
             for e in 0..e_n {
-                let p = &mut self.perms[e * n_train..(e + 1) * n_train];
+                let p = &mut self.scratch.perms[e * n_train..(e + 1) * n_train];
                 for (i, v) in p.iter_mut().enumerate() {
                     *v = i as u32;
                 }
@@ -462,7 +470,7 @@ impl WorldModel {
             let mut batches = 0usize;
             let mut start = 0;
             while start < n_train {
-                let cnt = self.z.batch.min(n_train - start);
+                let cnt = self.sizes.batch.min(n_train - start);
                 loss += self.minibatch(start, cnt, n_train);
                 batches += 1;
                 start += cnt;
@@ -486,7 +494,7 @@ impl WorldModel {
                 since += 1;
             }
             rep.epochs = epoch + 1;
-            if since > self.z.max_epochs_since_update {
+            if since > self.sizes.max_epochs_since_update {
                 rep.early_stopped = true;
                 break;
             }
@@ -505,7 +513,7 @@ impl WorldModel {
     /// epoch cap.
     fn select_data(&mut self, rng: &mut Rng) -> Option<usize> {
         let len = self.ring.len();
-        let (n, cap) = match self.z.schedule {
+        let (n, cap) = match self.sizes.schedule {
             WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
             WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
         };
@@ -529,14 +537,14 @@ impl WorldModel {
         }
         rng.shuffle(data);
         self.n_data = n;
-        self.n_hold = holdout_count(n, self.z.holdout_ratio);
+        self.n_hold = holdout_count(n, self.sizes.holdout_ratio);
         cap
     }
 
     /// Refits the scaler on the training split (mean and population std per input, in `f64`;
     /// std below 1e-12 becomes 1).
     fn fit_scaler(&mut self) {
-        let inp = self.z.inputs();
+        let inp = self.sizes.inputs();
         let train = &self.data[self.n_hold..self.n_data];
         let n = train.len() as f64;
         for j in 0..inp {
@@ -559,7 +567,7 @@ impl WorldModel {
     /// Writes `norm([s, a])` of buffer record `rec` into `x` and `s' − s` into `y`.
     #[inline]
     fn stage(&self, rec: usize, x: &mut [f32], y: &mut [f32]) {
-        let (d, inp) = (self.z.obs, self.z.inputs());
+        let (d, inp) = (self.sizes.obs, self.sizes.inputs());
         let r = self.ring.get(rec);
         for j in 0..inp {
             x[j] = (r[j] - self.mu[j]) / self.sd[j];
@@ -572,14 +580,14 @@ impl WorldModel {
     /// One minibatch: rows `start .. start + cnt` of every member's permutation, a forward
     /// and backward pass through each member, one Adam step. Returns `Σ_e NLL_e`.
     fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
-        let (d, inp, e_n) = (self.z.obs, self.z.inputs(), self.z.members);
+        let (d, inp, e_n) = (self.sizes.obs, self.sizes.inputs(), self.sizes.members);
         // Member by member (the bits of one routed pass over all members' rows), so that one
         // member's activations stay in the cache from its forward to its backward pass.
-        let mut x = core::mem::take(&mut self.x);
-        let mut y = core::mem::take(&mut self.y);
+        let mut x = core::mem::take(&mut self.scratch.x);
+        let mut y = core::mem::take(&mut self.scratch.y);
         let mut loss = 0.0f64;
         for e in 0..e_n {
-            let perm = &self.perms[e * n_train + start..e * n_train + start + cnt];
+            let perm = &self.scratch.perms[e * n_train + start..e * n_train + start + cnt];
             for (i, &k) in perm.iter().enumerate() {
                 let rec = self.data[self.n_hold + k as usize] as usize;
                 self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
@@ -591,22 +599,22 @@ impl WorldModel {
                 d,
                 &self.max_lv,
                 &self.min_lv,
-                &mut self.grad[..cnt * 2 * d],
+                &mut self.scratch.grad[..cnt * 2 * d],
             ) as f64;
-            self.ens.backward_member_set_grads(0, &self.grad[..cnt * 2 * d]);
+            self.ens.backward_member_set_grads(0, &self.scratch.grad[..cnt * 2 * d]);
         }
         self.ens.adam_step(&self.adam);
-        self.x = x;
-        self.y = y;
+        self.scratch.x = x;
+        self.scratch.y = y;
         loss
     }
 
     /// Holdout MSE of every member's mean, in batches of [`HOLDOUT_BATCH`] (`f64` sums).
     fn evaluate_holdout(&mut self) {
-        let (d, inp, e_n) = (self.z.obs, self.z.inputs(), self.z.members);
+        let (d, inp, e_n) = (self.sizes.obs, self.sizes.inputs(), self.sizes.members);
         let mut acc = [0.0f64; MAX_MEMBERS];
-        let mut x = core::mem::take(&mut self.x);
-        let mut y = core::mem::take(&mut self.y);
+        let mut x = core::mem::take(&mut self.scratch.x);
+        let mut y = core::mem::take(&mut self.scratch.y);
         let mut start = 0;
         while start < self.n_hold {
             let cnt = HOLDOUT_BATCH.min(self.n_hold - start);
@@ -625,8 +633,8 @@ impl WorldModel {
             }
             start += cnt;
         }
-        self.x = x;
-        self.y = y;
+        self.scratch.x = x;
+        self.scratch.y = y;
         let n = (self.n_hold * d) as f64;
         for (m, &a) in self.holdout_mse.iter_mut().zip(&acc).take(e_n) {
             *m = (a / n) as f32;
@@ -635,7 +643,7 @@ impl WorldModel {
 
     /// Elites = the `n_elites` members with the lowest holdout MSE (ties by index).
     fn pick_elites(&mut self) {
-        let e_n = self.z.members;
+        let e_n = self.sizes.members;
         let mut order = [0u8; MAX_MEMBERS];
         for (i, o) in order.iter_mut().enumerate().take(e_n) {
             *o = i as u8;
@@ -683,21 +691,21 @@ impl WorldModel {
         n: usize,
         s_next: &mut [f32],
     ) {
-        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
+        let (d, k, inp) = (self.sizes.obs, self.sizes.act, self.sizes.inputs());
         assert!(
-            slot < self.z.imagine_slots,
+            slot < self.sizes.imagine_slots,
             "WorldModel: imagination slot {slot} of {}",
-            self.z.imagine_slots
+            self.sizes.imagine_slots
         );
-        assert!(n <= self.z.imagine_rows, "WorldModel: {n} rows exceed {}", self.z.imagine_rows);
+        assert!(n <= self.sizes.imagine_rows, "WorldModel: {n} rows exceed {}", self.sizes.imagine_rows);
         assert!(
             s.len() == n * d && a.len() == n * k && s_next.len() == n * d,
             "WorldModel::imagine_forward: slice lengths for {n} rows"
         );
-        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.ix);
+        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.scratch.ix);
         // Only the means: the log-variances are not used in imagination.
-        let out = &mut self.iout[..n * d];
-        self.ens.forward_routed_head(1 + slot, &self.ix[..n * inp], member_of_row, n, d, out);
+        let out = &mut self.scratch.iout[..n * d];
+        self.ens.forward_routed_head(1 + slot, &self.scratch.ix[..n * inp], member_of_row, n, d, out);
         for r in 0..n {
             for j in 0..d {
                 s_next[r * d + j] = s[r * d + j] + out[r * d + j];
@@ -709,18 +717,21 @@ impl WorldModel {
     /// **adds** dL/ds (the identity path plus the path through the network and the scaler)
     /// to `d_s` and **writes** dL/da to `d_a`. No parameter gradient is formed (D 5).
     pub fn imagine_backward(&mut self, slot: usize, d_s_next: &[f32], d_s: &mut [f32], d_a: &mut [f32]) {
-        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
+        let (d, k, inp) = (self.sizes.obs, self.sizes.act, self.sizes.inputs());
         assert!(
-            slot < self.z.imagine_slots,
+            slot < self.sizes.imagine_slots,
             "WorldModel: imagination slot {slot} of {}",
-            self.z.imagine_slots
+            self.sizes.imagine_slots
         );
         let n = d_s_next.len() / d;
         assert!(
-            d_s_next.len() == n * d && d_s.len() == n * d && d_a.len() == n * k && n <= self.z.imagine_rows,
+            d_s_next.len() == n * d
+                && d_s.len() == n * d
+                && d_a.len() == n * k
+                && n <= self.sizes.imagine_rows,
             "WorldModel::imagine_backward: slice lengths"
         );
-        let dx = &mut self.idx[..n * inp];
+        let dx = &mut self.scratch.d_input[..n * inp];
         self.ens.refresh_untransposed_weights();
         self.ens.backward_routed(1 + slot, d_s_next, Some(dx), false);
         for r in 0..n {
@@ -736,14 +747,14 @@ impl WorldModel {
     /// `s_next = s + μ_member(norm([s, a]))` for `n ≤` [`WorldModel::predict_rows`] rows,
     /// through member `member` alone (evaluation; uses the training slot).
     pub fn predict_member(&mut self, member: usize, s: &[f32], a: &[f32], n: usize, s_next: &mut [f32]) {
-        let (d, k, inp) = (self.z.obs, self.z.act, self.z.inputs());
-        assert!(n <= self.z.rows0, "WorldModel::predict_member: {n} rows exceed {}", self.z.rows0);
+        let (d, k, inp) = (self.sizes.obs, self.sizes.act, self.sizes.inputs());
+        assert!(n <= self.sizes.rows0, "WorldModel::predict_member: {n} rows exceed {}", self.sizes.rows0);
         assert!(
             s.len() == n * d && a.len() == n * k && s_next.len() == n * d,
             "WorldModel::predict_member: slice lengths for {n} rows"
         );
-        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.x);
-        let out = self.ens.forward_member(member, 0, &self.x[..n * inp], n);
+        WorldModel::normalise_rows(&self.mu, &self.sd, d, s, a, n, &mut self.scratch.x);
+        let out = self.ens.forward_member(member, 0, &self.scratch.x[..n * inp], n);
         for r in 0..n {
             for j in 0..d {
                 s_next[r * d + j] = s[r * d + j] + out[r * 2 * d + j];
@@ -779,8 +790,8 @@ pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize
     wm.select_data(&mut rng);
     wm.fit_scaler();
     let n_train = wm.n_data - wm.n_hold;
-    for e in 0..wm.z.members {
-        let p = &mut wm.perms[e * n_train..(e + 1) * n_train];
+    for e in 0..wm.sizes.members {
+        let p = &mut wm.scratch.perms[e * n_train..(e + 1) * n_train];
         for (i, v) in p.iter_mut().enumerate() {
             *v = i as u32;
         }

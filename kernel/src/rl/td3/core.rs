@@ -124,7 +124,13 @@ pub struct Td3Core<R> {
     pid: PidLagrangian,
     critic_steps: u64,
     settings: StepSettings,
-    // Scratch of the current minibatch.
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The core's buffers for the current minibatch (nothing in them outlives a step).
+#[derive(Clone, Debug)]
+struct Scratch {
     idx: Vec<usize>,
     rows: usize,
     q_next: Vec<f32>,
@@ -175,13 +181,30 @@ impl<R: Td3Records> Td3Core<R> {
                 noise_clip: cfg.noise_clip,
                 policy_delay: cfg.policy_delay,
             },
-            idx: vec![0; b],
-            rows: 0,
-            q_next: vec![0.0; b],
-            y: vec![0.0; b],
-            dq: vec![0.0; b * z.critic_inputs()],
-            da: vec![0.0; b * z.actions],
+            scratch: Scratch {
+                idx: vec![0; b],
+                rows: 0,
+                q_next: vec![0.0; b],
+                y: vec![0.0; b],
+                dq: vec![0.0; b * z.critic_inputs()],
+                da: vec![0.0; b * z.actions],
+            },
         }
+    }
+
+    /// Appends a record of `fields` (in layout order) followed by its outcome: reward, done
+    /// flag (0 or 1) and cost, the layout of the ITES learners' records.
+    pub fn store_with_outcome(&mut self, fields: &[&[f32]], reward: f32, done: bool, cost: f32) {
+        let outcome = [reward, if done { 1.0 } else { 0.0 }, cost];
+        let w = self.ring.width();
+        self.ring.push_with(|rec| {
+            let mut at = 0;
+            for f in fields.iter().chain([&&outcome[..]]) {
+                rec[at..at + f.len()].copy_from_slice(f);
+                at += f.len();
+            }
+            assert_eq!(at, w, "Td3Core::store_with_outcome: fields of {at} floats for records of {w}");
+        });
     }
 
     /// λ of the PID multiplier (0 without a cost critic).
@@ -196,25 +219,25 @@ impl<R: Td3Records> Td3Core<R> {
 
     /// Rows of the current minibatch.
     pub fn rows(&self) -> usize {
-        self.rows
+        self.scratch.rows
     }
 
     /// Declares `n` rows staged by the caller in the actor's slot 0 (instead of a minibatch
     /// drawn by [`Td3Core::critic_step`]), for [`Td3Core::q_loss_grad`].
     pub(crate) fn set_rows(&mut self, n: usize) {
         assert!(n <= self.settings.batch, "Td3Core: {n} rows exceed the batch {}", self.settings.batch);
-        self.rows = n;
+        self.scratch.rows = n;
     }
 
     /// The records of the current minibatch, in batch order.
     pub fn batch(&self) -> impl Iterator<Item = &[f32]> + '_ {
-        self.idx[..self.rows].iter().map(|&i| self.ring.get(i))
+        self.scratch.idx[..self.scratch.rows].iter().map(|&i| self.ring.get(i))
     }
 
     /// Copies `field` of every record of the minibatch into consecutive rows of `dst`.
     pub fn gather(&self, field: Field, dst: &mut [f32]) {
         let w = field.len;
-        for (row, rec) in dst[..self.rows * w].chunks_exact_mut(w).zip(self.batch()) {
+        for (row, rec) in dst[..self.scratch.rows * w].chunks_exact_mut(w).zip(self.batch()) {
             row.copy_from_slice(field.of(rec));
         }
     }
@@ -231,7 +254,7 @@ impl<R: Td3Records> Td3Core<R> {
         let rec = &self.records;
         let pin = rec.policy_inputs();
         let cin = pin + self.actor.actions();
-        let idx = &self.idx[..n];
+        let idx = &self.scratch.idx[..n];
 
         // ã' = clip(π'(x') + clip(σε, ±c), ±scale)
         let x = self.actor.target_input_mut(n);
@@ -242,33 +265,13 @@ impl<R: Td3Records> Td3Core<R> {
         let a_next = self.actor.smoothed_target_action(s.policy_noise, s.noise_clip, rng);
 
         // y = r + γ(1 − d)·min(Q1', Q2')(x', ã');  Huber on both heads at (x, a).
+        let batch = TdBatch { rec, ring: &self.ring, idx, a_next, gamma: s.gamma };
+        let (q, y) = (&mut self.scratch.q_next, &mut self.scratch.y);
         let mut losses = CriticLosses { rows: n, ..CriticLosses::default() };
-        losses.critic = td_step(
-            &mut self.critic,
-            Reduce::Min,
-            rec.reward(),
-            rec,
-            &self.ring,
-            idx,
-            a_next,
-            s.gamma,
-            &mut self.q_next,
-            &mut self.y,
-        );
+        losses.critic = batch.step(&mut self.critic, Reduce::Min, rec.reward(), q, y);
         // y_c = c + γ(1 − d)·max(Qc1', Qc2')(x', ã')
         if let Some(qc) = &mut self.cost_critic {
-            losses.cost_critic = td_step(
-                qc,
-                Reduce::Max,
-                rec.cost(),
-                rec,
-                &self.ring,
-                idx,
-                a_next,
-                s.gamma,
-                &mut self.q_next,
-                &mut self.y,
-            );
+            losses.cost_critic = batch.step(qc, Reduce::Max, rec.cost(), q, y);
         }
         debug_assert_eq!(self.critic.inputs(), cin);
         self.critic_steps += 1;
@@ -278,23 +281,23 @@ impl<R: Td3Records> Td3Core<R> {
     /// Draws a minibatch with the ring's sampling rule (all of it in insertion order while it
     /// holds at most a batch) and returns its rows.
     pub fn draw_batch(&mut self, rng: &mut Rng) -> usize {
-        self.rows = self.ring.sample(rng, self.settings.batch, &mut self.idx);
-        self.rows
+        self.scratch.rows = self.ring.sample(rng, self.settings.batch, &mut self.scratch.idx);
+        self.scratch.rows
     }
 
     /// Whether the critic step just taken is one at which the actor learns (every
     /// `policy_delay` critic steps).
     pub fn actor_due(&self) -> bool {
-        self.rows > 0 && self.critic_steps.is_multiple_of(self.settings.policy_delay as u64)
+        self.scratch.rows > 0 && self.critic_steps.is_multiple_of(self.settings.policy_delay as u64)
     }
 
     /// Stages the policy's inputs of the minibatch in the actor's slot 0 and runs the actor
     /// there; returns the `rows × actions` actions `π(x)`.
     pub fn policy_forward(&mut self) -> &[f32] {
-        let n = self.rows;
+        let n = self.scratch.rows;
         let pin = self.records.policy_inputs();
         let x = self.actor.input_mut(0, n);
-        for (row, &i) in x.chunks_exact_mut(pin).zip(&self.idx[..n]) {
+        for (row, &i) in x.chunks_exact_mut(pin).zip(&self.scratch.idx[..n]) {
             self.records.policy_input(self.ring.get(i), row);
         }
         self.actor.forward_staged(0, n)
@@ -305,7 +308,7 @@ impl<R: Td3Records> Td3Core<R> {
     /// and its gradient with respect to the actions, kept for [`Td3Core::actor_and_da`]. The
     /// critics' parameters get no gradient.
     pub fn q_loss_grad(&mut self) -> f32 {
-        let n = self.rows;
+        let n = self.scratch.rows;
         let lambda = self.lambda() as f32;
         let norm = 1.0 / (1.0 + lambda);
         let mut loss = -norm * self.q1_at_policy(false, -norm / n as f32, false);
@@ -318,7 +321,7 @@ impl<R: Td3Records> Td3Core<R> {
     /// `mean Q1(x, π(x))` of the critic (or the cost critic), with `weight·∂Q1/∂a` written to
     /// (or added to, with `add`) dL/da.
     fn q1_at_policy(&mut self, cost: bool, weight: f32, add: bool) -> f32 {
-        let n = self.rows;
+        let n = self.scratch.rows;
         let (pin, act) = (self.records.policy_inputs(), self.actor.actions());
         let cin = pin + act;
         let critic = if cost { self.cost_critic.as_mut().expect("a cost critic") } else { &mut self.critic };
@@ -330,9 +333,11 @@ impl<R: Td3Records> Td3Core<R> {
         for (row, a) in x.chunks_exact_mut(cin).zip(self.actor.output(0).chunks_exact(act)) {
             row[pin..].copy_from_slice(a);
         }
-        let q = critic.q1_input_grad_staged(n, weight, &mut self.dq[..n * cin]);
+        let q = critic.q1_input_grad_staged(n, weight, &mut self.scratch.dq[..n * cin]);
         let mean_q = mean(q);
-        for (da, dq) in self.da[..n * act].chunks_exact_mut(act).zip(self.dq.chunks_exact(cin)) {
+        for (da, dq) in
+            self.scratch.da[..n * act].chunks_exact_mut(act).zip(self.scratch.dq.chunks_exact(cin))
+        {
             if add {
                 for (d, &g) in da.iter_mut().zip(&dq[pin..]) {
                     *d += g;
@@ -347,8 +352,8 @@ impl<R: Td3Records> Td3Core<R> {
     /// The actor and the dL/da of the last [`Td3Core::q_loss_grad`] (`rows × actions`), to
     /// back-propagate it (alone, or with further terms that share the first actor call).
     pub fn actor_and_da(&mut self) -> (&mut Actor, &[f32]) {
-        let n = self.rows * self.actor.actions();
-        (&mut self.actor, &self.da[..n])
+        let n = self.scratch.rows * self.actor.actions();
+        (&mut self.actor, &self.scratch.da[..n])
     }
 
     /// Ends an actor step: one Adam step on the actor, the Polyak updates of every target,
@@ -376,42 +381,49 @@ impl<R: Td3Records> Td3Core<R> {
     }
 }
 
-/// One TD step of `critic` on the minibatch `idx`: `y = v + γ(1 − d)·reduce(Q1', Q2')(x', ã')`
-/// with `v` the record's field `value` (reward or cost), then Huber on both heads at `(x, a)`.
-#[allow(clippy::too_many_arguments)]
-fn td_step<R: Td3Records>(
-    critic: &mut TwinCritic,
-    reduce: Reduce,
-    value: Field,
-    rec: &R,
-    ring: &ReplayRing,
-    idx: &[usize],
-    a_next: &[f32],
+/// A minibatch and its smoothed target actions, for the TD steps of the critics.
+struct TdBatch<'a, R> {
+    rec: &'a R,
+    ring: &'a ReplayRing,
+    idx: &'a [usize],
+    a_next: &'a [f32],
     gamma: f32,
-    q_next: &mut [f32],
-    y: &mut [f32],
-) -> f32 {
-    let n = idx.len();
-    let pin = rec.policy_inputs();
-    let act = a_next.len() / n;
-    let cin = pin + act;
-    let x = critic.target_input_mut(n);
-    for ((row, &i), a) in x.chunks_exact_mut(cin).zip(idx).zip(a_next.chunks_exact(act)) {
-        rec.next_policy_input(ring.get(i), &mut row[..pin]);
-        row[pin..].copy_from_slice(a);
+}
+
+impl<R: Td3Records> TdBatch<'_, R> {
+    /// One TD step of `critic`: `y = v + γ(1 − d)·reduce(Q1', Q2')(x', ã')` with `v` the
+    /// record's field `value` (reward or cost), then Huber on both heads at `(x, a)`.
+    fn step(
+        &self,
+        critic: &mut TwinCritic,
+        reduce: Reduce,
+        value: Field,
+        q_next: &mut [f32],
+        y: &mut [f32],
+    ) -> f32 {
+        let (rec, ring, idx) = (self.rec, self.ring, self.idx);
+        let n = idx.len();
+        let pin = rec.policy_inputs();
+        let act = self.a_next.len() / n;
+        let cin = pin + act;
+        let x = critic.target_input_mut(n);
+        for ((row, &i), a) in x.chunks_exact_mut(cin).zip(idx).zip(self.a_next.chunks_exact(act)) {
+            rec.next_policy_input(ring.get(i), &mut row[..pin]);
+            row[pin..].copy_from_slice(a);
+        }
+        critic.target_value_staged(n, reduce, &mut q_next[..n]);
+        for ((y, &q), &i) in y.iter_mut().zip(&q_next[..n]).zip(idx) {
+            let r = ring.get(i);
+            *y = value.scalar(r) + self.gamma * (1.0 - rec.done().scalar(r)) * q;
+        }
+        let x = critic.input_mut(n);
+        for (row, &i) in x.chunks_exact_mut(cin).zip(idx) {
+            let r = ring.get(i);
+            rec.policy_input(r, &mut row[..pin]);
+            row[pin..].copy_from_slice(rec.action().of(r));
+        }
+        critic.step_staged(&y[..n], n)
     }
-    critic.target_value_staged(n, reduce, &mut q_next[..n]);
-    for ((y, &q), &i) in y.iter_mut().zip(&q_next[..n]).zip(idx) {
-        let r = ring.get(i);
-        *y = value.scalar(r) + gamma * (1.0 - rec.done().scalar(r)) * q;
-    }
-    let x = critic.input_mut(n);
-    for (row, &i) in x.chunks_exact_mut(cin).zip(idx) {
-        let r = ring.get(i);
-        rec.policy_input(r, &mut row[..pin]);
-        row[pin..].copy_from_slice(rec.action().of(r));
-    }
-    critic.step_staged(&y[..n], n)
 }
 
 /// `mean(v)` accumulated in `f64` (0 for an empty slice).
