@@ -225,12 +225,67 @@ impl Scratch {
     }
 }
 
-/// Query slots of the agent's cost model.
-const COST_MODEL_QUERY_SLOTS: usize = 1;
+/// The sizes the agent builds its cost model, world model and adjacency module with, derived
+/// from its configuration in one place for [`Agent::new`], [`Agent::memory_bytes`] and the
+/// benchmark.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PartSizes {
+    pub obs: usize,
+    pub goal: usize,
+    pub act: usize,
+    pub episode_len: usize,
+    /// Rows of a cost-model query: the larger of the manager's and controller's batches.
+    pub cost_model_query_rows: usize,
+    /// Query slots of the cost model.
+    pub cost_model_query_slots: usize,
+    /// The world model's imagination: one slot per imagined step, a controller batch each.
+    pub imagine_rows: usize,
+    pub imagine_slots: usize,
+    /// Rows of an adjacency query: the manager's batch.
+    pub adjacency_query_rows: usize,
+}
 
-/// Rows of the cost model's queries: the larger of the manager's and controller's batches.
-fn cost_model_query_rows(cfg: &Config) -> usize {
-    cfg.manager.td3.batch.max(cfg.controller.td3.batch)
+impl PartSizes {
+    pub fn of(cfg: &Config) -> PartSizes {
+        let t = &cfg.task;
+        PartSizes {
+            obs: t.obs_dim,
+            goal: t.goal_dim,
+            act: t.action_dim,
+            episode_len: t.episode_len,
+            cost_model_query_rows: cfg.manager.td3.batch.max(cfg.controller.td3.batch),
+            cost_model_query_slots: 1,
+            imagine_rows: cfg.controller.td3.batch,
+            imagine_slots: cfg.controller.img_horizon,
+            adjacency_query_rows: cfg.manager.td3.batch,
+        }
+    }
+
+    pub fn cost_model(&self, cfg: &Config, rng: &mut Rng) -> CostModel {
+        let (rows, slots) = (self.cost_model_query_rows, self.cost_model_query_slots);
+        CostModel::new(&cfg.cost_model, self.goal, self.obs, self.episode_len, rows, slots, rng)
+    }
+
+    pub fn cost_model_bytes(&self, cfg: &Config) -> usize {
+        let (rows, slots) = (self.cost_model_query_rows, self.cost_model_query_slots);
+        CostModel::memory_bytes(&cfg.cost_model, self.goal, self.obs, self.episode_len, rows, slots)
+    }
+
+    pub fn world_model(&self, cfg: &Config, rng: &mut Rng) -> WorldModel {
+        WorldModel::new(&cfg.world_model, self.obs, self.act, self.imagine_rows, self.imagine_slots, rng)
+    }
+
+    pub fn world_model_bytes(&self, cfg: &Config) -> usize {
+        WorldModel::memory_bytes(&cfg.world_model, self.obs, self.act, self.imagine_rows, self.imagine_slots)
+    }
+
+    pub fn adjacency(&self, cfg: &Config, rng: &mut Rng) -> Adjacency {
+        Adjacency::new(&cfg.adjacency, self.goal, self.adjacency_query_rows, rng)
+    }
+
+    pub fn adjacency_bytes(&self, cfg: &Config) -> usize {
+        Adjacency::memory_bytes(&cfg.adjacency, self.goal, self.adjacency_query_rows)
+    }
 }
 
 impl Agent {
@@ -241,31 +296,10 @@ impl Agent {
         let sw = cfg.switches();
         let t = &cfg.task;
         let mut init = Rng::stream(seed, "init");
-        let query_rows = cost_model_query_rows(cfg);
-        let cost_model = sw.cost_model.then(|| {
-            CostModel::new(
-                &cfg.cost_model,
-                t.goal_dim,
-                t.obs_dim,
-                t.episode_len,
-                query_rows,
-                COST_MODEL_QUERY_SLOTS,
-                &mut init.fork("cost_model"),
-            )
-        });
-        let world_model = sw.world_model.then(|| {
-            WorldModel::new(
-                &cfg.world_model,
-                t.obs_dim,
-                t.action_dim,
-                cfg.controller.td3.batch,
-                cfg.controller.img_horizon,
-                &mut init.fork("world_model"),
-            )
-        });
-        let adjacency = sw.adjacency.then(|| {
-            Adjacency::new(&cfg.adjacency, t.goal_dim, cfg.manager.td3.batch, &mut init.fork("adjacency"))
-        });
+        let z = PartSizes::of(cfg);
+        let cost_model = sw.cost_model.then(|| z.cost_model(cfg, &mut init.fork("cost_model")));
+        let world_model = sw.world_model.then(|| z.world_model(cfg, &mut init.fork("world_model")));
+        let adjacency = sw.adjacency.then(|| z.adjacency(cfg, &mut init.fork("adjacency")));
         let manager = sw.hierarchical.then(|| Manager::new(cfg, &mut init.fork("manager")));
         let controller = Controller::new(cfg, &mut init.fork("controller"));
         let phase = if sw.world_model || sw.cost_model { Phase::WarmUp } else { Phase::Learning };
@@ -699,23 +733,15 @@ impl Agent {
         if sw.hierarchical {
             b += Manager::memory_bytes(cfg);
         }
+        let z = PartSizes::of(cfg);
         if sw.cost_model {
-            let (cm, rows) = (&cfg.cost_model, cost_model_query_rows(cfg));
-            b += CostModel::memory_bytes(
-                cm,
-                t.goal_dim,
-                t.obs_dim,
-                t.episode_len,
-                rows,
-                COST_MODEL_QUERY_SLOTS,
-            );
+            b += z.cost_model_bytes(cfg);
         }
         if sw.world_model {
-            let (wm, c) = (&cfg.world_model, &cfg.controller);
-            b += WorldModel::memory_bytes(wm, t.obs_dim, t.action_dim, c.td3.batch, c.img_horizon);
+            b += z.world_model_bytes(cfg);
         }
         if sw.adjacency {
-            b += Adjacency::memory_bytes(&cfg.adjacency, t.goal_dim, cfg.manager.td3.batch);
+            b += z.adjacency_bytes(cfg);
         }
         b + Episode::memory_bytes(t) + Scratch::memory_bytes(t) + cfg.heap_bytes()
     }

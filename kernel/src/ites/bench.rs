@@ -26,13 +26,11 @@
 //! - **update mix** per environment step: critic + actor(H = 10) + cost model + 0.1 × manager
 //!   (the manager trains once every `train_freq = 10` steps).
 
-use super::adjacency::Adjacency;
-use super::agent::{Agent, Mode};
+use super::agent::{Agent, Mode, PartSizes};
 use super::config::{Algo, Config, Preset, Task, WmSchedule};
 use super::controller::{Controller, Horizon, Step};
-use super::cost_model::CostModel;
 use super::manager::{Manager, Segment};
-use super::world_model::{WorldModel, bench_minibatch};
+use super::world_model::bench_minibatch;
 use crate::math::Rng;
 use std::fmt::Write;
 use std::hint::black_box;
@@ -147,19 +145,11 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
 
     let mut controller = Controller::new(&cfg, &mut init.fork("controller"));
     let mut manager = Manager::new(&cfg, &mut init.fork("manager"));
-    let query_rows = cfg.manager.td3.batch.max(cfg.controller.td3.batch);
-    let mut cm =
-        CostModel::new(&cfg.cost_model, gd, od, t.episode_len, query_rows, 1, &mut init.fork("cost_model"));
-    let mut wm = WorldModel::new(
-        &cfg.world_model,
-        od,
-        ad,
-        cfg.controller.td3.batch,
-        cfg.controller.img_horizon,
-        &mut init.fork("world_model"),
-    );
+    let z = PartSizes::of(&cfg);
+    let mut cm = z.cost_model(&cfg, &mut init.fork("cost_model"));
+    let mut wm = z.world_model(&cfg, &mut init.fork("world_model"));
     // The manager's adjacency term only runs the A-net: it needs no trained cells.
-    let mut adj = Adjacency::new(&cfg.adjacency, gd, cfg.manager.td3.batch, &mut init.fork("adjacency"));
+    let mut adj = z.adjacency(&cfg, &mut init.fork("adjacency"));
 
     let (mut s, mut s2, mut a) = (vec![0.0f32; od], vec![0.0f32; od], vec![0.0f32; ad]);
     let (mut ag, mut ag2, mut g, mut sg) = (vec![0.0; gd], vec![0.0; gd], vec![0.0; gd], vec![0.0; gd]);
@@ -220,14 +210,13 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
     // Batch-1 act: manager proposal + controller action.
     fill(&mut data, &mut s, -5.0, 5.0);
     fill(&mut data, &mut g, -10.0, 10.0);
-    let mut s_clean = s.clone();
-    s_clean[0] = 0.0;
-    s_clean[1] = 0.0;
+    let mut s_view = s.clone();
+    controller.view().write(&s, &mut s_view);
     let act = time_calls_with(
         clock,
         || {
             manager.propose(black_box(&s), &g, false, &mut rng, &mut sg);
-            controller.act(black_box(&s_clean), &sg, false, &mut rng, &mut a);
+            controller.act(black_box(&s_view), &sg, false, &mut rng, &mut a);
             black_box((&sg, &a));
         },
         51,
