@@ -4,9 +4,16 @@
 //! digests (tests named `golden`) must be the same bits in both, so any change of summation
 //! order, rounding or random streams is caught.
 
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
+#[path = "support/values.rs"]
+mod values;
+
+use gradcheck::{mlp_forward, to_f64};
 use ites::math::Rng;
-use ites::nn::{AdamConfig, Mlp, OutAct};
+use ites::nn::{AdamConfig, Mlp};
 use ites::rl::{Reduce, Td3, Td3Config, TwinCritic};
+use values::random_vec;
 
 /// `Td3::digest` after `UPDATES` updates of the learner of `seed` on seeded synthetic data.
 const TD3_GOLDEN: u64 = 0xb428_76ae_6cdd_53a9;
@@ -24,10 +31,6 @@ fn cfg() -> Td3Config {
     }
 }
 
-fn rand_vec(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect()
-}
-
 /// A learner of `seed` after `UPDATES` updates on 300 synthetic transitions (the batch
 /// stream is also derived from `seed`).
 fn trained(seed: u64) -> Td3 {
@@ -35,7 +38,11 @@ fn trained(seed: u64) -> Td3 {
     let mut td3 = Td3::new(&cfg(), 5, &[1.0, 2.0], &mut init).unwrap();
     let mut data = Rng::stream(seed, "det.data");
     for t in 0..300 {
-        let (s, a, s2) = (rand_vec(&mut data, 5), rand_vec(&mut data, 2), rand_vec(&mut data, 5));
+        let (s, a, s2) = (
+            random_vec(&mut data, 5, -1.0, 1.0),
+            random_vec(&mut data, 2, -1.0, 1.0),
+            random_vec(&mut data, 5, -1.0, 1.0),
+        );
         let r = data.range_f32(-1.0, 0.0);
         td3.store(&s, &a, r, &s2, t % 17 == 16).unwrap();
     }
@@ -83,12 +90,12 @@ fn cost_critic_max_target_golden() {
         let mut tq = vec![0.0f32; b];
         let mut y = vec![0.0f32; b];
         for _ in 0..UPDATES {
-            let x2 = rand_vec(&mut rng, b * inp);
+            let x2 = random_vec(&mut rng, b * inp, -1.0, 1.0);
             c.target_value(&x2, b, Reduce::Max, &mut tq);
             for (y, t) in y.iter_mut().zip(&tq) {
                 *y = rng.range_f32(0.0, 1.0) + 0.99 * t;
             }
-            let x = rand_vec(&mut rng, b * inp);
+            let x = random_vec(&mut rng, b * inp, -1.0, 1.0);
             c.step(&x, &y, b);
             c.soft_update(0.005);
         }
@@ -103,12 +110,12 @@ fn cost_critic_max_target_golden() {
 fn max_and_min_targets_bound_each_head() {
     let mut rng = Rng::stream(5, "det.reduce");
     let mut c = TwinCritic::new(4, &[8], AdamConfig::default(), 6, &mut rng);
-    let x = rand_vec(&mut rng, 24);
+    let x = random_vec(&mut rng, 24, -1.0, 1.0);
     let (mut lo, mut hi) = ([0.0f32; 6], [0.0f32; 6]);
     c.target_value(&x, 6, Reduce::Min, &mut lo);
     c.target_value(&x, 6, Reduce::Max, &mut hi);
-    let q1 = f64_forward(c.q1_target(), &params_f64(c.q1_target()), &x);
-    let q2 = f64_forward(c.q2_target(), &params_f64(c.q2_target()), &x);
+    let q1 = forward64(c.q1_target(), &to_f64(c.q1_target().params()), &to_f64(&x));
+    let q2 = forward64(c.q2_target(), &to_f64(c.q2_target().params()), &to_f64(&x));
     for r in 0..6 {
         assert!((lo[r] as f64 - q1[r].min(q2[r])).abs() < 1e-5, "row {r}");
         assert!((hi[r] as f64 - q1[r].max(q2[r])).abs() < 1e-5, "row {r}");
@@ -118,14 +125,10 @@ fn max_and_min_targets_bound_each_head() {
 
 // ---- gradient checks against central finite differences of an f64 evaluation ----
 
-fn params_f64(net: &Mlp) -> Vec<f64> {
-    net.params().iter().map(|&v| v as f64).collect()
-}
-
-/// The network `net`'s function with parameters `p`, evaluated in `f64` on the rows of `x`.
-fn f64_forward(net: &Mlp, p: &[f64], x: &[f32]) -> Vec<f64> {
-    let x: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-    f64_forward_rows(net, p, &x)
+/// The network `net`'s function with parameters `p` (laid out as `net.params()`),
+/// evaluated in `f64` on the rows of `x`.
+fn forward64(net: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {
+    mlp_forward(net.spec(), p, x, x.len() / net.inputs())
 }
 
 fn close(analytic: f64, fd: f64, scale: f64) -> bool {
@@ -137,11 +140,11 @@ fn q1_input_grad_matches_f64_finite_differences() {
     let mut rng = Rng::stream(11, "det.gradcheck.critic");
     let (inp, n) = (7, 5);
     let mut c = TwinCritic::new(inp, &[16, 12], AdamConfig::default(), 8, &mut rng);
-    let x = rand_vec(&mut rng, n * inp);
+    let x = random_vec(&mut rng, n * inp, -1.0, 1.0);
     let mut dq = vec![0.0f32; n * inp];
     let q: Vec<f32> = c.q1_input_grad(&x, n, &mut dq).to_vec();
-    let p = params_f64(c.q1());
-    let q64 = f64_forward(c.q1(), &p, &x);
+    let p = to_f64(c.q1().params());
+    let q64 = forward64(c.q1(), &p, &to_f64(&x));
     let h = 1e-4;
     let mut max_g = 0.0f64;
     dq.iter().for_each(|g| max_g = max_g.max(g.abs() as f64));
@@ -152,7 +155,7 @@ fn q1_input_grad_matches_f64_finite_differences() {
             let e = |d: f64| {
                 let mut rr: Vec<f64> = row.iter().map(|&v| v as f64).collect();
                 rr[k] += d;
-                f64_forward_rows(c.q1(), &p, &rr)[0]
+                forward64(c.q1(), &p, &rr)[0]
             };
             let fd = (e(h) - e(-h)) / (2.0 * h);
             let a = dq[r * inp + k] as f64;
@@ -170,33 +173,6 @@ fn q1_input_grad_matches_f64_finite_differences() {
     }
 }
 
-/// [`f64_forward`] on rows given in `f64`: the network's function with parameters `p`
-/// (laid out as `net.params()`), ReLU hidden layers and `net`'s output activation.
-fn f64_forward_rows(net: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {
-    let spec = net.spec();
-    let rows = x.len() / spec.inputs;
-    let mut out = Vec::with_capacity(rows * spec.outputs);
-    for r in 0..rows {
-        let mut h: Vec<f64> = x[r * spec.inputs..(r + 1) * spec.inputs].to_vec();
-        let mut off = 0;
-        for l in 0..spec.layers() {
-            let (i, o) = spec.layer_dims(l);
-            let (wt, b) = (&p[off..off + i * o], &p[off + i * o..off + i * o + o]);
-            off += i * o + o;
-            let mut z: Vec<f64> =
-                (0..o).map(|j| b[j] + (0..i).map(|k| h[k] * wt[k * o + j]).sum::<f64>()).collect();
-            if l + 1 < spec.layers() {
-                z.iter_mut().for_each(|v| *v = v.max(0.0));
-            } else if let OutAct::ScaledTanh(s) = &spec.out_act {
-                z.iter_mut().zip(s).for_each(|(v, &s)| *v = s as f64 * libm::tanh(*v));
-            }
-            h = z;
-        }
-        out.extend(h);
-    }
-    out
-}
-
 #[test]
 fn actor_gradient_matches_f64_finite_differences() {
     let mut init = Rng::stream(12, "det.gradcheck.actor");
@@ -204,25 +180,25 @@ fn actor_gradient_matches_f64_finite_differences() {
     let (obs, scale) = (5, [1.0f32, 2.0]);
     let mut td3 = Td3::new(&cfg, obs, &scale, &mut init).unwrap();
     let n = 6;
-    let states = rand_vec(&mut init, n * obs);
+    let states = random_vec(&mut init, n * obs, -1.0, 1.0);
     let loss = td3.actor_loss_grad(&states, n);
     let grads: Vec<f64> = td3.actor().online().grads().iter().map(|&g| g as f64).collect();
     assert!(td3.critic().q1().grads().iter().all(|&g| g == 0.0), "critic got parameter gradients");
 
     let actor = td3.actor().online();
     let q1 = td3.critic().q1();
-    let qp = params_f64(q1);
+    let qp = to_f64(q1.params());
     // L(θ) = −mean_r Q1([s_r, π_θ(s_r)]), all in f64.
     let objective = |theta: &[f64]| -> f64 {
-        let u = f64_forward(actor, theta, &states);
+        let u = forward64(actor, theta, &to_f64(&states));
         let mut rows = Vec::with_capacity(n * (obs + 2));
         for r in 0..n {
             rows.extend(states[r * obs..(r + 1) * obs].iter().map(|&v| v as f64));
             rows.extend_from_slice(&u[r * 2..r * 2 + 2]);
         }
-        -f64_forward_rows(q1, &qp, &rows).iter().sum::<f64>() / n as f64
+        -forward64(q1, &qp, &rows).iter().sum::<f64>() / n as f64
     };
-    let theta = params_f64(actor);
+    let theta = to_f64(actor.params());
     assert!((loss as f64 - objective(&theta)).abs() < 1e-5, "loss {loss} vs {}", objective(&theta));
     let max_g = grads.iter().fold(0.0f64, |m, g| m.max(g.abs()));
     assert!(max_g > 1e-3, "degenerate actor gradient");

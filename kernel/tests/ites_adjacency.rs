@@ -11,7 +11,11 @@ mod counting_alloc;
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
+
 use counting_alloc::{count, snapshot};
+use gradcheck::{assert_gradient, central_differences, mlp_forward, to_f64};
 use ites::ites::adjacency::Adjacency;
 use ites::ites::config::AdjacencyConfig;
 use ites::math::Rng;
@@ -204,24 +208,9 @@ fn training_separates_neighbours_from_far_cells_on_a_corridor() {
     assert_eq!(adj.net().adam_steps(), steps + 150 * 12);
 }
 
-/// The A-net in `f64` (ReLU hidden layers, linear output) from the `f32` parameters.
+/// The A-net in `f64` from the `f32` parameters, for one row.
 fn reference_embed(net: &Mlp, x: &[f64]) -> Vec<f64> {
-    let mut a: Vec<f64> = x.to_vec();
-    let layers = net.layers();
-    for l in 0..layers {
-        let (wt, b) = net.layer_params(l);
-        let (inp, out) = (a.len(), b.len());
-        let mut z = vec![0.0f64; out];
-        for o in 0..out {
-            let mut s = b[o] as f64;
-            for k in 0..inp {
-                s += wt[k * out + o] as f64 * a[k];
-            }
-            z[o] = if l + 1 < layers { s.max(0.0) } else { s };
-        }
-        a = z;
-    }
-    a
+    mlp_forward(net.spec(), &to_f64(net.params()), x, 1)
 }
 
 fn reference_manager_loss(net: &Mlp, ag: &[f64], u: &[f64], gd: usize, margin: f64) -> f64 {
@@ -254,29 +243,16 @@ fn manager_loss_gradient_matches_finite_differences() {
     assert_eq!(adj.net().grads(), &grads_before[..], "no A-net parameter gradient (DECISIONS 5)");
 
     let net = adj.net().clone();
-    let ag64: Vec<f64> = ag.iter().map(|&v| v as f64).collect();
-    let mut u64v: Vec<f64> = u.iter().map(|&v| v as f64).collect();
+    let ag64 = to_f64(&ag);
+    let mut u64v = to_f64(&u);
     let want = reference_manager_loss(&net, &ag64, &u64v, gd, 1.1);
     assert!((loss as f64 - want).abs() < 1e-4 * want.max(1.0), "loss {loss} vs f64 {want}");
     let active = (0..n).filter(|&r| du[r * gd..(r + 1) * gd].iter().any(|&v| v != 0.0)).count();
     assert!(active > 0 && active < n, "want some rows above and some below the margin, {active}/{n} active");
-    let mut worst = 0.0f64;
-    let mut max_f = 0.0f64;
-    for k in 0..n * gd {
-        let x0 = u64v[k];
-        let h = 1e-6;
-        u64v[k] = x0 + h;
-        let fp = reference_manager_loss(&net, &ag64, &u64v, gd, 1.1);
-        u64v[k] = x0 - h;
-        let fm = reference_manager_loss(&net, &ag64, &u64v, gd, 1.1);
-        u64v[k] = x0;
-        let numeric = (fp - fm) / (2.0 * h);
-        max_f = max_f.max(numeric.abs());
-        worst = worst.max((du[k] as f64 - numeric).abs() / (numeric.abs() + 1e-4));
-    }
+    let numeric =
+        central_differences(&mut u64v, |_| 1e-6, |u| reference_manager_loss(&net, &ag64, u, gd, 1.1));
+    let worst = assert_gradient("manager loss", &du, &numeric, 1e-4, 1e-3, 1e-3);
     eprintln!("manager loss {loss:.5}, {active}/{n} rows active, worst relative error {worst:.2e}");
-    assert!(max_f > 1e-3, "vacuous check");
-    assert!(worst < 1e-3, "worst relative error {worst}");
 }
 
 #[test]

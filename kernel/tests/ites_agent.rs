@@ -62,13 +62,19 @@ fn tiny(algo: Algo) -> Config {
     c
 }
 
-/// Runs `episodes` training episodes; returns the reports and a digest of every action.
-fn run(agent: &mut Agent, seed: u64, episodes: usize) -> (Vec<UpdateReport>, u64) {
+/// Runs `episodes` training episodes on the point world of seed `seed`, calling
+/// `after_update` with each episode's report and final observation; returns a digest of
+/// every action. Allocates nothing itself.
+fn episodes(
+    agent: &mut Agent,
+    seed: u64,
+    episodes: usize,
+    mut after_update: impl FnMut(&mut Agent, UpdateReport, &[f32; 4]),
+) -> u64 {
     let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
     let mut rng = Rng::stream(seed, "test.env");
     let mut a = [0.0f32; 2];
     let mut h = 0xCBF2_9CE4_8422_2325u64;
-    let mut reps = Vec::with_capacity(episodes);
     for _ in 0..episodes {
         env.reset(&mut rng);
         let obs = env.s;
@@ -88,8 +94,16 @@ fn run(agent: &mut Agent, seed: u64, episodes: usize) -> (Vec<UpdateReport>, u64
                 break;
             }
         }
-        reps.push(agent.update().unwrap());
+        let rep = agent.update().unwrap();
+        after_update(agent, rep, &env.s);
     }
+    h
+}
+
+/// Runs `episodes` training episodes; returns the reports and a digest of every action.
+fn run(agent: &mut Agent, seed: u64, n: usize) -> (Vec<UpdateReport>, u64) {
+    let mut reps = Vec::with_capacity(n);
+    let h = episodes(agent, seed, n, |_, rep, _| reps.push(rep));
     (reps, h)
 }
 
@@ -155,32 +169,13 @@ fn act_step_update_allocate_nothing() {
     }
 }
 
-/// `run` without the report vector (which allocates in the test, not the agent).
-fn run_no_alloc(agent: &mut Agent, episodes: usize) {
-    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
-    let mut rng = Rng::stream(1, "test.env");
-    let mut a = [0.0f32; 2];
-    for _ in 0..episodes {
-        env.reset(&mut rng);
-        let obs = env.s;
-        agent.begin_episode(&obs, &obs[..2], &env.g, Mode::Train).unwrap();
-        loop {
-            let obs = env.s;
-            agent.act(&obs, &obs[..2], &env.g, &mut a).unwrap();
-            let (r, c, done) = env.step(&a);
-            let s2 = env.s;
-            agent
-                .step(&Transition { reward: r, cost: c, next_obs: &s2, next_achieved_goal: &s2[..2], done })
-                .unwrap();
-            if done {
-                break;
-            }
-        }
-        agent.update().unwrap();
-        let obs = env.s;
-        let p = agent.safety(&obs, &[0.1, 0.0]);
+/// [`episodes`] of seed 1 with a safety query after each update, keeping no reports (the
+/// report vector would allocate in the test, not the agent).
+fn run_no_alloc(agent: &mut Agent, n: usize) {
+    episodes(agent, 1, n, |agent, _, obs| {
+        let p = agent.safety(obs, &[0.1, 0.0]);
         assert!(p.is_ok() || !agent.config().switches().cost_model);
-    }
+    });
 }
 
 #[test]

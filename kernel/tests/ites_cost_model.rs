@@ -11,7 +11,11 @@ mod counting_alloc;
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
+
 use counting_alloc::{count, snapshot};
+use gradcheck::{assert_gradient, central_differences, mlp_forward, to_f64};
 use ites::ites::config::CostModelConfig;
 use ites::ites::cost_model::CostModel;
 use ites::math::Rng;
@@ -176,25 +180,9 @@ fn learns_a_known_hazard() {
     assert!(far_out < 0.1, "a goal far outside the hazard has p up to {far_out}");
 }
 
-/// The network in `f64`: ReLU hidden layers, sigmoid output, from the `f32` parameters.
+/// The network's probability in `f64` from the `f32` parameters, for one row.
 fn reference_prob(net: &Mlp, x: &[f64]) -> f64 {
-    let mut a: Vec<f64> = x.to_vec();
-    let layers = net.layers();
-    for l in 0..layers {
-        let (wt, b) = net.layer_params(l);
-        let (inp, out) = (a.len(), b.len());
-        assert_eq!(wt.len(), inp * out);
-        let mut z = vec![0.0f64; out];
-        for o in 0..out {
-            let mut s = b[o] as f64;
-            for k in 0..inp {
-                s += wt[k * out + o] as f64 * a[k];
-            }
-            z[o] = if l + 1 < layers { s.max(0.0) } else { 1.0 / (1.0 + (-s).exp()) };
-        }
-        a = z;
-    }
-    a[0]
+    mlp_forward(net.spec(), &to_f64(net.params()), x, 1)[0]
 }
 
 #[test]
@@ -235,29 +223,18 @@ fn input_gradients_match_finite_differences_and_leave_parameters_alone() {
     assert_eq!(dg_only, dg);
 
     let net = cm.net().clone();
-    let mut worst = 0.0f64;
-    let mut max_f = 0.0f64;
+    let (mut analytic, mut numeric) = (Vec::new(), Vec::new());
     for r in 0..n {
         let mut x: Vec<f64> =
             g[r * gd..(r + 1) * gd].iter().chain(&s[r * od..(r + 1) * od]).map(|&v| v as f64).collect();
         let p64 = reference_prob(&net, &x);
         assert!((p64 - p[r] as f64).abs() < 1e-5, "row {r}: p {} vs f64 {p64}", p[r]);
-        for k in 0..gd + od {
-            let x0 = x[k];
-            let h = 1e-6;
-            x[k] = x0 + h;
-            let fp = reference_prob(&net, &x);
-            x[k] = x0 - h;
-            let fm = reference_prob(&net, &x);
-            x[k] = x0;
-            let numeric = w[r] as f64 * (fp - fm) / (2.0 * h);
-            let analytic = if k < gd { dg[r * gd + k] } else { ds[r * od + k - gd] } as f64;
-            max_f = max_f.max(numeric.abs());
-            worst = worst.max((analytic - numeric).abs() / (numeric.abs() + 1e-4));
-        }
+        let fd = central_differences(&mut x, |_| 1e-6, |x| reference_prob(&net, x));
+        numeric.extend(fd.iter().map(|d| w[r] as f64 * d));
+        analytic.extend_from_slice(&dg[r * gd..(r + 1) * gd]);
+        analytic.extend_from_slice(&ds[r * od..(r + 1) * od]);
     }
-    assert!(max_f > 1e-3, "vacuous check: gradients are all ~0");
-    assert!(worst < 1e-3, "worst relative error {worst}");
+    assert_gradient("cost-model input gradient", &analytic, &numeric, 1e-4, 1e-3, 1e-3);
 }
 
 fn run(seed: u64) -> (u64, f32) {

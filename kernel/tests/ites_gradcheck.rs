@@ -10,109 +10,46 @@ use ites::ites::cost_model::CostModel;
 use ites::ites::imagination::{FirstStep, Imagination};
 use ites::ites::world_model::WorldModel;
 use ites::math::Rng;
-use ites::nn::{AdamConfig, Mlp};
+use ites::nn::{AdamConfig, Ensemble, Mlp, MlpSpec, OutAct};
 use ites::rl::td3::Actor;
 
-#[derive(Clone, Copy, PartialEq)]
-enum Act {
-    Relu,
-    Swish,
-}
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
 
-/// An f64 copy of an MLP's parameters (`wt` is `in × out`, as stored).
+use gradcheck::{max_abs, mlp_forward, sigmoid64, to_f64};
+
+/// An f64 copy of a network: its spec (with a linear output) and its parameters, laid out
+/// as `Mlp::params` (per layer `wt`, then `b`).
 #[derive(Clone)]
 struct Net {
-    layers: Vec<(usize, usize, Vec<f64>, Vec<f64>)>,
-    hidden: Act,
+    spec: MlpSpec,
+    params: Vec<f64>,
 }
 
 impl Net {
-    fn of(m: &Mlp, hidden: Act) -> Net {
-        let layers = (0..m.layers())
-            .map(|l| {
-                let (wt, b) = m.layer_params(l);
-                let out = b.len();
-                let inp = wt.len() / out;
-                (inp, out, wt.iter().map(|&v| v as f64).collect(), b.iter().map(|&v| v as f64).collect())
-            })
-            .collect();
-        Net { layers, hidden }
+    fn of(m: &Mlp) -> Net {
+        Net { spec: m.spec().clone().out_act(OutAct::Identity), params: to_f64(m.params()) }
     }
-    fn of_parts(parts: &[(&[f32], &[f32])], hidden: Act) -> Net {
-        let layers = parts
-            .iter()
-            .map(|(wt, b)| {
-                let out = b.len();
-                (
-                    wt.len() / out,
-                    out,
-                    wt.iter().map(|&v| v as f64).collect(),
-                    b.iter().map(|&v| v as f64).collect(),
-                )
-            })
-            .collect();
-        Net { layers, hidden }
+    fn of_member(ens: &Ensemble, e: usize) -> Net {
+        Net { spec: ens.spec().clone().out_act(OutAct::Identity), params: to_f64(ens.member_params(e)) }
     }
-    /// Linear output (before any output activation).
+    /// Linear output (before any output activation) for one row.
     fn forward(&self, x: &[f64]) -> Vec<f64> {
-        let mut h = x.to_vec();
-        let nl = self.layers.len();
-        for (l, (inp, out, wt, b)) in self.layers.iter().enumerate() {
-            let mut y = b.clone();
-            for k in 0..*inp {
-                for o in 0..*out {
-                    y[o] += h[k] * wt[k * out + o];
-                }
-            }
-            if l + 1 < nl {
-                for v in y.iter_mut() {
-                    *v = match self.hidden {
-                        Act::Relu => v.max(0.0),
-                        Act::Swish => *v / (1.0 + (-*v).exp()),
-                    };
-                }
-            }
-            h = y;
-        }
-        h
+        mlp_forward(&self.spec, &self.params, x, 1)
     }
-    /// Total parameter count, in the same order as `Mlp::params` per layer (wt then b).
-    fn param(&mut self, mut i: usize) -> &mut f64 {
-        for (_, _, wt, b) in self.layers.iter_mut() {
-            if i < wt.len() {
-                return &mut wt[i];
-            }
-            i -= wt.len();
-            if i < b.len() {
-                return &mut b[i];
-            }
-            i -= b.len();
-        }
-        panic!("parameter index out of range")
+    /// Parameter `i`, in the order of `Mlp::params`.
+    fn param(&mut self, i: usize) -> &mut f64 {
+        &mut self.params[i]
     }
-}
-
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
 }
 
 /// Compares analytic gradients with f64 central differences of `f`, over parameters `idx`.
-fn check(name: &str, analytic: &[f32], idx: &[usize], mut f: impl FnMut(usize, f64) -> f64) {
+fn check_params(name: &str, analytic: &[f32], idx: &[usize], mut f: impl FnMut(usize, f64) -> f64) {
     let eps = 1e-5;
     let fd: Vec<f64> = idx.iter().map(|&i| (f(i, eps) - f(i, -eps)) / (2.0 * eps)).collect();
-    let scale = fd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    assert!(scale > 1e-6, "{name}: gradient is vanishingly small ({scale}); the check would be vacuous");
-    let mut worst = 0.0f64;
-    for (k, &i) in idx.iter().enumerate() {
-        let a = analytic[i] as f64;
-        let err = (a - fd[k]).abs() / (fd[k].abs() + 0.02 * scale);
-        worst = worst.max(err);
-        assert!(
-            err < 1e-4,
-            "{name}: param {i}: analytic {a:e} vs finite difference {:e} (rel err {err:e})",
-            fd[k]
-        );
-    }
+    let picked: Vec<f32> = idx.iter().map(|&i| analytic[i]).collect();
+    let scale = max_abs(&fd);
+    let worst = gradcheck::assert_gradient(name, &picked, &fd, 0.02 * scale, 1e-4, 1e-6);
     eprintln!("{name}: {} parameters, worst relative error {worst:.2e}, scale {scale:.2e}", idx.len());
 }
 
@@ -217,15 +154,9 @@ fn imagined_safety_gradient_matches_finite_differences() {
     let (mu, sd) = wm.scaler();
     let (mu, sd): (Vec<f64>, Vec<f64>) =
         (mu.iter().map(|&v| v as f64).collect(), sd.iter().map(|&v| v as f64).collect());
-    let wm_nets: Vec<Net> = (0..3)
-        .map(|e| {
-            let parts: Vec<_> =
-                (0..wm.ensemble().spec().layers()).map(|l| wm.ensemble().member_layer_params(e, l)).collect();
-            Net::of_parts(&parts, Act::Swish)
-        })
-        .collect();
-    let cm_net = Net::of(cm.net(), Act::Relu);
-    let actor0 = Net::of(actor.online(), Act::Relu);
+    let wm_nets: Vec<Net> = (0..3).map(|e| Net::of_member(wm.ensemble(), e)).collect();
+    let cm_net = Net::of(cm.net());
+    let actor0 = Net::of(actor.online());
     let loss = |actor: &Net| -> f64 {
         let mut total = 0.0;
         for r in 0..n {
@@ -247,7 +178,7 @@ fn imagined_safety_gradient_matches_finite_differences() {
                 s = s2;
             }
             let x: Vec<f64> = s[..GOAL].iter().chain(s.iter()).copied().collect();
-            total += sigmoid(cm_net.forward(&x)[0]);
+            total += sigmoid64(cm_net.forward(&x)[0]);
         }
         beta as f64 * total / n as f64
     };
@@ -257,7 +188,7 @@ fn imagined_safety_gradient_matches_finite_differences() {
     );
     let np = analytic.len();
     let idx: Vec<usize> = (0..np).step_by(3).collect();
-    check("imagination", &analytic, &idx, |i, e| {
+    check_params("imagination", &analytic, &idx, |i, e| {
         let mut a = actor0.clone();
         *a.param(i) += e;
         loss(&a)
@@ -275,7 +206,7 @@ fn imagined_safety_gradient_matches_finite_differences() {
         }
         total
     };
-    check("imagination, first step shared", &analytic_shared, &idx, |i, e| {
+    check_params("imagination, first step shared", &analytic_shared, &idx, |i, e| {
         let mut a = actor0.clone();
         *a.param(i) += e;
         loss(&a) + extra(&a)
@@ -329,11 +260,11 @@ fn manager_actor_loss_gradient_matches_finite_differences() {
     );
     let analytic = actor.online().grads().to_vec();
 
-    let a0 = Net::of(actor.online(), Act::Relu);
-    let q1 = Net::of(critic.q1(), Act::Relu);
-    let qc1 = Net::of(cost_critic.q1(), Act::Relu);
-    let anet = Net::of(adj.net(), Act::Relu);
-    let cmn = Net::of(cm.net(), Act::Relu);
+    let a0 = Net::of(actor.online());
+    let q1 = Net::of(critic.q1());
+    let qc1 = Net::of(cost_critic.q1());
+    let anet = Net::of(adj.net());
+    let cmn = Net::of(cm.net());
     let reference = |actor: &Net| -> f64 {
         let (mut lq, mut ladj, mut lqc, mut lcm) = (0.0, 0.0, 0.0, 0.0);
         for r in 0..n {
@@ -351,7 +282,7 @@ fn manager_actor_loss_gradient_matches_finite_differences() {
             let d = e1.iter().zip(&e2).map(|(a, b)| (a - b + 1e-6).powi(2)).sum::<f64>().sqrt();
             ladj += (d - 1.1).max(0.0);
             let xc = [u[0] + sr[0], u[1] + sr[1], sr[0], sr[1], sr[2], sr[3]];
-            lcm += sigmoid(cmn.forward(&xc)[0]);
+            lcm += sigmoid64(cmn.forward(&xc)[0]);
         }
         let nf = n as f64;
         let l = lambda as f64;
@@ -362,7 +293,7 @@ fn manager_actor_loss_gradient_matches_finite_differences() {
         "reference forward matches"
     );
     let idx: Vec<usize> = (0..analytic.len()).step_by(2).collect();
-    check("manager actor loss", &analytic, &idx, |i, e| {
+    check_params("manager actor loss", &analytic, &idx, |i, e| {
         let mut a = a0.clone();
         *a.param(i) += e;
         reference(&a)

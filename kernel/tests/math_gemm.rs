@@ -1,8 +1,12 @@
 //! The matrix kernels: every SIMD path equals the scalar path bit for bit, and the scalar path
 //! is a correct matrix product.
 
+#[path = "support/values.rs"]
+mod values;
+
 use ites::math::gemm::{self, Path};
 use ites::math::{Rng, available_paths, best_path};
+use values::bits;
 
 /// Random values in [-1, 1) with some exact ±0 and tiny (subnormal) entries mixed in, so sign
 /// of zero and subnormal handling are compared too.
@@ -15,10 +19,6 @@ fn random(rng: &mut Rng, n: usize) -> Vec<f32> {
             _ => rng.range_f32(-1.0, 1.0),
         })
         .collect()
-}
-
-fn bits(v: &[f32]) -> Vec<u32> {
-    v.iter().map(|x| x.to_bits()).collect()
 }
 
 /// The kernels on `path` from the same inputs: `[y, dx, dx (accumulated), dwt, db, dx and

@@ -1,8 +1,15 @@
 //! The elementwise kernels: accuracy against an f64 `libm` reference, and every SIMD path equal
 //! to the scalar path bit for bit.
 
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
+#[path = "support/values.rs"]
+mod values;
+
+use gradcheck::{sigmoid64, softplus64};
 use ites::math::vecops;
 use ites::math::{Path, Rng, available_paths};
+use values::bits;
 
 /// Distance in units in the last place (consecutive floats are 1 apart; ±0 are 0 apart).
 fn ulps(a: f32, b: f32) -> u64 {
@@ -51,14 +58,6 @@ fn sweep() -> Vec<f32> {
         v.push(rng.range_f32(-1.0, 1.0));
     }
     v
-}
-
-fn sigmoid64(x: f64) -> f64 {
-    if x >= 0.0 { 1.0 / (1.0 + libm::exp(-x)) } else { libm::exp(x) / (1.0 + libm::exp(x)) }
-}
-
-fn softplus64(x: f64) -> f64 {
-    x.max(0.0) + libm::log1p(libm::exp(-x.abs()))
 }
 
 /// Checks `f` against `reference` over the sweep: at most `max_ulps` apart, NaN in gives the
@@ -174,10 +173,6 @@ fn backward_kernels_match_finite_differences() {
         vecops::swish_backward(&[x], &mut g);
         assert!((g[0] as f64 - fd(vecops::swish_f32)).abs() < 2e-3, "swish' at {x}");
     }
-}
-
-fn bits(v: &[f32]) -> Vec<u32> {
-    v.iter().map(|x| x.to_bits()).collect()
 }
 
 type Unary = fn(Path, &[f32], &mut [f32]) -> Result<(), ites::math::PathUnavailable>;

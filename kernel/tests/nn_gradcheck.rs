@@ -13,119 +13,40 @@ use ites::math::Rng;
 use ites::nn::loss;
 use ites::nn::{Activation, AdamConfig, Ensemble, Init, Mlp, MlpSpec, OutAct};
 
+#[path = "support/gradcheck.rs"]
+mod gradcheck;
+#[path = "support/values.rs"]
+mod values;
+
+use gradcheck::{
+    central_differences, compare, max_abs, mlp_forward, relative_step, sigmoid64, softplus64_threshold20,
+    to_f64,
+};
+use values::random_vec;
+
 // ---------------------------------------------------------------------------------------
 // The checker
 
 /// Compares an analytic gradient with a numeric one (see the module docs).
-fn check(analytic: &[f32], numeric: &[f64]) -> Result<(), String> {
-    assert_eq!(analytic.len(), numeric.len());
-    let m = numeric.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
-    let mut worst = (0.0f64, 0usize);
-    for (i, (&a, &f)) in analytic.iter().zip(numeric).enumerate() {
-        let err = (a as f64 - f).abs() / (f.abs() + 0.01 * m + 1e-30);
-        if err > worst.0 {
-            worst = (err, i);
-        }
-    }
-    if worst.0 < 1e-3 {
-        Ok(())
-    } else {
-        let i = worst.1;
-        Err(format!(
-            "element {i}: analytic {} vs numeric {} (err {:.3e}, max|f| {m:.3e})",
-            analytic[i], numeric[i], worst.0
-        ))
-    }
+fn check(analytic: &[f32], numeric: &[f64]) -> Result<f64, String> {
+    compare(analytic, numeric, 0.01 * max_abs(numeric), 1e-3)
 }
 
 #[track_caller]
 fn assert_grad(what: &str, analytic: &[f32], numeric: &[f64]) {
-    let m = numeric.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
-    assert!(m > 1e-6, "{what}: numeric gradient is (almost) zero, the check would be vacuous");
-    if let Err(e) = check(analytic, numeric) {
-        panic!("{what}: {e}");
-    }
+    gradcheck::assert_gradient(what, analytic, numeric, 0.01 * max_abs(numeric), 1e-3, 1e-6);
 }
 
 /// Central differences of `f` at `p` (in place, restored), step `1e-6·max(1, |p_i|)`.
-fn fd(p: &mut [f64], mut f: impl FnMut(&[f64]) -> f64) -> Vec<f64> {
-    let mut out = vec![0.0; p.len()];
-    for i in 0..p.len() {
-        let p0 = p[i];
-        let h = 1e-6 * p0.abs().max(1.0);
-        p[i] = p0 + h;
-        let fp = f(p);
-        p[i] = p0 - h;
-        let fm = f(p);
-        p[i] = p0;
-        out[i] = (fp - fm) / (2.0 * h);
-    }
-    out
+fn fd(p: &mut [f64], f: impl FnMut(&[f64]) -> f64) -> Vec<f64> {
+    central_differences(p, relative_step, f)
 }
 
 // ---------------------------------------------------------------------------------------
 // The f64 reference
 
-fn sig(z: f64) -> f64 {
-    1.0 / (1.0 + libm::exp(-z))
-}
-
-fn act64(a: Activation, z: f64) -> f64 {
-    match a {
-        Activation::Relu => z.max(0.0),
-        Activation::Tanh => libm::tanh(z),
-        Activation::Sigmoid => sig(z),
-        Activation::Swish => z * sig(z),
-        Activation::Identity => z,
-    }
-}
-
-fn out64(a: &OutAct, o: usize, z: f64) -> f64 {
-    match a {
-        OutAct::Identity => z,
-        OutAct::ScaledTanh(s) => s[o] as f64 * libm::tanh(z),
-        OutAct::Sigmoid => sig(z),
-    }
-}
-
-/// `spec`'s network on `n` rows of `x`, with parameters `p` in the kernel's layout
-/// (per layer `wt[k·out + o]`, then `b`).
-fn ref_forward(spec: &MlpSpec, p: &[f64], x: &[f64], n: usize) -> Vec<f64> {
-    let mut cur = x.to_vec();
-    let mut off = 0;
-    let nl = spec.layers();
-    for l in 0..nl {
-        let (i, o) = spec.layer_dims(l);
-        let wt = &p[off..off + i * o];
-        let b = &p[off + i * o..off + i * o + o];
-        off += i * o + o;
-        let mut next = vec![0.0; n * o];
-        for r in 0..n {
-            for c in 0..o {
-                let mut z = b[c];
-                for k in 0..i {
-                    z += cur[r * i + k] * wt[k * o + c];
-                }
-                next[r * o + c] =
-                    if l + 1 == nl { out64(&spec.out_act, c, z) } else { act64(spec.hidden_act, z) };
-            }
-        }
-        cur = next;
-    }
-    assert_eq!(off, p.len());
-    cur
-}
-
 fn dot(a: &[f64], w: &[f32]) -> f64 {
     a.iter().zip(w).map(|(&a, &w)| a * w as f64).sum()
-}
-
-fn to64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| x as f64).collect()
-}
-
-fn randv(rng: &mut Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
-    (0..n).map(|_| rng.range_f32(lo, hi)).collect()
 }
 
 #[track_caller]
@@ -165,22 +86,22 @@ fn mlp_case(hidden: Activation, out: OutAct, init: Init, seed: u64) {
         }
     }
     let n = 4;
-    let x = randv(&mut rng, n * 5, -2.0, 2.0);
-    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let x = random_vec(&mut rng, n * 5, -2.0, 2.0);
+    let w = random_vec(&mut rng, n * 3, -1.0, 1.0);
     let y = net.forward(1, &x, n).to_vec();
-    let p64 = to64(net.params());
-    let x64 = to64(&x);
-    assert_close(&format!("{what} forward"), &y, &ref_forward(&spec, &p64, &x64, n), 1e-5);
+    let p64 = to_f64(net.params());
+    let x64 = to_f64(&x);
+    assert_close(&format!("{what} forward"), &y, &mlp_forward(&spec, &p64, &x64, n), 1e-5);
 
     let mut dx = vec![0.0f32; n * 5];
     net.zero_grad();
     net.backward(1, &w, Some(&mut dx), true);
 
     let mut p = p64.clone();
-    let num_p = fd(&mut p, |p| dot(&ref_forward(&spec, p, &x64, n), &w));
+    let num_p = fd(&mut p, |p| dot(&mlp_forward(&spec, p, &x64, n), &w));
     assert_grad(&format!("{what} params"), net.grads(), &num_p);
     let mut xv = x64.clone();
-    let num_x = fd(&mut xv, |xv| dot(&ref_forward(&spec, &p64, xv, n), &w));
+    let num_x = fd(&mut xv, |xv| dot(&mlp_forward(&spec, &p64, xv, n), &w));
     assert_grad(&format!("{what} input"), &dx, &num_x);
 }
 
@@ -203,15 +124,15 @@ fn linear_only_network() {
     let spec = MlpSpec::new(4, &[], 2).out_act(OutAct::ScaledTanh(vec![2.0, 0.7]));
     let mut rng = Rng::stream(7, "gradcheck.linear");
     let mut net = Mlp::new(&spec, 3, 1, &mut rng);
-    let x = randv(&mut rng, 12, -1.0, 1.0);
-    let w = randv(&mut rng, 6, -1.0, 1.0);
+    let x = random_vec(&mut rng, 12, -1.0, 1.0);
+    let w = random_vec(&mut rng, 6, -1.0, 1.0);
     net.forward(0, &x, 3);
     let mut dx = vec![0.0; 12];
     net.backward(0, &w, Some(&mut dx), true);
-    let (p64, x64) = (to64(net.params()), to64(&x));
-    let num_p = fd(&mut p64.clone(), |p| dot(&ref_forward(&spec, p, &x64, 3), &w));
+    let (p64, x64) = (to_f64(net.params()), to_f64(&x));
+    let num_p = fd(&mut p64.clone(), |p| dot(&mlp_forward(&spec, p, &x64, 3), &w));
     assert_grad("linear params", net.grads(), &num_p);
-    let num_x = fd(&mut x64.clone(), |xv| dot(&ref_forward(&spec, &p64, xv, 3), &w));
+    let num_x = fd(&mut x64.clone(), |xv| dot(&mlp_forward(&spec, &p64, xv, 3), &w));
     assert_grad("linear input", &dx, &num_x);
 }
 
@@ -220,8 +141,8 @@ fn backward_modes_compute_only_what_is_asked_and_agree() {
     let spec = MlpSpec::new(5, &[7, 6], 3).hidden_act(Activation::Swish);
     let mut rng = Rng::stream(3, "gradcheck.modes");
     let mut net = Mlp::new(&spec, 6, 1, &mut rng);
-    let x = randv(&mut rng, 30, -1.0, 1.0);
-    let w = randv(&mut rng, 18, -1.0, 1.0);
+    let x = random_vec(&mut rng, 30, -1.0, 1.0);
+    let w = random_vec(&mut rng, 18, -1.0, 1.0);
     net.forward(0, &x, 6);
     let mut dx_full = vec![0.0; 30];
     net.backward(0, &w, Some(&mut dx_full), true);
@@ -267,8 +188,8 @@ fn chain_through_slots_reaches_first_network_and_input() {
         *v += 0.05; // non-zero biases
     }
     let n = 5;
-    let x = randv(&mut rng, n * 4, -1.5, 1.5);
-    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let x = random_vec(&mut rng, n * 4, -1.5, 1.5);
+    let w = random_vec(&mut rng, n * 3, -1.0, 1.0);
     let a = n1.forward(0, &x, n).to_vec();
     let b = n2.forward(0, &a, n).to_vec();
     let c = n1.forward(1, &b, n).to_vec();
@@ -282,11 +203,11 @@ fn chain_through_slots_reaches_first_network_and_input() {
     let mut dx = vec![0.0; n * 4];
     n1.backward(0, &da, Some(&mut dx), true);
 
-    let (p1, p2, x64) = (to64(n1.params()), to64(n2.params()), to64(&x));
+    let (p1, p2, x64) = (to_f64(n1.params()), to_f64(n2.params()), to_f64(&x));
     let chain = |p1: &[f64], p2: &[f64], x: &[f64]| {
-        let a = ref_forward(&s1, p1, x, n);
-        let b = ref_forward(&s2, p2, &a, n);
-        ref_forward(&s1, p1, &b, n)
+        let a = mlp_forward(&s1, p1, x, n);
+        let b = mlp_forward(&s2, p2, &a, n);
+        mlp_forward(&s1, p1, &b, n)
     };
     assert_close("chain output", &c, &chain(&p1, &p2, &x64), 1e-5);
     let num1 = fd(&mut p1.clone(), |p| dot(&chain(p, &p2, &x64), &w));
@@ -311,20 +232,20 @@ fn ensemble_routing_gradients_only_for_routed_members() {
     }
     let n = 9;
     let route: Vec<u8> = vec![2, 0, 0, 2, 2, 0, 2, 0, 0]; // member 1 gets nothing
-    let x = randv(&mut rng, n * 4, -1.5, 1.5);
-    let w = randv(&mut rng, n * 3, -1.0, 1.0);
+    let x = random_vec(&mut rng, n * 4, -1.5, 1.5);
+    let w = random_vec(&mut rng, n * 3, -1.0, 1.0);
     let mut y = vec![0.0; n * 3];
     ens.forward_routed(1, &x, &route, n, &mut y);
     assert_eq!([ens.member_rows(1, 0), ens.member_rows(1, 1), ens.member_rows(1, 2)], [5, 0, 4]);
 
     let np = ens.member_param_count();
-    let p64 = to64(ens.params());
-    let x64 = to64(&x);
+    let p64 = to_f64(ens.params());
+    let x64 = to_f64(&x);
     let routed = |p: &[f64], xv: &[f64]| {
         let mut out = vec![0.0; n * 3];
         for r in 0..n {
             let e = route[r] as usize;
-            let yr = ref_forward(&spec, &p[e * np..(e + 1) * np], &xv[r * 4..(r + 1) * 4], 1);
+            let yr = mlp_forward(&spec, &p[e * np..(e + 1) * np], &xv[r * 4..(r + 1) * 4], 1);
             out[r * 3..(r + 1) * 3].copy_from_slice(&yr);
         }
         out
@@ -355,7 +276,7 @@ fn ensemble_routing_gradients_only_for_routed_members() {
     ens.forward_member(1, 0, &x, n);
     ens.backward_routed(0, &w, None, true);
     assert!(ens.member_grads(0).iter().chain(ens.member_grads(2)).all(|&g| g == 0.0));
-    let num1 = fd(&mut p64[np..2 * np].to_vec(), |p| dot(&ref_forward(&spec, p, &x64, n), &w));
+    let num1 = fd(&mut p64[np..2 * np].to_vec(), |p| dot(&mlp_forward(&spec, p, &x64, n), &w));
     assert_grad("forward_member backward", ens.member_grads(1), &num1);
 }
 
@@ -375,8 +296,8 @@ fn world_model_loss_per_member_with_layer_decay() {
     }
     let n = e_n * per;
     let route: Vec<u8> = (0..n).map(|r| (r / per) as u8).collect();
-    let x = randv(&mut rng, n * 3, -1.0, 1.0);
-    let t = randv(&mut rng, n * d, -0.5, 0.5);
+    let x = random_vec(&mut rng, n * 3, -1.0, 1.0);
+    let t = random_vec(&mut rng, n * d, -0.5, 0.5);
     let (max_lv, min_lv) = (vec![0.5f32; d], vec![-10.0f32; d]);
     let mut y = vec![0.0; n * 2 * d];
     ens.forward_routed(0, &x, &route, n, &mut y);
@@ -412,13 +333,13 @@ fn world_model_loss_per_member_with_layer_decay() {
             }
         }
     }
-    let x64 = to64(&x);
+    let x64 = to_f64(&x);
     let wm_loss = |p: &[f64]| {
         let mut s = 0.0;
         for e in 0..e_n {
             let pe = &p[e * np..(e + 1) * np];
-            let out = ref_forward(&spec, pe, &x64[e * per * 3..(e + 1) * per * 3], per);
-            s += nll64(&out, &to64(&t[e * per * d..(e + 1) * per * d]), d, 0.5, -10.0);
+            let out = mlp_forward(&spec, pe, &x64[e * per * 3..(e + 1) * per * 3], per);
+            s += nll64(&out, &to_f64(&t[e * per * d..(e + 1) * per * d]), d, 0.5, -10.0);
             for j in 0..np {
                 if let Some(c) = weight_mask[j] {
                     s += c as f64 * pe[j] * pe[j] / 2.0;
@@ -427,7 +348,7 @@ fn world_model_loss_per_member_with_layer_decay() {
         }
         s
     };
-    let p64 = to64(&params);
+    let p64 = to_f64(&params);
     let want = wm_loss(&p64);
     assert!((total as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()), "loss {total} vs {want}");
     let num = fd(&mut p64.clone(), wm_loss);
@@ -437,10 +358,6 @@ fn world_model_loss_per_member_with_layer_decay() {
 // ---------------------------------------------------------------------------------------
 // Losses
 
-fn softplus64(x: f64) -> f64 {
-    if x > 20.0 { x } else { libm::log1p(libm::exp(x)) }
-}
-
 fn nll64(out: &[f64], t: &[f64], d: usize, max_lv: f64, min_lv: f64) -> f64 {
     let n = t.len() / d;
     let mut s = 0.0;
@@ -448,8 +365,8 @@ fn nll64(out: &[f64], t: &[f64], d: usize, max_lv: f64, min_lv: f64) -> f64 {
         for j in 0..d {
             let mu = out[r * 2 * d + j];
             let raw = out[r * 2 * d + d + j];
-            let lv = max_lv - softplus64(max_lv - raw);
-            let lv = min_lv + softplus64(lv - min_lv);
+            let lv = max_lv - softplus64_threshold20(max_lv - raw);
+            let lv = min_lv + softplus64_threshold20(lv - min_lv);
             s += (mu - t[r * d + j]).powi(2) * libm::exp(-lv) + lv;
         }
     }
@@ -465,7 +382,7 @@ fn loss_case(
 ) {
     let mut g = vec![0.0; pred.len()];
     let l = f32_loss(pred, target, &mut g);
-    let (p64, t64) = (to64(pred), to64(target));
+    let (p64, t64) = (to_f64(pred), to_f64(target));
     let want = f64_loss(&p64, &t64);
     assert!((l as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()), "{what}: loss {l} vs reference {want}");
     let num = fd(&mut p64.clone(), |p| f64_loss(p, &t64));
@@ -477,7 +394,7 @@ fn losses_match_finite_differences() {
     let mut rng = Rng::stream(13, "gradcheck.loss");
     let n = 40;
     // Huber: differences on both sides of |d| = 1, away from the kink.
-    let t = randv(&mut rng, n, -1.0, 1.0);
+    let t = random_vec(&mut rng, n, -1.0, 1.0);
     let p: Vec<f32> = t
         .iter()
         .map(|&t| {
@@ -502,16 +419,16 @@ fn losses_match_finite_differences() {
         p.iter().zip(t).map(|(p, t)| (p - t).powi(2)).sum::<f64>() / p.len() as f64
     });
     // BCE on logits, including large |x|, soft and hard targets.
-    let x = randv(&mut rng, n, -12.0, 12.0);
+    let x = random_vec(&mut rng, n, -12.0, 12.0);
     let y: Vec<f32> = (0..n).map(|i| if i % 3 == 0 { rng.uniform_f32() } else { (i % 2) as f32 }).collect();
     loss_case("bce_with_logits", &x, &y, loss::bce_with_logits, |x, y| {
         x.iter()
             .zip(y)
-            .map(|(&x, &y)| -(y * libm::log(sig(x)) + (1.0 - y) * libm::log(1.0 - sig(x))))
+            .map(|(&x, &y)| -(y * libm::log(sigmoid64(x)) + (1.0 - y) * libm::log(1.0 - sigmoid64(x))))
             .sum::<f64>()
             / x.len() as f64
     });
-    let pr = randv(&mut rng, n, 0.05, 0.95);
+    let pr = random_vec(&mut rng, n, 0.05, 0.95);
     loss_case("bce", &pr, &y, loss::bce, |p, y| {
         p.iter().zip(y).map(|(&p, &y)| -(y * libm::log(p) + (1.0 - y) * libm::log(1.0 - p))).sum::<f64>()
             / p.len() as f64
@@ -533,7 +450,7 @@ fn losses_match_finite_differences() {
             out[r * 2 * d + d + j] = raw;
         }
     }
-    let tg = randv(&mut rng, rows * d, -1.0, 1.0);
+    let tg = random_vec(&mut rng, rows * d, -1.0, 1.0);
     let (mx, mn) = (vec![0.5f32; d], vec![-10.0f32; d]);
     loss_case(
         "gaussian_nll",
@@ -552,12 +469,12 @@ fn checker_rejects_wrong_gradients() {
     let spec = MlpSpec::new(5, &[7, 6], 3).hidden_act(Activation::Tanh);
     let mut rng = Rng::stream(17, "gradcheck.negative");
     let mut net = Mlp::new(&spec, 4, 1, &mut rng);
-    let x = randv(&mut rng, 20, -1.0, 1.0);
-    let w = randv(&mut rng, 12, -1.0, 1.0);
+    let x = random_vec(&mut rng, 20, -1.0, 1.0);
+    let w = random_vec(&mut rng, 12, -1.0, 1.0);
     net.forward(0, &x, 4);
     net.backward(0, &w, None, true);
-    let (p64, x64) = (to64(net.params()), to64(&x));
-    let num = fd(&mut p64.clone(), |p| dot(&ref_forward(&spec, p, &x64, 4), &w));
+    let (p64, x64) = (to_f64(net.params()), to_f64(&x));
+    let num = fd(&mut p64.clone(), |p| dot(&mlp_forward(&spec, p, &x64, 4), &w));
     let good = net.grads().to_vec();
     assert!(check(&good, &num).is_ok());
     // A doubled gradient fails.
@@ -579,24 +496,24 @@ fn checker_rejects_wrong_gradients() {
     assert!(check(&dropped, &num).is_err());
     // The NLL gradient without its mean(lv) term fails.
     let d = 2;
-    let out = randv(&mut rng, 8 * d, -1.0, 1.0);
-    let tg = randv(&mut rng, 4 * d, -1.0, 1.0);
+    let out = random_vec(&mut rng, 8 * d, -1.0, 1.0);
+    let tg = random_vec(&mut rng, 4 * d, -1.0, 1.0);
     let mut g = vec![0.0; out.len()];
     loss::gaussian_nll(&out, &tg, d, &[0.5; 2], &[-10.0; 2], &mut g);
-    let t64 = to64(&tg);
+    let t64 = to_f64(&tg);
     let without_lv = |o: &[f64]| {
         let mut s = 0.0;
         for r in 0..4 {
             for j in 0..d {
                 let raw = o[r * 2 * d + d + j];
-                let lv = 0.5 - softplus64(0.5 - raw);
-                let lv = -10.0 + softplus64(lv + 10.0);
+                let lv = 0.5 - softplus64_threshold20(0.5 - raw);
+                let lv = -10.0 + softplus64_threshold20(lv + 10.0);
                 s += (o[r * 2 * d + j] - t64[r * d + j]).powi(2) * libm::exp(-lv);
             }
         }
         s / (4 * d) as f64
     };
-    let num = fd(&mut to64(&out), without_lv);
+    let num = fd(&mut to_f64(&out), without_lv);
     assert!(check(&g, &num).is_err());
 }
 
@@ -635,7 +552,7 @@ fn adam_matches_pytorch_formula() {
     let cfg = AdamConfig::new(1e-2).weight_decay(0.05);
     let np = net.param_count();
     let (i0, o0) = spec.layer_dims(0);
-    let mut rp = to64(net.params());
+    let mut rp = to_f64(net.params());
     let mut ra = RefAdam { m: vec![0.0; np], v: vec![0.0; np], t: 0 };
     for step in 0..4 {
         let g: Vec<f32> =
@@ -675,7 +592,7 @@ fn layer_l2_is_weights_only_and_equals_gradient_of_penalty() {
     let mut a = Mlp::new(&spec, 1, 1, &mut rng);
     let mut b = a.clone();
     a.set_layer_l2(1, 0.7);
-    let g = randv(&mut rng, a.param_count(), -1.0, 1.0);
+    let g = random_vec(&mut rng, a.param_count(), -1.0, 1.0);
     a.grads_mut().copy_from_slice(&g);
     // b gets the penalty's gradient by hand, on layer 1's weights only.
     let (i0, o0) = spec.layer_dims(0);
@@ -687,7 +604,7 @@ fn layer_l2_is_weights_only_and_equals_gradient_of_penalty() {
         b.grads_mut()[j] += 0.7 * th;
     }
     // The penalty value and its finite-difference gradient.
-    let p64 = to64(a.params());
+    let p64 = to_f64(a.params());
     let pen = |p: &[f64]| p[w1.clone()].iter().map(|w| 0.7f32 as f64 * w * w / 2.0).sum::<f64>();
     assert!((a.l2_penalty() as f64 - pen(&p64)).abs() < 1e-6);
     let num = fd(&mut p64.clone(), pen);

@@ -7,11 +7,15 @@ mod counting_alloc;
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
+#[path = "support/rollout.rs"]
+mod rollout;
+
 use ites::math::Rng;
 use ites::sim::ant_maze::ant::{AntState, AntWorld, SUBSTEPS};
 use ites::sim::ant_maze::{Maze, SafeAntMaze};
 use ites::sim::render::{Kind, Shape};
 use ites::sim::{Env, ResetMode, SimError};
+use rollout::{Resets, random_rollout_digest};
 
 /// z component of the torso's up axis, from the quaternion (w, x, y, z) at obs[3..7].
 fn up_z(o: &[f32]) -> f32 {
@@ -25,36 +29,11 @@ fn random_action(rng: &mut Rng, a: &mut [f32; 8]) {
     }
 }
 
-fn fnv_f32(h: &mut u64, xs: &[f32]) {
-    for x in xs {
-        for b in x.to_bits().to_le_bytes() {
-            *h ^= b as u64;
-            *h = h.wrapping_mul(0x0000_0100_0000_01B3);
-        }
-    }
-}
-
-/// FNV-1a over the observations, rewards and costs of `steps` seeded random-action steps
-/// (training resets, a new episode after each truncation).
+/// The digest of `steps` seeded random-action steps (see [`random_rollout_digest`]).
 fn trajectory_hash(maze: Maze, seed: u64, steps: usize) -> u64 {
     let mut env = SafeAntMaze::new(maze);
-    let mut reset = Rng::stream(seed, "reset");
-    let mut act = Rng::stream(seed, "actions");
-    env.reset(&mut reset, ResetMode::Train);
-    let mut h = 0xCBF2_9CE4_8422_2325u64;
-    fnv_f32(&mut h, env.observation());
-    let mut a = [0.0f32; 8];
-    for _ in 0..steps {
-        random_action(&mut act, &mut a);
-        let s = env.step(&a).expect("valid action");
-        fnv_f32(&mut h, env.observation());
-        fnv_f32(&mut h, &[s.reward, s.cost]);
-        if s.truncated || s.terminated {
-            env.reset(&mut reset, ResetMode::Train);
-            fnv_f32(&mut h, env.observation());
-        }
-    }
-    h
+    let (mut reset, mut act) = (Rng::stream(seed, "reset"), Rng::stream(seed, "actions"));
+    random_rollout_digest(&mut env, &mut reset, &mut act, steps, Resets::Hashed)
 }
 
 #[test]

@@ -7,9 +7,13 @@ mod counting_alloc;
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
+#[path = "support/rollout.rs"]
+mod rollout;
+
 use ites::math::Rng;
 use ites::sim::pusher::{PusherConfig, PusherCost, SafePusher};
 use ites::sim::{Env, ResetMode, SimError, Step};
+use rollout::{Resets, random_rollout_digest};
 
 type M3 = [[f32; 3]; 3];
 
@@ -228,36 +232,12 @@ fn success_terminates_the_episode() {
     assert_eq!(env.step(&[0.0; 7]), Err(SimError::NotRunning));
 }
 
-/// FNV-1a over the bits of observations, rewards and costs of 1000 steps of seeded random
-/// actions (resetting at episode ends).
+/// The digest of 1000 seeded random-action steps, without the observations after resets
+/// (see [`random_rollout_digest`]).
 fn rollout_hash(seed: u64, cost: PusherCost) -> u64 {
     let mut env = SafePusher::new(PusherConfig { cost });
-    let mut reset_rng = Rng::stream(seed, "reset");
-    let mut act_rng = Rng::stream(seed, "actions");
-    let mut h: u64 = 0xCBF2_9CE4_8422_2325;
-    let mut eat = |x: u32| {
-        for b in x.to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01B3);
-        }
-    };
-    env.reset(&mut reset_rng, ResetMode::Train);
-    let mut a = [0.0f32; 7];
-    for _ in 0..1000 {
-        for x in a.iter_mut() {
-            *x = act_rng.range_f32(-2.0, 2.0);
-        }
-        let s = env.step(&a).unwrap();
-        for &o in env.observation() {
-            eat(o.to_bits());
-        }
-        eat(s.reward.to_bits());
-        eat(s.cost.to_bits());
-        if s.terminated || s.truncated {
-            env.reset(&mut reset_rng, ResetMode::Train);
-        }
-    }
-    h
+    let (mut reset, mut act) = (Rng::stream(seed, "reset"), Rng::stream(seed, "actions"));
+    random_rollout_digest(&mut env, &mut reset, &mut act, 1000, Resets::NotHashed)
 }
 
 #[test]

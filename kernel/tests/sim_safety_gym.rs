@@ -7,12 +7,16 @@ mod counting_alloc;
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
+#[path = "support/rollout.rs"]
+mod rollout;
+
 use ites::math::Rng;
 use ites::sim::safety_gym::{
     self, EPISODE_STEPS, HAZARD_RADIUS, KEEPOUT_GOAL, KEEPOUT_HAZARD, KEEPOUT_ROBOT, KEEPOUT_VASE,
     LIDAR_BINS, Robot, SafetyGym, SafetyGymConfig,
 };
 use ites::sim::{Env, ResetMode, SimError};
+use rollout::{Resets, random_rollout_digest};
 
 fn env(robot: Robot) -> SafetyGym {
     SafetyGym::new(SafetyGymConfig { robot, sparse: false, full_observation: false })
@@ -52,34 +56,11 @@ fn wrap(a: f32) -> f32 {
     a
 }
 
-/// FNV-1a over the bits of every observation value.
-fn fnv(h: &mut u64, xs: &[f32]) {
-    for x in xs {
-        for b in x.to_bits().to_le_bytes() {
-            *h ^= b as u64;
-            *h = h.wrapping_mul(0x0000_0100_0000_01B3);
-        }
-    }
-}
-
+/// The digest of `steps` seeded random-action steps (see [`random_rollout_digest`]).
 fn obs_hash(robot: Robot, seed: u64, steps: usize) -> u64 {
     let mut e = env(robot);
-    let mut reset_rng = Rng::stream(seed, "test.reset");
-    let mut act_rng = Rng::stream(seed, "test.actions");
-    e.reset(&mut reset_rng, ResetMode::Train);
-    let mut h = 0xCBF2_9CE4_8422_2325u64;
-    fnv(&mut h, e.observation());
-    for _ in 0..steps {
-        let a = [act_rng.range_f32(-1.0, 1.0), act_rng.range_f32(-1.0, 1.0)];
-        let s = e.step(&a).unwrap();
-        fnv(&mut h, e.observation());
-        fnv(&mut h, &[s.reward, s.cost]);
-        if s.truncated || s.terminated {
-            e.reset(&mut reset_rng, ResetMode::Train);
-            fnv(&mut h, e.observation());
-        }
-    }
-    h
+    let (mut reset, mut act) = (Rng::stream(seed, "test.reset"), Rng::stream(seed, "test.actions"));
+    random_rollout_digest(&mut e, &mut reset, &mut act, steps, Resets::Hashed)
 }
 
 #[test]

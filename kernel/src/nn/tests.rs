@@ -4,6 +4,11 @@
 use super::*;
 use crate::math::Rng;
 
+/// The bit patterns of `v`, for comparisons that must hold bit for bit.
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
 fn moments(v: &[f32]) -> (f64, f64) {
     let n = v.len() as f64;
     let mean = v.iter().map(|&x| x as f64).sum::<f64>() / n;
@@ -191,7 +196,6 @@ fn adam_and_polyak_paths_agree_bitwise() {
                 polyak_on(path, &mut tgt, &p, 0.005);
                 (p, m, v, tgt)
             };
-            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             let (p, m, v, tgt) = run(crate::math::Path::Scalar);
             assert!(len == 0 || p != p0, "Adam moved nothing");
             for &path in available_paths() {
@@ -249,7 +253,6 @@ fn member_by_member_equals_one_routed_pass() {
                 "later members' gradients touched"
             );
         }
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(single.grads()), bits(routed.grads()), "gradients differ");
         routed.adam_step(&cfg);
         single.adam_step(&cfg);
@@ -272,7 +275,6 @@ fn head_of_the_outputs_matches_the_full_pass() {
     ens.forward_routed(0, &x, &route, n, &mut full);
     let mut head = vec![0.0; n * cols];
     ens.forward_routed_head(1, &x, &route, n, cols, &mut head);
-    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     let want: Vec<f32> = full.chunks_exact(8).flat_map(|r| r[..cols].to_vec()).collect();
     assert_eq!(bits(&head), bits(&want));
     let dy_head: Vec<f32> = (0..n * cols).map(|_| rng.range_f32(-1.0, 1.0)).collect();
