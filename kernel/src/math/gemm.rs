@@ -571,6 +571,13 @@ mod simd {
     }
 
     /// One step of a tile's chains: `acc[i][v] += A(i, t)·B(t, v-th vector)`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// For every `i < R`, `ap + i·ars` is valid for one read; for every `v < V`, the `N`
+    /// lanes at `bp + v·N` are valid for reads (with `MASKED`, only the lanes set in `m[v]`).
     #[inline(always)]
     unsafe fn tile_step<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
         acc: &mut [[S; V]; R],
@@ -593,11 +600,25 @@ mod simd {
         }
     }
 
+    /// Loads `N` lanes from `p`, or with `MASKED` the lanes set in `m` (the others are 0).
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// The lanes loaded are valid for reads.
     #[inline(always)]
     unsafe fn ld<S: Lanes, const MASKED: bool>(p: *const f32, m: S::M) -> S {
         unsafe { if MASKED { S::load_m(p, m) } else { S::load(p) } }
     }
 
+    /// Stores `N` lanes to `p`, or with `MASKED` the lanes set in `m`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// The lanes stored are valid for writes.
     #[inline(always)]
     unsafe fn st<S: Lanes, const MASKED: bool>(p: *mut f32, m: S::M, v: S) {
         unsafe { if MASKED { S::store_m(p, m, v) } else { S::store(p, v) } }
@@ -605,6 +626,15 @@ mod simd {
 
     /// `C(i, j) = fma-chain over t = 0..steps of A(i, t)·B(t, j)` for `i < R` and the columns
     /// `j < V·N` selected by `m` (all of them unless `MASKED`), starting from `init`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// For `i < R`, `t < op.steps` and the selected columns `j`: `A(i, t)` and `B(t, j)` are
+    /// valid for reads, `C(i, j)` for writes (and for reads with [`Init::Load`]), and with
+    /// [`Init::Row`] the row pointer's first selected entries for reads. The prefetch
+    /// addresses may point anywhere: a prefetch never faults.
     #[inline(always)]
     unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
         op: Operands,
@@ -648,6 +678,10 @@ mod simd {
     }
 
     /// A tile of `rows ≤ 8` rows (run-time) and `V` vectors of columns.
+    ///
+    /// # Safety
+    ///
+    /// `1 ≤ rows ≤ 8`, and the requirements of [`tile`] hold for `R = rows`.
     #[inline(always)]
     unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(
         rows: usize,
@@ -670,6 +704,11 @@ mod simd {
     }
 
     /// A tile of `rows ≤ 8` rows and `cols ≤ VM·N` columns (`VM ≤ 4`).
+    ///
+    /// # Safety
+    ///
+    /// `1 ≤ rows ≤ 8`, `1 ≤ cols ≤ VM·N`, `VM ≤ 4`, and the requirements of [`tile`] hold for
+    /// `rows` rows and the first `cols` columns (the lanes past `cols` are masked).
     #[inline(always)]
     unsafe fn block<S: Lanes, const VM: usize>(rows: usize, cols: usize, op: Operands) {
         let n = S::N;
@@ -692,6 +731,15 @@ mod simd {
         }
     }
 
+    /// [`super::linear_forward_head`] on lanes of `S`: `RM × VM` register tiles, and for a
+    /// single row tiles `WIDE` vectors wide.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// `x` holds `n × inp` values, `wt` `inp × out`, `b` `out`, `y` `n × cols`, and
+    /// `cols ≤ out`; `RM ≤ 8`, `VM ≤ 4` and `WIDE ≤ 24`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn forward<S: Lanes, const RM: usize, const VM: usize, const WIDE: usize>(
@@ -730,8 +778,8 @@ mod simd {
                 o0 += ww;
             }
         }
-        // SAFETY: the caller checked the slice lengths (`x` n × inp, `wt` inp × out, `b`
-        // out, `y` n × out).
+        // SAFETY: the caller guarantees the slice lengths (`x` n × inp, `wt` inp × out, `b`
+        // out, `y` n × cols).
         unsafe { nn_rows::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
     }
 
@@ -744,6 +792,14 @@ mod simd {
     /// would wait for B from memory. So the first four tiles of a panel also prefetch one
     /// address per step: the `i`-th tile the `i`-th line of each row of the next panel (or,
     /// in the last panel, of the first panel of `next`).
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// `a` holds `n × steps` values, `b` at least `(steps − 1)·ldb + cols_all` (rows of
+    /// `ldb ≥ cols_all`), `bias` (when given) `cols_all`, and `c` `n × cols_all`;
+    /// `RM ≤ 8` and `VM ≤ 4`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
@@ -820,6 +876,15 @@ mod simd {
     /// Number of `out` entries packed at a time.
     const PACK_O: usize = 256;
 
+    /// [`super::linear_backward_input`] on lanes of `S`, through the packed block of `wt`
+    /// columns on the stack.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// `dy` holds `n × out` values, `wt` `inp × out` and `dx` `n × inp`; `RM ≤ 8` and
+    /// `VM·N ≤ PACK_W`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn backward_input<S: Lanes, const RM: usize, const VM: usize>(
@@ -903,6 +968,13 @@ mod simd {
 
     /// `dX[n×in] = dY[n×out] · W[out×in]` from the untransposed weights: the forward
     /// kernel's shape, chains over `out`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// `dy` holds `n × out` values, `w` `out × inp` and `dx` `n × inp`; `RM ≤ 8` and
+    /// `VM ≤ 4`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn backward_input_w<S: Lanes, const RM: usize, const VM: usize>(
@@ -924,11 +996,20 @@ mod simd {
             }
             return;
         }
-        // SAFETY: the caller checked the slice lengths (`dy` n × out, `w` out × inp, `dx`
+        // SAFETY: the caller guarantees the slice lengths (`dy` n × out, `w` out × inp, `dx`
         // n × inp).
         unsafe { nn_rows::<S, RM, VM>(dy, w, inp, None, dx, n, out, inp, 0, accumulate, next) }
     }
 
+    /// [`super::linear_backward_params`] on lanes of `S` (with `SET`,
+    /// [`super::linear_backward_params_set`]).
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
+    /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
+    /// `dy` holds `n × out` values, `x` `n × inp`, `dwt` `inp × out` and `db` `out`;
+    /// `RM ≤ 8` and `VM ≤ 4`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn backward_params<S: Lanes, const RM: usize, const VM: usize, const SET: bool>(
@@ -1013,6 +1094,10 @@ mod simd {
     // Register tiles: AVX-512 8 rows × 48 columns (24 accumulators of 32 registers), AVX2
     // 6 rows × 16 columns (12 of 16).
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F ([`super::Path::Avx512`] is supported). `x` holds
+    /// `n × inp` values, `wt` `inp × out`, `b` `out`, `y` `n × cols`, and `cols ≤ out`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn forward_avx512(
@@ -1029,6 +1114,10 @@ mod simd {
         unsafe { forward::<__m512, 8, 3, 16>(x, wt, b, y, n, inp, out, cols, next) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA ([`super::Path::Avx2`] is supported). `x` holds
+    /// `n × inp` values, `wt` `inp × out`, `b` `out`, `y` `n × cols`, and `cols ≤ out`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn forward_avx2(
@@ -1045,6 +1134,10 @@ mod simd {
         unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F ([`super::Path::Avx512`] is supported). `dy` holds
+    /// `n × out` values, `wt` `inp × out` and `dx` `n × inp`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_input_avx512(
@@ -1059,6 +1152,10 @@ mod simd {
         unsafe { backward_input::<__m512, 8, 3>(dy, wt, dx, n, inp, out, accumulate) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA ([`super::Path::Avx2`] is supported). `dy` holds
+    /// `n × out` values, `wt` `inp × out` and `dx` `n × inp`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_input_avx2(
@@ -1073,6 +1170,10 @@ mod simd {
         unsafe { backward_input::<__m256, 6, 2>(dy, wt, dx, n, inp, out, accumulate) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F ([`super::Path::Avx512`] is supported). `dy` holds
+    /// `n × out` values, `w` `out × inp` and `dx` `n × inp`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_input_w_avx512(
@@ -1088,6 +1189,10 @@ mod simd {
         unsafe { backward_input_w::<__m512, 8, 3>(dy, w, dx, n, inp, out, accumulate, next) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA ([`super::Path::Avx2`] is supported). `dy` holds
+    /// `n × out` values, `w` `out × inp` and `dx` `n × inp`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_input_w_avx2(
@@ -1103,6 +1208,10 @@ mod simd {
         unsafe { backward_input_w::<__m256, 6, 2>(dy, w, dx, n, inp, out, accumulate, next) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F ([`super::Path::Avx512`] is supported). `dy` holds
+    /// `n × out` values, `x` `n × inp`, `dwt` `inp × out` and `db` `out`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_params_avx512(
@@ -1117,6 +1226,10 @@ mod simd {
         unsafe { backward_params::<__m512, 8, 3, false>(dy, x, dwt, db, n, inp, out) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA ([`super::Path::Avx2`] is supported). `dy` holds
+    /// `n × out` values, `x` `n × inp`, `dwt` `inp × out` and `db` `out`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_params_avx2(
@@ -1131,6 +1244,10 @@ mod simd {
         unsafe { backward_params::<__m256, 6, 2, false>(dy, x, dwt, db, n, inp, out) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F ([`super::Path::Avx512`] is supported). `dy` holds
+    /// `n × out` values, `x` `n × inp`, `dwt` `inp × out` and `db` `out`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_params_set_avx512(
@@ -1145,6 +1262,10 @@ mod simd {
         unsafe { backward_params::<__m512, 8, 3, true>(dy, x, dwt, db, n, inp, out) }
     }
 
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA ([`super::Path::Avx2`] is supported). `dy` holds
+    /// `n × out` values, `x` `n × inp`, `dwt` `inp × out` and `db` `out`.
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn backward_params_set_avx2(

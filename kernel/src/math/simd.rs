@@ -120,26 +120,52 @@ pub fn available_paths() -> &'static [Path] {
 ///
 /// # Safety
 ///
-/// The SIMD implementations execute AVX2/FMA or AVX-512F instructions: they may only be used
-/// from code that has checked [`Path::is_supported`] (the dispatchers do).
+/// The SIMD implementations execute AVX2/FMA or AVX-512F instructions, in their safe methods
+/// too: they may only be used from code that has checked [`Path::is_supported`] (the
+/// dispatchers do), inside functions compiled with those features enabled. Each
+/// implementation's `unsafe` methods carry the contracts stated on the declarations below.
 pub(crate) unsafe trait Lanes: Copy {
     /// Number of lanes.
     const N: usize;
     /// A per-lane condition.
     type M: Copy;
 
-    /// Loads `N` values. `p` must be valid for `N` reads.
+    /// Loads `N` consecutive values from `p` (no alignment needed).
+    ///
+    /// # Safety
+    ///
+    /// `p` is valid for `N` reads of `f32`, and the CPU supports the implementation's
+    /// instructions (see the trait's safety note).
     unsafe fn load(p: *const f32) -> Self;
-    /// Stores `N` values. `p` must be valid for `N` writes.
+    /// Stores `N` consecutive values to `p` (no alignment needed).
+    ///
+    /// # Safety
+    ///
+    /// `p` is valid for `N` writes of `f32`, and the CPU supports the implementation's
+    /// instructions.
     unsafe fn store(p: *mut f32, v: Self);
-    /// Loads the lanes set in `m` (others are 0); only those lanes must be readable.
+    /// Loads the lanes set in `m` from `p + lane` (the others are 0).
+    ///
+    /// # Safety
+    ///
+    /// `p + l` is valid for one read for every lane `l` set in `m` (the others are not
+    /// touched), and the CPU supports the implementation's instructions.
     unsafe fn load_m(p: *const f32, m: Self::M) -> Self;
-    /// Stores the lanes set in `m`; only those lanes must be writable.
+    /// Stores the lanes set in `m` to `p + lane`.
+    ///
+    /// # Safety
+    ///
+    /// `p + l` is valid for one write for every lane `l` set in `m` (the others are not
+    /// touched), and the CPU supports the implementation's instructions.
     unsafe fn store_m(p: *mut f32, m: Self::M, v: Self);
     /// The condition "lane index < n".
     fn first(n: usize) -> Self::M;
-    /// Lane `l` set in `m` loads `p[l·stride]` (others are 0); only those must be readable.
-    /// `stride·N` must fit in an `i32`.
+    /// Lane `l` set in `m` loads `p[l·stride]` (the others are 0).
+    ///
+    /// # Safety
+    ///
+    /// `p + l·stride` is valid for one read for every lane `l` set in `m`, `stride·N` fits
+    /// in an `i32`, and the CPU supports the implementation's instructions.
     unsafe fn gather_m(p: *const f32, stride: usize, m: Self::M) -> Self;
 
     fn splat(x: f32) -> Self;

@@ -436,6 +436,12 @@ macro_rules! kernel {
                 $body
             }
 
+            /// The kernel on AVX-512F lanes.
+            ///
+            /// # Safety
+            ///
+            /// The CPU supports AVX-512F ([`Path::Avx512`] is supported); the kernel checks
+            /// its slice lengths itself.
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f")]
             #[allow(clippy::too_many_arguments)]
@@ -443,6 +449,12 @@ macro_rules! kernel {
                 generic::<std::arch::x86_64::__m512>($($arg),*)
             }
 
+            /// The kernel on AVX2 lanes with FMA.
+            ///
+            /// # Safety
+            ///
+            /// The CPU supports AVX2 and FMA ([`Path::Avx2`] is supported); the kernel checks
+            /// its slice lengths itself.
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
             #[allow(clippy::too_many_arguments)]
@@ -644,6 +656,12 @@ fn softplus_t20_grad_v<S: Lanes>(x: S) -> S {
 }
 
 /// One lane-block of [`gaussian_nll_row`] at offset `i` (`MASKED`: only the lanes of `m`).
+///
+/// # Safety
+///
+/// Every slice holds at least `i + N` values (with `MASKED`: entry `i + l` exists in every
+/// slice for each lane `l` set in `m`), and the CPU supports the instructions of `S` (see
+/// [`Lanes`]), with the caller compiled for them.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn nll_block<S: Lanes, const MASKED: bool>(
@@ -660,8 +678,8 @@ unsafe fn nll_block<S: Lanes, const MASKED: bool>(
     e_out: &mut [f32],
     lv_out: &mut [f32],
 ) {
-    // SAFETY (for every access): the caller guarantees lanes selected by `m` (all lanes
-    // unless MASKED) at offset `i` are in bounds of every slice.
+    // SAFETY (for every access): the caller guarantees that the lanes selected by `m` (all
+    // lanes unless MASKED) at offset `i` are in bounds of every slice.
     unsafe {
         let ld = |p: *const f32| if MASKED { S::load_m(p.add(i), m) } else { S::load(p.add(i)) };
         let (mx, mn) = (ld(max_lv.as_ptr()), ld(min_lv.as_ptr()));

@@ -110,16 +110,31 @@ fn has_fma() -> bool {
 mod fma {
     use crate::math::vecops;
 
+    /// [`vecops::sigmoid_f32`].
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports FMA.
     #[target_feature(enable = "fma")]
     pub(super) unsafe fn sigmoid(z: f32) -> f32 {
         vecops::sigmoid_f32(z)
     }
 
+    /// [`vecops::softplus_f32`].
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports FMA.
     #[target_feature(enable = "fma")]
     pub(super) unsafe fn softplus(x: f32) -> f32 {
         vecops::softplus_f32(x)
     }
 
+    /// [`vecops::exp_f32`].
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports FMA.
     #[target_feature(enable = "fma")]
     pub(super) unsafe fn exp(x: f32) -> f32 {
         vecops::exp_f32(x)

@@ -184,6 +184,12 @@ mod x86 {
     use super::{AdamStep, adam_lanes, polyak_lanes};
     use std::arch::x86_64::{__m256, __m512};
 
+    /// [`AdamStep::apply`] on AVX-512F lanes.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F. The slices may have any lengths (the shortest bounds the
+    /// work).
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn adam_avx512(
         k: &AdamStep,
@@ -196,6 +202,12 @@ mod x86 {
         adam_lanes::<__m512>(k, p, g, m, v, l2)
     }
 
+    /// [`AdamStep::apply`] on AVX2 lanes with FMA.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA. The slices may have any lengths (the shortest bounds
+    /// the work).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn adam_avx2(
         k: &AdamStep,
@@ -208,11 +220,23 @@ mod x86 {
         adam_lanes::<__m256>(k, p, g, m, v, l2)
     }
 
+    /// [`super::polyak`] on AVX-512F lanes (`t = τ`, `u = 1 − τ`).
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX-512F. The slices may have any lengths (the shorter bounds the
+    /// work).
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn polyak_avx512(target: &mut [f32], online: &[f32], t: f32, u: f32) {
         polyak_lanes::<__m512>(target, online, t, u)
     }
 
+    /// [`super::polyak`] on AVX2 lanes with FMA (`t = τ`, `u = 1 − τ`).
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and FMA. The slices may have any lengths (the shorter bounds
+    /// the work).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn polyak_avx2(target: &mut [f32], online: &[f32], t: f32, u: f32) {
         polyak_lanes::<__m256>(target, online, t, u)
