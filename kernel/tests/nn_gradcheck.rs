@@ -22,7 +22,7 @@ use gradcheck::{
     central_differences, compare, max_abs, mlp_forward, relative_step, sigmoid64, softplus64_threshold20,
     to_f64,
 };
-use values::random_vec;
+use values::{bits, random_vec};
 
 // ---------------------------------------------------------------------------------------
 // The checker
@@ -353,6 +353,127 @@ fn world_model_loss_per_member_with_layer_decay() {
     assert!((total as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()), "loss {total} vs {want}");
     let num = fd(&mut p64.clone(), wm_loss);
     assert_grad("world-model loss", &analytic, &num);
+}
+
+// ---------------------------------------------------------------------------------------
+// Untransposed weight copies
+
+/// The parameter changes a network goes through: an Adam step, writes through the
+/// parameters, a Polyak update, a copy from another network, and a restored state.
+const CHANGES: [&str; 5] = ["adam_step", "params_mut", "polyak_from", "copy_params_from", "state_mut"];
+
+/// An `Ensemble` keeping an untransposed weight copy gives, after every kind of parameter
+/// change and without any explicit refresh, the input-gradient bits of a fresh ensemble
+/// (without the copy) holding the same parameters, in full and head-only passes.
+#[test]
+fn ensemble_untransposed_copy_follows_every_parameter_change() {
+    let spec = MlpSpec::new(5, &[9, 7], 6).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
+    let mut rng = Rng::stream(31, "gradcheck.untransposed.ensemble");
+    let (e_n, n, cols) = (3, 11, 2);
+    let mut ens = Ensemble::new(&spec, e_n, n, 2, &mut rng).with_untransposed_weights();
+    let other = Ensemble::new(&spec, e_n, n, 1, &mut rng);
+    let x = random_vec(&mut rng, n * 5, -1.0, 1.0);
+    let dy_head = random_vec(&mut rng, n * cols, -1.0, 1.0);
+    // The head's dy padded with zeros to all outputs.
+    let mut dy = vec![0.0f32; n * 6];
+    for r in 0..n {
+        dy[r * 6..r * 6 + cols].copy_from_slice(&dy_head[r * cols..(r + 1) * cols]);
+    }
+    let route: Vec<u8> = (0..n).map(|r| (r % e_n) as u8).collect();
+    let input_grads = |e: &mut Ensemble| -> (Vec<u32>, Vec<u32>) {
+        let mut y = vec![0.0; n * 6];
+        e.forward_routed(0, &x, &route, n, &mut y);
+        let mut dx = vec![0.0; n * 5];
+        e.backward_routed(0, &dy, Some(&mut dx), false);
+        let mut yh = vec![0.0; n * cols];
+        e.forward_routed_head(1, &x, &route, n, cols, &mut yh);
+        let mut dxh = vec![0.0; n * 5];
+        e.backward_routed(1, &dy_head, Some(&mut dxh), false);
+        (bits(&dx), bits(&dxh))
+    };
+    let fresh_input_grad = |params: &[f32]| -> Vec<u32> {
+        let mut f = Ensemble::new(&spec, e_n, n, 1, &mut Rng::stream(0, "unused"));
+        f.params_mut().copy_from_slice(params);
+        let mut y = vec![0.0; n * 6];
+        f.forward_routed(0, &x, &route, n, &mut y);
+        let mut dx = vec![0.0; n * 5];
+        f.backward_routed(0, &dy, Some(&mut dx), false);
+        bits(&dx)
+    };
+    let mut before = input_grads(&mut ens);
+    assert_eq!(before.0, fresh_input_grad(ens.params()), "before any change");
+    assert_eq!(before.1, before.0, "head-only pass");
+    for change in CHANGES {
+        match change {
+            "adam_step" => {
+                let mut y = vec![0.0; n * 6];
+                ens.forward_routed(0, &x, &route, n, &mut y);
+                ens.backward_routed_set_grads(0, &dy);
+                ens.adam_step(&AdamConfig::new(1e-2));
+            }
+            "params_mut" => ens.member_params_mut(1).iter_mut().for_each(|v| *v *= 0.9),
+            "polyak_from" => ens.polyak_from(&other, 0.3),
+            "copy_params_from" => ens.copy_params_from(&other),
+            "state_mut" => {
+                let mut st = ens.state().to_vec();
+                st.iter_mut().for_each(|v| *v *= 1.1);
+                ens.state_mut().copy_from_slice(&st);
+            }
+            _ => unreachable!(),
+        }
+        let now = input_grads(&mut ens);
+        assert_ne!(now.0, before.0, "{change}: the input gradient should change");
+        assert_eq!(now.0, fresh_input_grad(ens.params()), "{change}: full pass");
+        assert_eq!(now.1, now.0, "{change}: head-only pass");
+        before = now;
+    }
+}
+
+/// The same for an `Mlp` keeping an untransposed weight copy.
+#[test]
+fn mlp_untransposed_copy_follows_every_parameter_change() {
+    let spec = MlpSpec::new(5, &[9, 7], 3).hidden_act(Activation::Tanh);
+    let mut rng = Rng::stream(37, "gradcheck.untransposed.mlp");
+    let n = 6;
+    let mut net = Mlp::new(&spec, n, 1, &mut rng).with_untransposed_weights();
+    let other = Mlp::new(&spec, n, 1, &mut rng);
+    let x = random_vec(&mut rng, n * 5, -1.0, 1.0);
+    let dy = random_vec(&mut rng, n * 3, -1.0, 1.0);
+    let input_grad = |m: &mut Mlp| -> Vec<u32> {
+        m.forward(0, &x, n);
+        let mut dx = vec![0.0; n * 5];
+        m.backward(0, &dy, Some(&mut dx), false);
+        bits(&dx)
+    };
+    let fresh_input_grad = |params: &[f32]| -> Vec<u32> {
+        let mut f = Mlp::new(&spec, n, 1, &mut Rng::stream(0, "unused"));
+        f.params_mut().copy_from_slice(params);
+        input_grad(&mut f)
+    };
+    let mut before = input_grad(&mut net);
+    assert_eq!(before, fresh_input_grad(net.params()), "before any change");
+    for change in CHANGES {
+        match change {
+            "adam_step" => {
+                net.forward(0, &x, n);
+                net.backward(0, &dy, None, true);
+                net.adam_step(&AdamConfig::new(1e-2));
+            }
+            "params_mut" => net.params_mut().iter_mut().for_each(|v| *v *= 0.9),
+            "polyak_from" => net.polyak_from(&other, 0.3),
+            "copy_params_from" => net.copy_params_from(&other),
+            "state_mut" => {
+                let mut st = net.state().to_vec();
+                st.iter_mut().for_each(|v| *v *= 1.1);
+                net.state_mut().copy_from_slice(&st);
+            }
+            _ => unreachable!(),
+        }
+        let now = input_grad(&mut net);
+        assert_ne!(now, before, "{change}: the input gradient should change");
+        assert_eq!(now, fresh_input_grad(net.params()), "{change}: full pass");
+        before = now;
+    }
 }
 
 // ---------------------------------------------------------------------------------------

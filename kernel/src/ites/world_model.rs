@@ -705,7 +705,6 @@ impl WorldModel {
             "WorldModel::imagine_backward: slice lengths"
         );
         let dx = &mut self.idx[..n * inp];
-        self.ens.refresh_untransposed_weights();
         self.ens.backward_routed(1 + slot, d_s_next, Some(dx), false);
         for r in 0..n {
             for j in 0..d {

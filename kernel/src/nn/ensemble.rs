@@ -6,7 +6,7 @@ use super::activation::OutAct;
 use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
+use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
 use crate::math::Rng;
 
 /// How a backward pass treats the parameter gradients.
@@ -46,12 +46,9 @@ pub struct Ensemble {
     l2: Vec<f32>,
     steps: u64,
     scratch_rows: usize,
-    /// Optional: every member's weights untransposed (`out × in` per layer, at the layers'
-    /// weight offsets), for input gradients without packing
-    /// ([`Ensemble::with_untransposed_weights`]); empty when not enabled.
-    w_untransposed: Vec<f32>,
-    /// Whether `w_untransposed` matches the parameters.
-    w_untransposed_fresh: bool,
+    /// Optional: every member's weights untransposed, for input gradients without packing
+    /// ([`Ensemble::with_untransposed_weights`]).
+    untransposed: UntransposedCopy,
     /// Outputs the last forward pass in each slot computed (all, or a head of them).
     slot_out: Vec<usize>,
 }
@@ -117,20 +114,20 @@ impl Ensemble {
             cursor: vec![0; members],
             steps: 0,
             scratch_rows: rows,
-            w_untransposed: Vec::new(),
-            w_untransposed_fresh: false,
+            untransposed: UntransposedCopy::default(),
             slot_out: vec![spec.outputs; slot_rows.len()],
         }
     }
 
     /// Keeps a second copy of every member's weights in their untransposed layout, so that
     /// input gradients ([`Ensemble::backward_routed`] with `dx`) of small row blocks need no
-    /// packing of the weights. Refreshed by [`Ensemble::refresh_untransposed_weights`],
-    /// invalidated by every change of the parameters; a stale copy is never used. Same bits
-    /// either way. Costs [`Ensemble::untransposed_weights_bytes`].
+    /// packing of the weights, as [`super::Mlp::with_untransposed_weights`]: every change of
+    /// the parameters marks the copy stale, and the first backward pass with `dx` after it
+    /// brings it up to date. Same bits either way. Input gradients after a head-only forward
+    /// pass ([`Ensemble::forward_routed_head`]) need the copy. Costs
+    /// [`Ensemble::untransposed_weights_bytes`].
     pub fn with_untransposed_weights(mut self) -> Ensemble {
-        self.w_untransposed = vec![0.0; self.members * self.shape.n_params];
-        self.w_untransposed_fresh = false;
+        self.untransposed = UntransposedCopy::enabled(self.members * self.shape.n_params);
         self
     }
 
@@ -139,24 +136,10 @@ impl Ensemble {
         members * spec.param_count() * size_of::<f32>()
     }
 
-    /// Brings the untransposed copy (if enabled) up to date with the parameters; nothing to
-    /// do when it is fresh already.
-    pub fn refresh_untransposed_weights(&mut self) {
-        if self.w_untransposed.is_empty() || self.w_untransposed_fresh {
-            return;
-        }
-        let np = self.shape.n_params;
-        for e in 0..self.members {
-            let dst = &mut self.w_untransposed[e * np..(e + 1) * np];
-            untranspose_weights(&self.shape, &self.arena[e * np..(e + 1) * np], dst);
-        }
-        self.w_untransposed_fresh = true;
-    }
-
     /// Marks the untransposed copy stale (every mutable access to the parameters does).
     #[inline]
     fn params_changed(&mut self) {
-        self.w_untransposed_fresh = false;
+        self.untransposed.invalidate();
     }
 
     /// Heap bytes [`Ensemble::new`] allocates for these arguments, computed without
@@ -420,8 +403,8 @@ impl Ensemble {
         if out < self.spec.outputs {
             assert!(!pg, "Ensemble::backward: no parameter gradients after a head-only forward pass");
             assert!(
-                dx.is_none() || self.w_untransposed_fresh,
-                "Ensemble::backward: input gradients after a head-only forward pass need fresh untransposed weights"
+                dx.is_none() || self.untransposed.is_enabled(),
+                "Ensemble::backward: input gradients after a head-only forward pass need the untransposed weights"
             );
         }
         if let Some(d) = &dx {
@@ -446,7 +429,10 @@ impl Ensemble {
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let bounds = &self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
         let perm = &self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
-        let w_untransposed = self.w_untransposed_fresh.then_some(&self.w_untransposed[..]);
+        // Input gradients from the untransposed copy when there is one (brought up to date
+        // here, once per change of the parameters).
+        let w_untransposed =
+            if dx.is_some() { self.untransposed.current(&self.shape, &pmv[..e_n * np]) } else { None };
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {

@@ -5,7 +5,7 @@ use core::fmt;
 
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, backward_rows, forward_rows, untranspose_weights};
+use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
 use crate::math::Rng;
 
 /// Row capacity and arena offset of one activation slot; `rows` is the batch of the last
@@ -90,12 +90,9 @@ pub struct Mlp {
     l2: Vec<f32>,
     steps: u64,
     scratch_rows: usize,
-    /// Optional: the weights untransposed (`out × in` per layer, at the layers' weight
-    /// offsets) for input gradients without packing ([`Mlp::with_untransposed_weights`]);
-    /// empty when not enabled.
-    w_untransposed: Vec<f32>,
-    /// Whether `w_untransposed` matches the parameters.
-    w_untransposed_fresh: bool,
+    /// Optional: the weights untransposed, for input gradients without packing
+    /// ([`Mlp::with_untransposed_weights`]).
+    untransposed: UntransposedCopy,
 }
 
 impl fmt::Debug for Mlp {
@@ -142,19 +139,18 @@ impl Mlp {
             l2,
             steps: 0,
             scratch_rows: rows,
-            w_untransposed: Vec::new(),
-            w_untransposed_fresh: false,
+            untransposed: UntransposedCopy::default(),
         }
     }
 
     /// Keeps a second copy of the weights in their untransposed layout, so that input
     /// gradients ([`Mlp::backward`] with `dx`) need no packing of the weights: for a network
     /// back-propagated into its inputs many times per change of its parameters (an actor
-    /// through an imagined rollout). Brought up to date by the first such backward pass after
-    /// a change; same bits either way. Costs [`Mlp::untransposed_weights_bytes`].
+    /// through an imagined rollout). Every change of the parameters marks the copy stale, and
+    /// the first such backward pass after it brings it up to date; same bits either way.
+    /// Costs [`Mlp::untransposed_weights_bytes`].
     pub fn with_untransposed_weights(mut self) -> Mlp {
-        self.w_untransposed = vec![0.0; self.shape.n_params];
-        self.w_untransposed_fresh = false;
+        self.untransposed = UntransposedCopy::enabled(self.shape.n_params);
         self
     }
 
@@ -333,15 +329,8 @@ impl Mlp {
         let grads = if param_grads { Some(grads) } else { None };
         // Input gradients from the untransposed copy when there is one (brought up to date
         // here, once per change of the parameters).
-        let w_u = if matches!(dx, DxOut::None) || self.w_untransposed.is_empty() {
-            None
-        } else {
-            if !self.w_untransposed_fresh {
-                untranspose_weights(&self.shape, &pmv[..np], &mut self.w_untransposed);
-                self.w_untransposed_fresh = true;
-            }
-            Some(&self.w_untransposed[..])
-        };
+        let w_u =
+            if matches!(dx, DxOut::None) { None } else { self.untransposed.current(&self.shape, &pmv[..np]) };
         backward_rows(
             &self.shape,
             acts,
@@ -389,7 +378,7 @@ impl Mlp {
     /// [`AdamConfig`]; the per-layer L2 of [`Mlp::set_layer_l2`] is added first). The
     /// gradients are left as they are.
     pub fn adam_step(&mut self, cfg: &AdamConfig) {
-        self.w_untransposed_fresh = false;
+        self.untransposed.invalidate();
         self.steps += 1;
         let step = AdamStep::new(cfg, self.steps);
         let head = self.head_len();
@@ -425,7 +414,7 @@ impl Mlp {
 
     /// All parameters, mutable.
     pub fn params_mut(&mut self) -> &mut [f32] {
-        self.w_untransposed_fresh = false;
+        self.untransposed.invalidate();
         &mut self.arena[..self.shape.n_params]
     }
 
@@ -464,7 +453,7 @@ impl Mlp {
 
     /// The persistent state, mutable (to restore a checkpoint).
     pub fn state_mut(&mut self) -> &mut [f32] {
-        self.w_untransposed_fresh = false;
+        self.untransposed.invalidate();
         &mut self.arena[..3 * self.shape.n_params]
     }
 

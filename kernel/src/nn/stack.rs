@@ -74,6 +74,57 @@ pub(crate) fn untranspose_weights(shape: &Shape, params: &[f32], dst: &mut [f32]
     }
 }
 
+/// An optional copy of the weights of one or more stacks in their untransposed layout
+/// (`out × in` per layer, at the layers' weight offsets, one block of `n_params` per
+/// stack), for input gradients without packing.
+///
+/// The one rule for [`super::Mlp`] and [`super::Ensemble`]: every change of the parameters
+/// marks the copy stale ([`UntransposedCopy::invalidate`]); the first backward pass that
+/// forms input gradients afterwards brings it up to date ([`UntransposedCopy::current`]),
+/// so a stale copy is never read. Input gradients have the same bits with or without it.
+#[derive(Clone, Default)]
+pub(crate) struct UntransposedCopy {
+    /// The copy; empty when not enabled.
+    w: Vec<f32>,
+    /// Whether `w` matches the parameters.
+    fresh: bool,
+}
+
+impl UntransposedCopy {
+    /// A copy of `floats` weights (all stacks' parameter blocks), stale until first used.
+    pub(crate) fn enabled(floats: usize) -> UntransposedCopy {
+        UntransposedCopy { w: vec![0.0; floats], fresh: false }
+    }
+
+    /// Whether the copy is kept at all.
+    pub(crate) fn is_enabled(&self) -> bool {
+        !self.w.is_empty()
+    }
+
+    /// Marks the copy stale (the parameters changed or may have changed).
+    #[inline]
+    pub(crate) fn invalidate(&mut self) {
+        self.fresh = false;
+    }
+
+    /// The copy for `params` (consecutive blocks of `shape.n_params`, one per stack),
+    /// untransposed first if it is stale; `None` when the copy is not enabled.
+    pub(crate) fn current(&mut self, shape: &Shape, params: &[f32]) -> Option<&[f32]> {
+        if self.w.is_empty() {
+            return None;
+        }
+        if !self.fresh {
+            let np = shape.n_params;
+            debug_assert_eq!(params.len(), self.w.len());
+            for (src, dst) in params.chunks_exact(np).zip(self.w.chunks_exact_mut(np)) {
+                untranspose_weights(shape, src, dst);
+            }
+            self.fresh = true;
+        }
+        Some(&self.w)
+    }
+}
+
 /// Where the input gradient of a backward pass goes.
 pub(crate) enum DxOut<'a> {
     /// Not wanted.

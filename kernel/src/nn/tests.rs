@@ -268,7 +268,6 @@ fn head_of_the_outputs_matches_the_full_pass() {
     let spec = MlpSpec::new(6, &[10, 13], 8).hidden_act(Activation::Swish).init(Init::TruncatedNormal);
     let (n, cols) = (23, 3);
     let mut ens = Ensemble::with_slot_rows(&spec, 4, &[n, n], &mut rng).with_untransposed_weights();
-    ens.refresh_untransposed_weights();
     let x: Vec<f32> = (0..n * 6).map(|_| rng.range_f32(-1.0, 1.0)).collect();
     let route: Vec<u8> = (0..n).map(|_| rng.below(4) as u8).collect();
     let mut full = vec![0.0; n * 8];
