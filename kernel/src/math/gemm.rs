@@ -541,21 +541,22 @@ mod simd {
         Row(*const f32),
     }
 
-    /// One operand pair of a tile: `A(i, t) = a[i·ars + t·ass]`, `B(t, j) = b[t·bs + j]`, and
-    /// the result `C(i, j) = c[i·crs + j]`.
+    /// One operand pair of a tile and its result, `C(i, j) = Σ_t A(i, t)·B(t, j)` over
+    /// `steps` steps: `A(i, t) = a[i·a_row_stride + t·a_step_stride]`,
+    /// `B(t, j) = b[t·b_step_stride + j]` and `C(i, j) = c[i·c_row_stride + j]`.
     #[derive(Clone, Copy)]
     struct Operands {
         a: *const f32,
-        ars: usize,
-        ass: usize,
+        a_row_stride: usize,
+        a_step_stride: usize,
         b: *const f32,
-        bs: usize,
+        b_step_stride: usize,
         steps: usize,
         c: *mut f32,
-        crs: usize,
+        c_row_stride: usize,
         init: Init,
         /// Lines the next tiles will need, brought into the cache while this one runs.
-        pf: Prefetch,
+        prefetch: Prefetch,
     }
 
     /// One address per step for the first `steps` steps of a tile, `p + t·stride`.
@@ -576,23 +577,23 @@ mod simd {
     ///
     /// The CPU supports the instructions of `S` (AVX2 and FMA for `__m256`, AVX-512F for
     /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
-    /// For every `i < R`, `ap + i·ars` is valid for one read; for every `v < V`, the `N`
+    /// For every `i < R`, `ap + i·a_row_stride` is valid for one read; for every `v < V`, the `N`
     /// lanes at `bp + v·N` are valid for reads (with `MASKED`, only the lanes set in `m[v]`).
     #[inline(always)]
     unsafe fn tile_step<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
         acc: &mut [[S; V]; R],
         ap: *const f32,
-        ars: usize,
+        a_row_stride: usize,
         bp: *const f32,
-        m: &[S::M; 24],
+        m: &[S::Mask; 24],
     ) {
         unsafe {
             let mut bv = [S::zero(); V];
             for (v, b) in bv.iter_mut().enumerate() {
-                *b = ld::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
+                *b = load_lanes::<S, MASKED>(bp.wrapping_add(v * S::N), m[v]);
             }
             for (i, row) in acc.iter_mut().enumerate() {
-                let av = S::splat(*ap.add(i * ars));
+                let av = S::splat(*ap.add(i * a_row_stride));
                 for (v, a) in row.iter_mut().enumerate() {
                     *a = S::fma(av, bv[v], *a);
                 }
@@ -608,7 +609,7 @@ mod simd {
     /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
     /// The lanes loaded are valid for reads.
     #[inline(always)]
-    unsafe fn ld<S: Lanes, const MASKED: bool>(p: *const f32, m: S::M) -> S {
+    unsafe fn load_lanes<S: Lanes, const MASKED: bool>(p: *const f32, m: S::Mask) -> S {
         unsafe { if MASKED { S::load_m(p, m) } else { S::load(p) } }
     }
 
@@ -620,7 +621,7 @@ mod simd {
     /// `__m512`; see [`Lanes`]), and the caller is compiled with them enabled.
     /// The lanes stored are valid for writes.
     #[inline(always)]
-    unsafe fn st<S: Lanes, const MASKED: bool>(p: *mut f32, m: S::M, v: S) {
+    unsafe fn store_lanes<S: Lanes, const MASKED: bool>(p: *mut f32, m: S::Mask, v: S) {
         unsafe { if MASKED { S::store_m(p, m, v) } else { S::store(p, v) } }
     }
 
@@ -638,7 +639,7 @@ mod simd {
     #[inline(always)]
     unsafe fn tile<S: Lanes, const R: usize, const V: usize, const MASKED: bool>(
         op: Operands,
-        m: [S::M; 24],
+        m: [S::Mask; 24],
     ) {
         unsafe {
             let mut acc = [[S::zero(); V]; R];
@@ -646,8 +647,10 @@ mod simd {
                 for (v, a) in row.iter_mut().enumerate() {
                     *a = match op.init {
                         Init::Zero => S::zero(),
-                        Init::Load => ld::<S, MASKED>(op.c.wrapping_add(i * op.crs + v * S::N), m[v]),
-                        Init::Row(p) => ld::<S, MASKED>(p.wrapping_add(v * S::N), m[v]),
+                        Init::Load => {
+                            load_lanes::<S, MASKED>(op.c.wrapping_add(i * op.c_row_stride + v * S::N), m[v])
+                        }
+                        Init::Row(p) => load_lanes::<S, MASKED>(p.wrapping_add(v * S::N), m[v]),
                     };
                 }
             }
@@ -655,23 +658,23 @@ mod simd {
             let mut bp = op.b;
             // The same chains in two loops: the first also prefetches (a hint, no effect
             // on the results), the second does not pay for it.
-            let pf_steps = op.pf.steps.min(op.steps);
-            let mut pf = op.pf.p;
+            let pf_steps = op.prefetch.steps.min(op.steps);
+            let mut pf = op.prefetch.p;
             for _ in 0..pf_steps {
                 std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(pf as *const i8);
-                pf = pf.wrapping_add(op.pf.stride);
-                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.ars, bp, &m);
-                ap = ap.wrapping_add(op.ass);
-                bp = bp.wrapping_add(op.bs);
+                pf = pf.wrapping_add(op.prefetch.stride);
+                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.a_row_stride, bp, &m);
+                ap = ap.wrapping_add(op.a_step_stride);
+                bp = bp.wrapping_add(op.b_step_stride);
             }
             for _ in pf_steps..op.steps {
-                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.ars, bp, &m);
-                ap = ap.wrapping_add(op.ass);
-                bp = bp.wrapping_add(op.bs);
+                tile_step::<S, R, V, MASKED>(&mut acc, ap, op.a_row_stride, bp, &m);
+                ap = ap.wrapping_add(op.a_step_stride);
+                bp = bp.wrapping_add(op.b_step_stride);
             }
             for (i, row) in acc.iter().enumerate() {
                 for (v, a) in row.iter().enumerate() {
-                    st::<S, MASKED>(op.c.wrapping_add(i * op.crs + v * S::N), m[v], *a);
+                    store_lanes::<S, MASKED>(op.c.wrapping_add(i * op.c_row_stride + v * S::N), m[v], *a);
                 }
             }
         }
@@ -686,7 +689,7 @@ mod simd {
     unsafe fn by_rows<S: Lanes, const V: usize, const MASKED: bool>(
         rows: usize,
         op: Operands,
-        m: [S::M; 24],
+        m: [S::Mask; 24],
     ) {
         unsafe {
             match rows {
@@ -762,15 +765,15 @@ mod simd {
             while cols - o0 >= ww {
                 let op = Operands {
                     a: x.as_ptr(),
-                    ars: inp,
-                    ass: 1,
+                    a_row_stride: inp,
+                    a_step_stride: 1,
                     b: wt.as_ptr().wrapping_add(o0),
-                    bs: out,
+                    b_step_stride: out,
                     steps: inp,
                     c: y[o0..].as_mut_ptr(),
-                    crs: cols,
+                    c_row_stride: cols,
                     init: Init::Row(b[o0..].as_ptr()),
-                    pf: Prefetch::NONE,
+                    prefetch: Prefetch::NONE,
                 };
                 let m = [S::first(S::N); 24];
                 // SAFETY: one row and `ww` full columns, all in bounds.
@@ -780,7 +783,7 @@ mod simd {
         }
         // SAFETY: the caller guarantees the slice lengths (`x` n × inp, `wt` inp × out, `b`
         // out, `y` n × cols).
-        unsafe { nn_rows::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
+        unsafe { matmul::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
     }
 
     /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
@@ -802,7 +805,7 @@ mod simd {
     /// `RM ≤ 8` and `VM ≤ 4`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn nn_rows<S: Lanes, const RM: usize, const VM: usize>(
+    unsafe fn matmul<S: Lanes, const RM: usize, const VM: usize>(
         a: &[f32],
         b: &[f32],
         ldb: usize,
@@ -846,15 +849,15 @@ mod simd {
                 };
                 let op = Operands {
                     a: a[r0 * steps..].as_ptr(),
-                    ars: steps,
-                    ass: 1,
+                    a_row_stride: steps,
+                    a_step_stride: 1,
                     b: b.as_ptr().wrapping_add(o0),
-                    bs: ldb,
+                    b_step_stride: ldb,
                     steps,
                     c: c[r0 * cols_all + o0..].as_mut_ptr(),
-                    crs: cols_all,
+                    c_row_stride: cols_all,
                     init,
-                    pf,
+                    prefetch: pf,
                 };
                 // SAFETY: every A, B and C element the tile touches is in bounds (rows, cols
                 // and steps are clipped to the matrices); lanes past `cols` are masked.
@@ -945,15 +948,15 @@ mod simd {
                     let rows = RM.min(n - r0);
                     let op = Operands {
                         a: dy[r0 * out + o0..].as_ptr(),
-                        ars: out,
-                        ass: 1,
+                        a_row_stride: out,
+                        a_step_stride: 1,
                         b: pp,
-                        bs: w,
+                        b_step_stride: w,
                         steps: ob,
                         c: dx[r0 * inp + k0..].as_mut_ptr(),
-                        crs: inp,
+                        c_row_stride: inp,
                         init,
-                        pf: Prefetch::NONE,
+                        prefetch: Prefetch::NONE,
                     };
                     // SAFETY: A and C are in bounds (clipped), B reads the initialised
                     // `ob × w` packed block.
@@ -998,7 +1001,7 @@ mod simd {
         }
         // SAFETY: the caller guarantees the slice lengths (`dy` n × out, `w` out × inp, `dx`
         // n × inp).
-        unsafe { nn_rows::<S, RM, VM>(dy, w, inp, None, dx, n, out, inp, 0, accumulate, next) }
+        unsafe { matmul::<S, RM, VM>(dy, w, inp, None, dx, n, out, inp, 0, accumulate, next) }
     }
 
     /// [`super::linear_backward_params`] on lanes of `S` (with `SET`,
@@ -1052,16 +1055,16 @@ mod simd {
                     };
                     let op = Operands {
                         a: x.as_ptr().wrapping_add(t0 * inp + k0),
-                        ars: 1,
-                        ass: inp,
+                        a_row_stride: 1,
+                        a_step_stride: inp,
                         b: dy.as_ptr().wrapping_add(t0 * out + o0),
-                        bs: out,
+                        b_step_stride: out,
                         steps,
                         c: dwt[k0 * out + o0..].as_mut_ptr(),
-                        crs: out,
+                        c_row_stride: out,
                         // Overwriting: the first chunk's chains start from +0.
                         init: if SET && t0 == 0 { Init::Zero } else { Init::Load },
-                        pf,
+                        prefetch: pf,
                     };
                     // SAFETY: A reads x[t·inp + k0 + i] and B reads dy[t·out + o0 + j] for
                     // t0 ≤ t < t0 + steps ≤ n, i < rows, j < cols (masked), all in bounds; C

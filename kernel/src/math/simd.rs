@@ -128,7 +128,7 @@ pub(crate) unsafe trait Lanes: Copy {
     /// Number of lanes.
     const N: usize;
     /// A per-lane condition.
-    type M: Copy;
+    type Mask: Copy;
 
     /// Loads `N` consecutive values from `p` (no alignment needed).
     ///
@@ -150,23 +150,23 @@ pub(crate) unsafe trait Lanes: Copy {
     ///
     /// `p + l` is valid for one read for every lane `l` set in `m` (the others are not
     /// touched), and the CPU supports the implementation's instructions.
-    unsafe fn load_m(p: *const f32, m: Self::M) -> Self;
+    unsafe fn load_m(p: *const f32, m: Self::Mask) -> Self;
     /// Stores the lanes set in `m` to `p + lane`.
     ///
     /// # Safety
     ///
     /// `p + l` is valid for one write for every lane `l` set in `m` (the others are not
     /// touched), and the CPU supports the implementation's instructions.
-    unsafe fn store_m(p: *mut f32, m: Self::M, v: Self);
+    unsafe fn store_m(p: *mut f32, m: Self::Mask, v: Self);
     /// The condition "lane index < n".
-    fn first(n: usize) -> Self::M;
+    fn first(n: usize) -> Self::Mask;
     /// Lane `l` set in `m` loads `p[l·stride]` (the others are 0).
     ///
     /// # Safety
     ///
     /// `p + l·stride` is valid for one read for every lane `l` set in `m`, `stride·N` fits
     /// in an `i32`, and the CPU supports the implementation's instructions.
-    unsafe fn gather_m(p: *const f32, stride: usize, m: Self::M) -> Self;
+    unsafe fn gather_m(p: *const f32, stride: usize, m: Self::Mask) -> Self;
 
     fn splat(x: f32) -> Self;
     fn zero() -> Self;
@@ -182,12 +182,12 @@ pub(crate) unsafe trait Lanes: Copy {
     fn max(a: Self, b: Self) -> Self;
     /// `if a < b { a } else { b }` per lane.
     fn min(a: Self, b: Self) -> Self;
-    fn gt(a: Self, b: Self) -> Self::M;
-    fn lt(a: Self, b: Self) -> Self::M;
-    fn le(a: Self, b: Self) -> Self::M;
-    fn is_nan(a: Self) -> Self::M;
+    fn gt(a: Self, b: Self) -> Self::Mask;
+    fn lt(a: Self, b: Self) -> Self::Mask;
+    fn le(a: Self, b: Self) -> Self::Mask;
+    fn is_nan(a: Self) -> Self::Mask;
     /// `if m { a } else { b }` per lane.
-    fn select(m: Self::M, a: Self, b: Self) -> Self;
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
     /// Clears the sign bit.
     fn abs(a: Self) -> Self;
     /// Sets the sign bit.
@@ -207,7 +207,7 @@ pub(crate) const MAGIC_BITS: i32 = 0x4B40_0000;
 // SAFETY: plain Rust arithmetic, valid everywhere.
 unsafe impl Lanes for f32 {
     const N: usize = 1;
-    type M = bool;
+    type Mask = bool;
 
     #[inline(always)]
     unsafe fn load(p: *const f32) -> Self {
@@ -328,7 +328,7 @@ mod x86 {
     // SAFETY: only used by dispatchers after checking avx2 and fma.
     unsafe impl Lanes for __m256 {
         const N: usize = 8;
-        type M = __m256;
+        type Mask = __m256;
 
         #[inline(always)]
         unsafe fn load(p: *const f32) -> Self {
@@ -458,7 +458,7 @@ mod x86 {
     // SAFETY: only used by dispatchers after checking avx512f.
     unsafe impl Lanes for __m512 {
         const N: usize = 16;
-        type M = __mmask16;
+        type Mask = __mmask16;
 
         #[inline(always)]
         unsafe fn load(p: *const f32) -> Self {

@@ -666,7 +666,7 @@ fn softplus_t20_grad_v<S: Lanes>(x: S) -> S {
 #[allow(clippy::too_many_arguments)]
 unsafe fn nll_block<S: Lanes, const MASKED: bool>(
     i: usize,
-    m: S::M,
+    m: S::Mask,
     mu: &[f32],
     raw: &[f32],
     y: &[f32],

@@ -340,10 +340,10 @@ impl Ensemble {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt > 0 {
                 // The next member with rows, whose weights to prefetch.
-                let then =
+                let next_params =
                     (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &h[f * np..(f + 1) * np]);
                 let p = &h[e * np..(e + 1) * np];
-                forward_rows(&self.shape, acts, p, then, self.slot_out[slot], sl, s.cap, r0, cnt);
+                forward_rows(&self.shape, acts, p, next_params, self.slot_out[slot], sl, s.cap, r0, cnt);
             }
         }
     }
@@ -384,8 +384,8 @@ impl Ensemble {
         slot: usize,
         dy: &[f32],
         mut dx: Option<&mut [f32]>,
-        acc: bool,
-        pg: bool,
+        accumulate_dx: bool,
+        param_grads: bool,
         grads_mode: Grads,
     ) {
         let set = grads_mode != Grads::Add;
@@ -401,7 +401,10 @@ impl Ensemble {
             dy.len()
         );
         if out < self.spec.outputs {
-            assert!(!pg, "Ensemble::backward: no parameter gradients after a head-only forward pass");
+            assert!(
+                !param_grads,
+                "Ensemble::backward: no parameter gradients after a head-only forward pass"
+            );
             assert!(
                 dx.is_none() || self.untransposed.is_enabled(),
                 "Ensemble::backward: input gradients after a head-only forward pass need the untransposed weights"
@@ -415,7 +418,7 @@ impl Ensemble {
                 d.len()
             );
         }
-        if !pg && dx.is_none() {
+        if !param_grads && dx.is_none() {
             return;
         }
         let np = self.shape.n_params;
@@ -423,7 +426,7 @@ impl Ensemble {
         let head = self.head_len();
         let (h, rest) = self.arena.split_at_mut(head);
         let sl = &rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
-        let (pmv, rest) = h.split_at_mut(3 * e_n * np);
+        let (params_and_moments, rest) = h.split_at_mut(3 * e_n * np);
         let (grads, scratch) = rest.split_at_mut(e_n * np);
         let (ga, gb) = scratch.split_at_mut(sw);
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
@@ -431,8 +434,11 @@ impl Ensemble {
         let perm = &self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
         // Input gradients from the untransposed copy when there is one (brought up to date
         // here, once per change of the parameters).
-        let w_untransposed =
-            if dx.is_some() { self.untransposed.current(&self.shape, &pmv[..e_n * np]) } else { None };
+        let w_untransposed = if dx.is_some() {
+            self.untransposed.current(&self.shape, &params_and_moments[..e_n * np])
+        } else {
+            None
+        };
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {
@@ -445,18 +451,18 @@ impl Ensemble {
             for (i, &r) in rows.iter().enumerate() {
                 ga[i * out..(i + 1) * out].copy_from_slice(&dy[r * out..(r + 1) * out]);
             }
-            let g = if pg { Some(&mut grads[e * np..(e + 1) * np]) } else { None };
+            let g = if param_grads { Some(&mut grads[e * np..(e + 1) * np]) } else { None };
             let mode = if dx.is_some() { DxOut::Scratch } else { DxOut::None };
-            let w_u = w_untransposed.map(|w| &w[e * np..(e + 1) * np]);
-            let then = w_untransposed.and_then(|w| {
+            let w_member = w_untransposed.map(|w| &w[e * np..(e + 1) * np]);
+            let next_untransposed = w_untransposed.and_then(|w| {
                 (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &w[f * np..(f + 1) * np])
             });
             backward_rows(
                 &self.shape,
                 acts,
-                &pmv[e * np..(e + 1) * np],
-                w_u,
-                then,
+                &params_and_moments[e * np..(e + 1) * np],
+                w_member,
+                next_untransposed,
                 out,
                 g,
                 set,
@@ -472,7 +478,7 @@ impl Ensemble {
                 for (i, &r) in rows.iter().enumerate() {
                     let src = &gb[i * inp..(i + 1) * inp];
                     let dst = &mut d[r * inp..(r + 1) * inp];
-                    if acc {
+                    if accumulate_dx {
                         for (a, &b) in dst.iter_mut().zip(src) {
                             *a += b;
                         }

@@ -13,7 +13,7 @@ use super::activation::{sigmoid, softplus, softplus_grad};
 use crate::math::vecops;
 
 #[track_caller]
-fn check3(pred: usize, target: usize, grad: usize, what: &str) {
+fn check_lengths(pred: usize, target: usize, grad: usize, what: &str) {
     assert!(
         pred == target && pred == grad,
         "{what}: pred has {pred} entries, target {target}, grad {grad} (must be equal)"
@@ -21,18 +21,18 @@ fn check3(pred: usize, target: usize, grad: usize, what: &str) {
 }
 
 #[inline]
-fn inv(n: usize) -> f32 {
+fn reciprocal(n: usize) -> f32 {
     (1.0 / n as f64) as f32
 }
 
 /// PyTorch's `SmoothL1Loss` / Huber with β = 1, mean: `½d²` where `|d| < 1`, else
 /// `|d| − ½`, with `d = pred − target`. Gradient `d/N` or `sign(d)/N`.
 pub fn huber(pred: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
-    check3(pred.len(), target.len(), grad.len(), "huber");
+    check_lengths(pred.len(), target.len(), grad.len(), "huber");
     if pred.is_empty() {
         return 0.0;
     }
-    let k = inv(pred.len());
+    let k = reciprocal(pred.len());
     let mut sum = 0.0f64;
     for ((&p, &t), g) in pred.iter().zip(target).zip(grad.iter_mut()) {
         let d = p - t;
@@ -49,11 +49,11 @@ pub fn huber(pred: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
 
 /// Mean squared error `mean((pred − target)²)`; gradient `2(pred − target)/N`.
 pub fn mse(pred: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
-    check3(pred.len(), target.len(), grad.len(), "mse");
+    check_lengths(pred.len(), target.len(), grad.len(), "mse");
     if pred.is_empty() {
         return 0.0;
     }
-    let k = inv(pred.len());
+    let k = reciprocal(pred.len());
     let mut sum = 0.0f64;
     for ((&p, &t), g) in pred.iter().zip(target).zip(grad.iter_mut()) {
         let d = p - t;
@@ -66,11 +66,11 @@ pub fn mse(pred: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
 /// Binary cross-entropy on logits (PyTorch's `BCEWithLogitsLoss`, mean), in the stable form
 /// `max(x, 0) − x·y + log1p(e^{−|x|})`; gradient `(σ(x) − y)/N`.
 pub fn bce_with_logits(logits: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
-    check3(logits.len(), target.len(), grad.len(), "bce_with_logits");
+    check_lengths(logits.len(), target.len(), grad.len(), "bce_with_logits");
     if logits.is_empty() {
         return 0.0;
     }
-    let k = inv(logits.len());
+    let k = reciprocal(logits.len());
     let mut sum = 0.0f64;
     for ((&x, &y), g) in logits.iter().zip(target).zip(grad.iter_mut()) {
         let l = x.max(0.0) - x * y + libm::log1pf(libm::expf(-x.abs()));
@@ -84,11 +84,11 @@ pub fn bce_with_logits(logits: &[f32], target: &[f32], grad: &mut [f32]) -> f32 
 /// `−(y·log p + (1 − y)·log(1 − p))` with each log clamped at −100 as PyTorch does; gradient
 /// `(p − y) / max(p(1 − p), 1e-12) / N` (PyTorch's formula).
 pub fn bce(prob: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
-    check3(prob.len(), target.len(), grad.len(), "bce");
+    check_lengths(prob.len(), target.len(), grad.len(), "bce");
     if prob.is_empty() {
         return 0.0;
     }
-    let k = inv(prob.len());
+    let k = reciprocal(prob.len());
     let mut sum = 0.0f64;
     for ((&p, &y), g) in prob.iter().zip(target).zip(grad.iter_mut()) {
         let lp = libm::logf(p).max(-100.0);
@@ -149,7 +149,7 @@ pub fn gaussian_nll(
     if n == 0 {
         return 0.0;
     }
-    let k = inv(n * d);
+    let k = reciprocal(n * d);
     let mut sum = 0.0f64;
     // Per-element terms from the vectorised kernel, in chunks of a fixed stack buffer.
     const CHUNK: usize = 64;

@@ -321,7 +321,7 @@ impl Mlp {
         let head = self.head_len();
         let (h, rest) = self.arena.split_at_mut(head);
         let sl = &rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
-        let (pmv, rest) = h.split_at_mut(3 * np);
+        let (params_and_moments, rest) = h.split_at_mut(3 * np);
         let (grads, scratch) = rest.split_at_mut(np);
         let (ga, gb) = scratch.split_at_mut(sw);
         ga[..n * out].copy_from_slice(dy);
@@ -329,13 +329,16 @@ impl Mlp {
         let grads = if param_grads { Some(grads) } else { None };
         // Input gradients from the untransposed copy when there is one (brought up to date
         // here, once per change of the parameters).
-        let w_u =
-            if matches!(dx, DxOut::None) { None } else { self.untransposed.current(&self.shape, &pmv[..np]) };
+        let w_untransposed = if matches!(dx, DxOut::None) {
+            None
+        } else {
+            self.untransposed.current(&self.shape, &params_and_moments[..np])
+        };
         backward_rows(
             &self.shape,
             acts,
-            &pmv[..np],
-            w_u,
+            &params_and_moments[..np],
+            w_untransposed,
             None,
             self.spec.outputs,
             grads,

@@ -16,7 +16,7 @@ pub(crate) struct Acts<'a> {
 }
 
 /// Runs the stack on rows `r0 .. r0 + cnt` of a slot of capacity `cap`. The inputs must
-/// already be in the slot's `x` buffer. `then`, when given, holds the parameters of the
+/// already be in the slot's `x` buffer. `next_params`, when given, holds the parameters of the
 /// stack the caller runs next (another member of an ensemble): a prefetch hint only. The
 /// output layer computes its first `out_cols` outputs, stored `out_cols` to a row (all of
 /// them, or a head under the identity output activation).
@@ -25,7 +25,7 @@ pub(crate) fn forward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
-    then: Option<&[f32]>,
+    next_params: Option<&[f32]>,
     out_cols: usize,
     slot: &mut [f32],
     cap: usize,
@@ -46,7 +46,7 @@ pub(crate) fn forward_rows(
         // The weights of the next layer, or of the next stack's first layer.
         let next = match shape.layers.get(l + 1) {
             Some(nl) => Some(Next { w: &params[nl.w_off..nl.w_off + nl.inp * nl.out], cols: nl.out }),
-            None => then.map(|p| {
+            None => next_params.map(|p| {
                 let fl = &shape.layers[0];
                 Next { w: &p[fl.w_off..fl.w_off + fl.inp * fl.out], cols: fl.out }
             }),
@@ -142,7 +142,7 @@ pub(crate) enum DxOut<'a> {
 /// `w_untransposed`, when given, holds every layer's weights untransposed (`out × in`) at the
 /// layer's weight offset; the input gradients then come from it without packing (same bits).
 /// With `set_grads`, `grads` is overwritten instead of accumulated into (the same bits as
-/// zeroing it first). `then_untransposed`, when given, holds the untransposed weights of the
+/// zeroing it first). `next_untransposed`, when given, holds the untransposed weights of the
 /// stack the caller back-propagates through next: a prefetch hint only.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_rows(
@@ -150,7 +150,7 @@ pub(crate) fn backward_rows(
     acts: Acts<'_>,
     params: &[f32],
     w_untransposed: Option<&[f32]>,
-    then_untransposed: Option<&[f32]>,
+    next_untransposed: Option<&[f32]>,
     out_cols: usize,
     mut grads: Option<&mut [f32]>,
     set_grads: bool,
@@ -208,7 +208,7 @@ pub(crate) fn backward_rows(
                 let lb = &shape.layers[below];
                 w_untransposed.map(|w| Next { w: &w[lb.w_off..lb.w_off + lb.inp * lb.out], cols: lb.inp })
             }
-            None => then_untransposed.map(|w| {
+            None => next_untransposed.map(|w| {
                 let top = &shape.layers[nl - 1];
                 Next { w: &w[top.w_off..top.w_off + top.inp * top.out], cols: top.inp }
             }),
