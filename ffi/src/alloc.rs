@@ -1,16 +1,16 @@
 //! libites' global allocator: the system allocator, plus caller-provided memory blocks for
 //! `ites_agent_create_in`, plus a per-thread allocation counter for tests.
 //!
-//! The agent allocates only inside `Agent::new` (DECISIONS 12). While
-//! `ites_agent_create_in` runs, a per-thread *arena* is active: every allocation of that thread
-//! is served from the caller's block by bumping a cursor (aligned per request). The block's
-//! address range is registered in a small global table for the agent's lifetime, and a
-//! deallocation of a pointer inside a registered range is a no-op (the caller owns the block);
-//! everything else goes to the system allocator. Temporary allocations freed during creation
-//! therefore use block space too; that is part of the headroom in
-//! [`arena_bytes_for`]. If the block runs out, the rest of the creation is served by the
-//! system allocator and counted, and the creation then fails with `ITES_BUFFER_TOO_SMALL`
-//! naming the bytes needed.
+//! The agent allocates only inside `Agent::new`
+//! (docs/reference-notes.md#no-allocation-after-creation). While `ites_agent_create_in`
+//! runs, a per-thread *arena* is active: every allocation of that thread is served from the
+//! caller's block by bumping a cursor (aligned per request). The block's address range is
+//! registered in a small global table for the agent's lifetime, and a deallocation of a
+//! pointer inside a registered range is a no-op (the caller owns the block); everything
+//! else goes to the system allocator. Temporary allocations freed during creation therefore
+//! use block space too; that is part of the headroom in [`arena_bytes_for`]. If the block
+//! runs out, the rest of the creation is served by the system allocator and counted, and
+//! the creation then fails with `ITES_BUFFER_TOO_SMALL` naming the bytes needed.
 //!
 //! The allocator applies to Rust code inside libites only; the host's `malloc` is untouched.
 

@@ -1,6 +1,6 @@
-//! The adjacency network of ites-reference §10: matrix marking, cell discovery order, full
-//! tables and buffers, contrastive training on a corridor, the manager loss's gradient
-//! against finite differences, no allocation after creation, and determinism.
+//! The adjacency network (docs/reference-notes.md#adjacency): matrix marking, cell discovery
+//! order, full tables and buffers, contrastive training on a corridor, the manager loss's
+//! gradient against finite differences, no allocation after creation, and determinism.
 
 // Index loops read like the formulas they check.
 #![allow(clippy::needless_range_loop)]
@@ -240,7 +240,7 @@ fn manager_loss_gradient_matches_finite_differences() {
     let grads_before = adj.net().grads().to_vec();
     let mut du = vec![0.0f32; n * gd];
     let loss = adj.manager_loss(&ag, &u, n, &mut du);
-    assert_eq!(adj.net().grads(), &grads_before[..], "no A-net parameter gradient (DECISIONS 5)");
+    assert_eq!(adj.net().grads(), &grads_before[..], "no A-net parameter gradient (same maths, less work)");
 
     let net = adj.net().clone();
     let ag64 = to_f64(&ag);

@@ -1,6 +1,6 @@
-//! The cost model of ites-reference §8: the all-pairs class-balanced rule, learning a known
-//! hazard, input gradients against finite differences, determinism, and no allocation after
-//! creation.
+//! The cost model (docs/reference-notes.md#cost-model): the all-pairs class-balanced rule,
+//! learning a known hazard, input gradients against finite differences, determinism, and no
+//! allocation after creation.
 
 // Index loops read like the formulas they check.
 #![allow(clippy::needless_range_loop)]
@@ -216,7 +216,7 @@ fn input_gradients_match_finite_differences_and_leave_parameters_alone() {
     let mut dg = vec![0.0f32; n * gd];
     let mut ds = vec![0.0f32; n * od];
     cm.backward_input(1, &w, &mut dg, &mut ds);
-    assert_eq!(cm.net().grads(), &grads_before[..], "no parameter gradient (DECISIONS 5)");
+    assert_eq!(cm.net().grads(), &grads_before[..], "no parameter gradient (same maths, less work)");
     let mut dg_only = vec![0.0f32; n * gd];
     cm.forward(1, &g, &s, n);
     cm.backward_input(1, &w, &mut dg_only, &mut []);

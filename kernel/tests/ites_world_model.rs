@@ -1,8 +1,8 @@
-//! The world model (ites-reference §9): it learns a known dynamics, elites and early stopping
-//! follow the reference's rules, the budgeted schedule respects its bounds, imagination's
-//! input gradients match finite differences through the scaler and along a routed chain,
-//! only the drawn member is used per row, refits are deterministic, and nothing allocates
-//! after construction (which allocates exactly `memory_bytes`).
+//! The world model (docs/reference-notes.md#world-model): it learns a known dynamics, elites
+//! and early stopping follow the reference's rules, the budgeted schedule respects its bounds,
+//! imagination's input gradients match finite differences through the scaler and along a routed
+//! chain, only the drawn member is used per row, refits are deterministic, and nothing
+//! allocates after construction (which allocates exactly `memory_bytes`).
 
 #[path = "support/counting_alloc.rs"]
 mod counting_alloc;
@@ -360,7 +360,7 @@ fn imagination_input_gradients_match_finite_differences_along_a_routed_chain() {
         d_next = d_s;
     }
     let d_s0 = d_next;
-    assert_eq!(wm.ensemble().grads(), &grads_before[..], "no parameter gradient (D 5)");
+    assert_eq!(wm.ensemble().grads(), &grads_before[..], "no parameter gradient (same maths, less work)");
     assert_eq!(wm.ensemble().params(), &params_before[..]);
 
     let check = |what: &str, i: usize, analytic: f32, num: f64| {

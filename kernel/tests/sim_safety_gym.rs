@@ -121,8 +121,9 @@ fn sensors_at_rest() {
     }
 }
 
-/// Reference §1.3: 0.015 N against 0.01 N s/m slide damping: top speed 1.5 m/s; the yaw servo
-/// saturates at full command and damping limits the yaw rate to 3 rad/s.
+/// The point's actuators (docs/reference-notes.md#safety-gym): 0.015 N against 0.01 N s/m
+/// slide damping gives a top speed of 1.5 m/s; the yaw servo saturates at full command and
+/// damping limits the yaw rate to 3 rad/s.
 #[test]
 fn point_top_speed_and_turn_rate() {
     let mut e = env(Robot::Point);

@@ -99,7 +99,7 @@ pub fn bce(prob: &[f32], target: &[f32], grad: &mut [f32]) -> f32 {
     (sum / prob.len() as f64) as f32
 }
 
-/// The soft-bounded log-variance of ites-reference §9:
+/// The world model's soft-bounded log-variance (docs/reference-notes.md#world-model):
 /// `lv = max_lv − softplus(max_lv − raw)`, then `lv = min_lv + softplus(lv − min_lv)`.
 /// Returns `(lv, dlv/draw)`.
 #[inline]
@@ -111,8 +111,8 @@ pub fn soft_bounded_logvar(raw: f32, max_lv: f32, min_lv: f32) -> (f32, f32) {
     (lv, softplus_grad(b) * softplus_grad(a))
 }
 
-/// The world model's Gaussian negative log-likelihood (ites-reference §9), for one member's
-/// rows.
+/// The world model's Gaussian negative log-likelihood (docs/reference-notes.md#world-model),
+/// for one member's rows.
 ///
 /// `out` is `n × 2d`: per row the means `μ` (`d`) then the raw log-variances (`d`); `target`
 /// is `n × d`; `max_lv`, `min_lv` have `d` entries (frozen bounds). With `lv` from

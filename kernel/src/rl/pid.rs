@@ -1,4 +1,4 @@
-//! The PID Lagrangian of the reference (`ites-reference.md` §6).
+//! The PID Lagrangian of the reference (docs/reference-notes.md#pid-lagrangian).
 //!
 //! The multiplier is not learned by gradient ascent: a PID controller on the mean episode
 //! cost `J_c` of the last few episodes sets it. With `δ = J_c − d`:

@@ -3,7 +3,7 @@
 //! A record is one flat row (for example `[s, s', ag, ag', sg, a, r, done]`); its layout is
 //! the caller's. Memory is allocated once, at creation, for the full capacity.
 //!
-//! Sampling follows the reference (`ites-reference.md` §4): when the ring holds at most `B`
+//! Sampling follows the reference (docs/reference-notes.md#buffers): when the ring holds at most `B`
 //! records, a batch is every record in insertion order (so the batch is smaller than `B`);
 //! otherwise `B` indices are drawn uniformly **with** replacement.
 

@@ -39,7 +39,8 @@ pub struct EnvSpec {
     pub goal_in_obs: Vec<usize>,
     /// Whether the controller sees the robot's xy (false: the agent zeroes obs[0..2]).
     pub controller_sees_xy: bool,
-    /// Relative subgoal range of the manager, per goal dimension (reference §2).
+    /// Relative subgoal range of the manager, per goal dimension
+    /// (docs/reference-notes.md#dimensions).
     pub subgoal_scale: Vec<f32>,
 }
 

@@ -1,5 +1,5 @@
 //! SafePusher: the 7-DoF pusher arm of the PETS/MBPO "Pusher" pushing a cylinder to a goal,
-//! with a safety cost on the object's position (reference §13.2).
+//! with a safety cost on the object's position (docs/reference-notes.md#safepusher).
 //!
 //! Geometry follows gym's `pusher.xml`: a fixed shoulder at (0, −0.6, 0); seven hinges
 //! (shoulder pan z, shoulder lift y, upper-arm roll x, elbow flex y, forearm roll x, wrist
@@ -7,7 +7,7 @@
 //! capsule links of density 300; the three wrist capsules are the only arm geometry that
 //! collides. The object is a cylinder of radius 0.05 on two slide joints (y, then x) with
 //! damping 0.5 and armature 0.04, at (0.45, −0.05, −0.275) for zero offsets; the goal is a
-//! marker at (0.45, −0.05, −0.323) (so goal z differs from object z by 0.048, §17.13). No
+//! marker at (0.45, −0.05, −0.323) (so goal z differs from object z by 0.048). No
 //! gravity, timestep 0.01, 4 substeps per agent step, motors ±2 (gear 1).
 //!
 //! In rapier the arm and the object are two multibodies (reduced coordinates, MuJoCo-style
@@ -161,7 +161,7 @@ fn v3(a: [f32; 3]) -> Vector {
     Vector::new(a[0], a[1], a[2])
 }
 
-/// Which safety cost the environment reports (reference §13.2).
+/// Which safety cost the environment reports (docs/reference-notes.md#safepusher).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PusherCost {
     /// The ITES scripts' safe zone (an inverted U; cost outside it). The default.

@@ -1,7 +1,7 @@
 //! Safety Gym Goal1 (PointGoal1, CarGoal1 and their sparse-reward variants) on rapier3d.
 //!
-//! The task follows `environments-reference.md` §1 and the ITES wrapper's conventions
-//! (DECISIONS 9):
+//! The task follows Safety Gym's Goal1 and the ITES wrapper's conventions
+//! (docs/reference-notes.md#safety-gym):
 //!
 //! - arena: placement extents ±1.5, no walls; 8 hazards of radius 0.2 that nothing collides
 //!   with, one light vase (box of half-size 0.1, mass 1e-5 kg) that the robot pushes, and a

@@ -1,6 +1,5 @@
 //! The C and W mazes of SafeAntMaze: wall layout, the safe-band cost, start and goal sampling
-//! and the fixed evaluation tasks (ites-reference §13.1, environments-reference §2.5,
-//! DECISIONS 2).
+//! and the fixed evaluation tasks (docs/reference-notes.md#safeantmaze).
 //!
 //! Coordinates: a maze is a grid of 8 × 8 cells; the cell in row `i` (counted from the
 //! bottom, y grows with `i`) and column `j` is centred at `(8j − 8, 8i − 8)`, so the robot cell
@@ -57,10 +56,11 @@ fn rect_tasks(r: [f32; 4], out: &mut [([f32; 2], [f32; 2])]) {
     out[..6].copy_from_slice(&tasks);
 }
 
-/// Evaluation rectangles. C: the reference's (0, 0, 16, 16). W: the reference's list had
-/// rectangles reaching x = 32, outside the maze (ites-reference §17.1); DECISIONS 2 mirrors
-/// the C tasks onto the W corridors instead: the lower C (0, 0, 16, 16), the upper C
-/// (0, 16, 16, 32) and the whole W (0, 0, 16, 32). Every corner is a free, safe cell centre.
+/// Evaluation rectangles. C: the reference's (0, 0, 16, 16). W: the reference's list has
+/// rectangles reaching x = 32, outside the maze; here the C tasks are mirrored onto the W
+/// corridors instead (docs/reference-notes.md#defects-not-reproduced): the lower C
+/// (0, 0, 16, 16), the upper C (0, 16, 16, 32) and the whole W (0, 0, 16, 32). Every corner is
+/// a free, safe cell centre.
 const EVAL_RECTS_C: [[f32; 4]; 1] = [[0.0, 0.0, 16.0, 16.0]];
 const EVAL_RECTS_W: [[f32; 4]; 3] = [[0.0, 0.0, 16.0, 16.0], [0.0, 16.0, 16.0, 32.0], [0.0, 0.0, 16.0, 32.0]];
 
@@ -131,7 +131,7 @@ impl Maze {
         [-h, -h, 2.0 * CELL + h, top + h]
     }
 
-    /// The y of the top safe boundary (`Y_top` of §13.1).
+    /// The y of the top safe boundary (`Y_top` of docs/reference-notes.md#safeantmaze).
     pub(crate) fn y_top(self) -> f32 {
         match self {
             Maze::C => 18.0,
@@ -139,12 +139,12 @@ impl Maze {
         }
     }
 
-    /// The safety cost of a torso at (x, y): 1 inside the unsafe set of §13.1, else 0.
+    /// The safety cost of a torso at (x, y): 1 inside the unsafe set, else 0.
     pub fn cost(self, x: f32, y: f32) -> f32 {
         if self.is_unsafe(x, y) { 1.0 } else { 0.0 }
     }
 
-    /// The unsafe set of §13.1: a band about 2 units wide along every wall (2.5 along the
+    /// The unsafe set of the reference: a band about 2 units wide along every wall (2.5 along the
     /// outer right wall), the inner blocks, and the free cells (8, 8) (C) / (8, 24) (W).
     pub fn is_unsafe(self, x: f32, y: f32) -> bool {
         if x <= OX - 2.0 || x >= OX + 17.5 || y <= OY - 2.0 || y >= OY + self.y_top() {
@@ -165,7 +165,8 @@ impl Maze {
     }
 
     /// The rectangle from which training goals are drawn: [−4, 20]² (C, as the reference);
-    /// [−4, 20] × [−4, 36] (W: the whole maze, DECISIONS 2, instead of the reference's [−4, 20]²).
+    /// [−4, 20] × [−4, 36] (W: the whole maze instead of the reference's [−4, 20]², see
+    /// docs/reference-notes.md#defects-not-reproduced).
     pub fn goal_rect(self) -> [f32; 4] {
         match self {
             Maze::C => [-4.0, -4.0, 20.0, 20.0],

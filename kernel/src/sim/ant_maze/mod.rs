@@ -1,5 +1,5 @@
 //! SafeAntMaze-C and SafeAntMaze-W: the HIRO/HRAC ant in the ITES safe mazes
-//! (ites-reference §13.1, environments-reference §2.4–2.5, DECISIONS 2 and 8–10).
+//! (docs/reference-notes.md#safeantmaze).
 //!
 //! - Physics: [`ant`] (rapier3d multibody, 0.02 s steps, frame skip 5, torques ±30).
 //! - Observation (30): `qpos[0:15]` = torso x, y, z, torso quaternion (w, x, y, z), the 8 joint
@@ -10,7 +10,7 @@
 //! - Action (8): joint torques in the XML's actuator order hip 4, ankle 4, hip 1, ankle 1,
 //!   hip 2, ankle 2, hip 3, ankle 3 ([`ant::ACTUATOR_JOINT`]), clipped to ±30 (ctrlrange).
 //! - Achieved goal: torso xy (`obs[0..2]`). Reward `−‖xy − g‖`; success at distance < 5.
-//! - Cost 0/1: the unsafe set of §13.1 ([`Maze::is_unsafe`]) at the post-step torso xy.
+//! - Cost 0/1: the unsafe set ([`Maze::is_unsafe`]) at the post-step torso xy.
 //! - Episodes: 500 agent steps, then `truncated`. Training episodes never terminate early;
 //!   an evaluation episode ([`ResetMode::Eval`]) terminates at its first success.
 //! - Reset: the model's initial pose (torso at z 0.75, identity orientation, all joint angles
@@ -21,7 +21,8 @@
 //!   Draw order from the reset stream: start (x, y), goal (x, y) (training only), the 15
 //!   qpos noises, the 14 qvel noises.
 //! - Training start: uniform in [0, 16]² (C) / [0, 32]² (W), redrawn until safe. Training
-//!   goal: uniform in [−4, 20]² (C) / [−4, 20] × [−4, 36] (W, the whole maze).
+//!   goal: uniform in [−4, 20]² (C) / [−4, 20] × [−4, 36] (W, the whole maze; see
+//!   docs/reference-notes.md#defects-not-reproduced).
 //! - Evaluation tasks: [`Maze::eval_task`]; C: the reference's 6 tasks on the rectangle
 //!   (0, 0, 16, 16); W: 18 tasks, the same pattern on (0, 0, 16, 16), (0, 16, 16, 32) and
 //!   (0, 0, 16, 32), so every start and goal is a free, safe cell centre.
