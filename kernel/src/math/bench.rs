@@ -16,7 +16,9 @@ pub const REPS: usize = 31;
 /// machine).
 pub const TARGET: f64 = 0.004;
 
-/// The shapes of issue 2 (batch × in × out).
+/// The benchmark shapes (batch × in × out) at antmaze sizes: the TD3 networks' 300-wide layers
+/// at batch 128 (40 inputs: the critic's first layer) and the world model's 200-wide layers at
+/// batch 256 (38 inputs: its first layer).
 pub const SHAPES: [(usize, usize, usize); 4] =
     [(128, 300, 300), (128, 40, 300), (256, 38, 200), (256, 200, 200)];
 
