@@ -16,7 +16,7 @@ pub(crate) struct Acts<'a> {
 }
 
 /// Runs the stack on rows `r0 .. r0 + cnt` of a slot of capacity `cap`. The inputs must
-/// already be in the slot's `x` buffer. `then`, when given, holds the parameters of the
+/// already be in the slot's `x` buffer. `next_params`, when given, holds the parameters of the
 /// stack the caller runs next (another member of an ensemble): a prefetch hint only. The
 /// output layer computes its first `out_cols` outputs, stored `out_cols` to a row (all of
 /// them, or a head under the identity output activation).
@@ -25,7 +25,7 @@ pub(crate) fn forward_rows(
     shape: &Shape,
     acts: Acts<'_>,
     params: &[f32],
-    then: Option<&[f32]>,
+    next_params: Option<&[f32]>,
     out_cols: usize,
     slot: &mut [f32],
     cap: usize,
@@ -46,7 +46,7 @@ pub(crate) fn forward_rows(
         // The weights of the next layer, or of the next stack's first layer.
         let next = match shape.layers.get(l + 1) {
             Some(nl) => Some(Next { w: &params[nl.w_off..nl.w_off + nl.inp * nl.out], cols: nl.out }),
-            None => then.map(|p| {
+            None => next_params.map(|p| {
                 let fl = &shape.layers[0];
                 Next { w: &p[fl.w_off..fl.w_off + fl.inp * fl.out], cols: fl.out }
             }),
@@ -74,6 +74,57 @@ pub(crate) fn untranspose_weights(shape: &Shape, params: &[f32], dst: &mut [f32]
     }
 }
 
+/// An optional copy of the weights of one or more stacks in their untransposed layout
+/// (`out × in` per layer, at the layers' weight offsets, one block of `n_params` per
+/// stack), for input gradients without packing.
+///
+/// The one rule for [`super::Mlp`] and [`super::Ensemble`]: every change of the parameters
+/// marks the copy stale ([`UntransposedCopy::invalidate`]); the first backward pass that
+/// forms input gradients afterwards brings it up to date ([`UntransposedCopy::current`]),
+/// so a stale copy is never read. Input gradients have the same bits with or without it.
+#[derive(Clone, Default)]
+pub(crate) struct UntransposedCopy {
+    /// The copy; empty when not enabled.
+    w: Vec<f32>,
+    /// Whether `w` matches the parameters.
+    fresh: bool,
+}
+
+impl UntransposedCopy {
+    /// A copy of `floats` weights (all stacks' parameter blocks), stale until first used.
+    pub(crate) fn enabled(floats: usize) -> UntransposedCopy {
+        UntransposedCopy { w: vec![0.0; floats], fresh: false }
+    }
+
+    /// Whether the copy is kept at all.
+    pub(crate) fn is_enabled(&self) -> bool {
+        !self.w.is_empty()
+    }
+
+    /// Marks the copy stale (the parameters changed or may have changed).
+    #[inline]
+    pub(crate) fn invalidate(&mut self) {
+        self.fresh = false;
+    }
+
+    /// The copy for `params` (consecutive blocks of `shape.n_params`, one per stack),
+    /// untransposed first if it is stale; `None` when the copy is not enabled.
+    pub(crate) fn current(&mut self, shape: &Shape, params: &[f32]) -> Option<&[f32]> {
+        if self.w.is_empty() {
+            return None;
+        }
+        if !self.fresh {
+            let np = shape.n_params;
+            debug_assert_eq!(params.len(), self.w.len());
+            for (src, dst) in params.chunks_exact(np).zip(self.w.chunks_exact_mut(np)) {
+                untranspose_weights(shape, src, dst);
+            }
+            self.fresh = true;
+        }
+        Some(&self.w)
+    }
+}
+
 /// Where the input gradient of a backward pass goes.
 pub(crate) enum DxOut<'a> {
     /// Not wanted.
@@ -91,7 +142,7 @@ pub(crate) enum DxOut<'a> {
 /// `w_untransposed`, when given, holds every layer's weights untransposed (`out × in`) at the
 /// layer's weight offset; the input gradients then come from it without packing (same bits).
 /// With `set_grads`, `grads` is overwritten instead of accumulated into (the same bits as
-/// zeroing it first). `then_untransposed`, when given, holds the untransposed weights of the
+/// zeroing it first). `next_untransposed`, when given, holds the untransposed weights of the
 /// stack the caller back-propagates through next: a prefetch hint only.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_rows(
@@ -99,7 +150,7 @@ pub(crate) fn backward_rows(
     acts: Acts<'_>,
     params: &[f32],
     w_untransposed: Option<&[f32]>,
-    then_untransposed: Option<&[f32]>,
+    next_untransposed: Option<&[f32]>,
     out_cols: usize,
     mut grads: Option<&mut [f32]>,
     set_grads: bool,
@@ -157,7 +208,7 @@ pub(crate) fn backward_rows(
                 let lb = &shape.layers[below];
                 w_untransposed.map(|w| Next { w: &w[lb.w_off..lb.w_off + lb.inp * lb.out], cols: lb.inp })
             }
-            None => then_untransposed.map(|w| {
+            None => next_untransposed.map(|w| {
                 let top = &shape.layers[nl - 1];
                 Next { w: &w[top.w_off..top.w_off + top.inp * top.out], cols: top.inp }
             }),
