@@ -427,7 +427,7 @@ fn bench(only: &str) {
         println!();
     }
     if want("memory") {
-        println!("## Agent memory (`Config::memory_bytes`, ITES)\n");
+        println!("## Agent memory (`Agent::memory_bytes`, ITES)\n");
         println!("| preset | environment sizes | MiB |\n|---|---|---|");
         for (preset, env) in [
             (Preset::AntMaze, "SafeAntMazeC"),

@@ -1,5 +1,5 @@
 <!-- ites: the HIRO/HRAC ant in the SafeAntMaze-C maze (MuJoCo 2.2 schema).
-     Ant (environments-reference 2.4): torso sphere r 0.25 at z 0.75 on a free joint, four legs of
+     Ant (docs/reference-notes.md#safeantmaze): torso sphere r 0.25 at z 0.75 on a free joint, four legs of
      capsules r 0.08 (hip hinges about z, range +-30 deg; ankle hinges, ranges 30..70 deg), density 5,
      joints armature 1 and damping 1, eight motors of gear 1 with ctrlrange +-30 in HIRO's actuator
      order (hip 4, ankle 4, hip 1, ankle 1, hip 2, ankle 2, hip 3, ankle 3); geoms friction 1 0.5 0.5,

@@ -1,5 +1,5 @@
 <!-- ites: a Safety-Gym-style point robot with 8 hazards, a goal and a vase (MuJoCo 2.2 schema).
-     The point follows Safety Gym's point robot (environments-reference 1.3): a body at z = 0.1 on
+     The point follows Safety Gym's point robot (docs/reference-notes.md#safety-gym): a body at z = 0.1 on
      slide joints x, y (damping 0.01) and a hinge z (damping 0.005); a sphere and a nose box of
      density 1 (5.19 g); a motor along the body x axis (gear 0.3, force clamp 0.05) and a yaw
      velocity servo (gear 0.3, kv 1, force clamp 0.05). The robot does not touch the floor (its z

@@ -1,4 +1,4 @@
-//! The adjacency network of HRAC as ITES uses it (ites-reference §10, §16): discretised
+//! The adjacency network of HRAC as ITES uses it (docs/reference-notes.md#adjacency): discretised
 //! cells, a persistent adjacency matrix, a trajectory buffer, the A-net with its contrastive
 //! loss, and the manager's adjacency loss.
 //!
@@ -27,7 +27,7 @@
 //!   `d = √(Σ(e_x − e_y)² + 1e-12)`.
 //! - [`Adjacency::manager_loss`] is `mean(max(0, ‖A(ag) − A(ag + u) + 1e-6‖₂ − (m⁺ + m⁻)/2))`
 //!   (PyTorch's `pairwise_distance`), with dL/du through A and no parameter gradient
-//!   (DECISIONS 5).
+//!   (docs/reference-notes.md#same-maths-less-work).
 //!
 //! Random streams: weights from `init.adjacency`, shuffles from `adjacency.shuffle`.
 //! Nothing allocates after [`Adjacency::new`].
@@ -511,7 +511,7 @@ impl Adjacency {
 
     /// The manager's adjacency loss over `n` rows, `ag` and `u` both `n × goal_dim`:
     /// `mean(max(0, ‖A(ag) − A(ag + u) + 1e-6‖₂ − (m⁺ + m⁻)/2))`. Writes dL/du to `du`
-    /// (`n × goal_dim`) through A, without parameter gradients (DECISIONS 5).
+    /// (`n × goal_dim`) through A, without parameter gradients.
     pub fn manager_loss(&mut self, ag: &[f32], u: &[f32], n: usize, du: &mut [f32]) -> f32 {
         let gd = self.goal_dim;
         assert!(n <= self.query_rows, "Adjacency::manager_loss: {n} rows exceed {}", self.query_rows);

@@ -1,6 +1,6 @@
 //! The agent's face: `Agent::new`, `begin_episode`, `act`, `step`, `update`, `safety`.
 //!
-//! The agent is the state machine of the reference's training loop (`ites-reference.md` §5,
+//! The agent is the state machine of the reference's training loop (`docs/reference-notes.md#training-schedule`,
 //! `docs/agent-design.md`): the host owns the physics and calls, per episode,
 //! `begin_episode` → (`act` → physics → `step`)* → `update`. Everything is allocated in
 //! [`Agent::new`]; `begin_episode`, `act`, `step`, `update` and `safety` allocate nothing.
@@ -33,7 +33,7 @@ pub struct Transition<'a> {
     pub cost: f32,
     pub next_obs: &'a [f32],
     pub next_achieved_goal: &'a [f32],
-    /// The episode ended (terminated or truncated: both are terminal for the learner, §11).
+    /// The episode ended (terminated or truncated: both are terminal for the learner, docs/reference-notes.md#td3-details).
     pub done: bool,
 }
 
@@ -526,7 +526,7 @@ impl Agent {
                 let _ = wm.add(&self.ep.s, &self.ep.a, s2);
             }
             if let Some(cm) = &mut self.cost_model {
-                // Post-step goal, also during the warm-up (DECISIONS 2).
+                // Post-step goal, also during the warm-up (docs/reference-notes.md#defects-not-reproduced).
                 // A step past episode_len is refused and counted by the cost model.
                 let _ = cm.push_step(ag2, s2, tr.cost);
             }
@@ -582,7 +582,7 @@ impl Agent {
         Ok(())
     }
 
-    /// Runs the training due at the end of a training episode (reference §5). Called at any
+    /// Runs the training due at the end of a training episode (docs/reference-notes.md#training-schedule). Called at any
     /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
     pub fn update(&mut self) -> Result<UpdateReport, Error> {
         let _fp = FlushDenormals::new();

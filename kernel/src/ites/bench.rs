@@ -1,4 +1,4 @@
-//! Benchmarks of the ITES agent's hot paths (issue 4, point 10), antmaze preset sizes (state
+//! Benchmarks of the ITES agent's hot paths (targets in docs/benchmarks.md), antmaze preset sizes (state
 //! 30, goal 2, action 8), single thread.
 //!
 //! Lives in the library so any small program (`ites bench`, a scratch binary) can run it.
@@ -303,7 +303,7 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
 }
 
 /// Runs the benchmark and returns it as a markdown table (with the PyTorch anchors and the
-/// targets of issue 4).
+/// targets of docs/benchmarks.md).
 pub fn run_agent_bench() -> String {
     format_agent_bench(&agent_timings())
 }

@@ -1,7 +1,7 @@
 //! The agent's configuration: the task's sizes, the algorithm variant, every
 //! hyperparameter, presets with the reference values, and field-by-field validation.
 //!
-//! Numbers in brackets refer to sections of `ites-reference.md`.
+//! The reference values and what they mean: `docs/reference-notes.md`.
 
 use super::error::Error;
 use crate::rl::PidConfig;
@@ -10,14 +10,14 @@ use crate::rl::check::{
     count as dim, entries as len, finite, hidden, non_negative as nonneg, positive as pos,
 };
 
-/// The algorithm variants. All are configurations of the same agent (DECISIONS 7) [15].
+/// The algorithm variants. All are configurations of the same agent (docs/reference-notes.md#variants).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Algo {
     /// The full method: cost model + Q_c^h + λ at the high level, imagined safety at the low level.
     Ites,
     /// HRAC: adjacency-constrained HRL without safety terms.
     Hrac,
-    /// HRAC with a trained manager cost critic and PID Lagrangian (DECISIONS 2).
+    /// HRAC with a trained manager cost critic and PID Lagrangian (docs/reference-notes.md#defects-not-reproduced).
     HracLag,
     /// ITES without low-level safety (no imagination).
     ItesNoLls,
@@ -206,7 +206,7 @@ pub struct Task {
     pub cost_limit: f32,
 }
 
-/// The controller's intrinsic reward [11].
+/// The controller's intrinsic reward (docs/reference-notes.md#controller).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum IntrinsicReward {
     /// `−‖ag + sg − ag'‖` (ant, Safety Gym).
@@ -250,7 +250,7 @@ pub struct CostModelConfig {
     pub capacity: usize,
 }
 
-/// How world-model refits are bounded (DECISIONS 6).
+/// How world-model refits are bounded (docs/reference-notes.md#world-model).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WmSchedule {
     /// The reference: the whole buffer, until early stopping (or `max_epochs`, 0 = no cap).
@@ -476,7 +476,7 @@ fn small(c: &mut Config) {
 }
 
 impl Config {
-    /// The preset's reference hyperparameters [14] for `algo` on `task`.
+    /// The preset's reference hyperparameters (docs/reference-notes.md#hyperparameters) for `algo` on `task`.
     pub fn preset(preset: Preset, algo: Algo, task: Task) -> Config {
         let mut c = Config {
             algo,
@@ -568,7 +568,7 @@ impl Config {
             Preset::Small => small(&mut c),
             Preset::SafetyGymSmall => {
                 small(&mut c);
-                // Safety Gym's manager period (ites-reference §14), subgoals every 10 steps
+                // Safety Gym's manager period (the reference's), subgoals every 10 steps
                 // and manager training every 10, 1-unit adjacency cells.
                 c.manager.period = 10;
                 c.manager.train_freq = 10;
@@ -713,7 +713,7 @@ impl Config {
         if self.switches().hierarchical && c.img_horizon > m.period && self.switches().imagination {
             return Err(cfg(
                 "controller.img_horizon",
-                format!("must be at most manager.period ({}) [reference §1]", m.period),
+                format!("must be at most manager.period ({}): the imagined rollout stays within one subgoal", m.period),
             ));
         }
 

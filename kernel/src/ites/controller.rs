@@ -1,7 +1,7 @@
-//! The controller (low level, ites-reference §7): TD3 toward subgoals with imagined safety.
+//! The controller (low level, docs/reference-notes.md#controller): TD3 toward subgoals with imagined safety.
 //!
 //! Per iteration, with a batch `(s, s', ag, ag', sg, a, r, d[, c])` (`sg` is the stored
-//! post-transition subgoal, §7.1):
+//! post-transition subgoal):
 //!
 //! ```text
 //! g'  = ag + sg − ag'
@@ -12,7 +12,7 @@
 //!
 //! The flat TD3-LAG variant adds a cost critic (max target) and uses
 //! `L = (−mean Q1 + λ·mean Qc1) / (1 + λ)` with λ from the PID on episode costs; its buffer
-//! returns cost and done in the right order (DECISIONS 2).
+//! returns cost and done in the right order (docs/reference-notes.md#defects-not-reproduced).
 
 use super::config::Config;
 use super::cost_model::CostModel;

@@ -1,5 +1,5 @@
 //! The cost model `CM(g, s) → p(unsafe)` and its all-pairs class-balanced sample buffer
-//! (ites-reference §8).
+//! (docs/reference-notes.md#cost-model).
 //!
 //! - The network is an MLP over `[g (goal_dim), s (obs_dim)]` with ReLU hidden layers and a
 //!   sigmoid output, PyTorch's default init, trained with BCE on probabilities and Adam
@@ -14,7 +14,7 @@
 //!   in order while the ring holds at most a batch, else uniform with replacement).
 //! - The manager and the controller query the network in their own activation *slots*
 //!   ([`CostModel::forward`]) and get input gradients only ([`CostModel::backward_input`]):
-//!   the cost model's parameters never receive gradients from their losses (DECISIONS 5).
+//!   the cost model's parameters never receive gradients from their losses (docs/reference-notes.md#same-maths-less-work).
 //!
 //! Random streams (docs/agent-design.md): weights from `init.cost_model`, pair draws from
 //! `cost_model.pairs` ([`CostModel::end_trajectory`]), batches from `cost_model.batch`
@@ -388,7 +388,7 @@ impl CostModel {
     /// Back-propagates `dp` = dL/dp (one entry per row of the last [`CostModel::forward`] in
     /// `slot`) into the inputs: writes dL/dg (`n × goal_dim`) to `dg` and dL/ds
     /// (`n × obs_dim`) to `ds` (`ds` may be empty when not wanted). The parameters get no
-    /// gradient (DECISIONS 5).
+    /// gradient.
     pub fn backward_input(&mut self, slot: usize, dp: &[f32], dg: &mut [f32], ds: &mut [f32]) {
         assert!(slot < self.query_slots, "CostModel: query slot {slot} out of range ({})", self.query_slots);
         let n = self.net.rows(slot).expect("CostModel::backward_input: no forward pass in this slot");

@@ -1,4 +1,4 @@
-//! Imagined safety (ites-reference §7.2): roll the current controller out through the world
+//! Imagined safety (docs/reference-notes.md#imagined-safety): roll the current controller out through the world
 //! model for H steps and score the last imagined state with the cost model, with the
 //! gradient of `β·mean S` flowing through every world-model and actor call (and the subgoal
 //! chain) into the actor's parameters only.

@@ -1,4 +1,4 @@
-//! The manager (high level, ites-reference §6): TD3 over subgoals with the adjacency loss,
+//! The manager (high level, docs/reference-notes.md#manager): TD3 over subgoals with the adjacency loss,
 //! the cost-model term, a cost critic with a max target and the PID Lagrangian.
 //!
 //! Per iteration, with a batch of segments `(s, s', ag, ag', g, sg, R, d, C)`:
@@ -350,7 +350,7 @@ pub struct ActorLoss {
 ///
 /// Terms whose network is `None` are left out. The gradient of `L` is **added** to the
 /// actor's parameter gradients; the critics, the A-net and the cost model get none
-/// (DECISIONS 5). The actor is not stepped.
+/// (docs/reference-notes.md#same-maths-less-work). The actor is not stepped.
 #[allow(clippy::too_many_arguments)]
 pub fn actor_loss(
     sc: &mut ActorLossScratch,

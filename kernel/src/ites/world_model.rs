@@ -1,5 +1,5 @@
-//! The world model: an MBPO-style Gaussian ensemble over `[s, a] → Δs` (ites-reference §9,
-//! DECISIONS 5, 6, 12).
+//! The world model: an MBPO-style Gaussian ensemble over `[s, a] → Δs`
+//! (docs/reference-notes.md#world-model).
 //!
 //! - `cfg.members` MLPs `[s, a]` (standardised) `→ [μ(Δs), raw log-variance]` (`2·obs`
 //!   outputs), hidden layers `cfg.hidden` with Swish, MBPO's truncated-normal init, frozen
@@ -9,7 +9,7 @@
 //!   one Adam step (lr `cfg.lr`, no Adam weight decay) per minibatch for all members at once;
 //! - a FIFO buffer of `cfg.capacity` transitions `(s, a, s')`.
 //!
-//! [`WorldModel::train`] follows §9: take the data set (the whole buffer, or under
+//! [`WorldModel::train`] follows the reference's refit: take the data set (the whole buffer, or under
 //! [`WmSchedule::Budget`] a uniform random subset of at most `samples` transitions), permute
 //! it, hold out `holdout_ratio` of it, refit the input scaler on the rest, then run epochs in
 //! which every member sees the training split in its own random order (no bootstrap), in
@@ -17,7 +17,7 @@
 //! each epoch the holdout MSE of every member's mean (batches of 512) picks the elites and
 //! drives early stopping. Best snapshots are not restored.
 //!
-//! Imagination (DECISIONS 5): [`WorldModel::imagine_forward`] evaluates, for every row, only
+//! Imagination (docs/reference-notes.md#same-maths-less-work): [`WorldModel::imagine_forward`] evaluates, for every row, only
 //! the member drawn for it (`ŝ' = s + μ_e(norm([s, a]))`, the deterministic mean), keeping the
 //! activations in one of `imagine_slots` slots; [`WorldModel::imagine_backward`] returns the
 //! gradients with respect to `s` and `a` only, through the standardisation, and forms no
@@ -38,7 +38,7 @@ use crate::rl::ReplayRing;
 
 /// The most members a world model may have (the configuration allows 1 ..= 64).
 pub const MAX_MEMBERS: usize = 64;
-/// Rows per holdout evaluation batch (§9).
+/// Rows per holdout evaluation batch (as the reference's refit).
 pub const HOLDOUT_BATCH: usize = 512;
 /// The frozen upper log-variance bound (per dimension).
 pub const MAX_LOGVAR: f32 = 0.5;
@@ -258,7 +258,7 @@ impl WorldModel {
         let (inp, d) = (z.inputs(), obs_dim);
         let spec = z.spec(&cfg.hidden);
         // The imagined rollout's input gradients run on a few rows per member: they use an
-        // untransposed copy of the weights, refreshed after each fit.
+        // untransposed copy of the weights, brought up to date by its first use after each fit.
         let mut ens =
             Ensemble::with_slot_rows(&spec, cfg.members, &z.slot_rows(), rng).with_untransposed_weights();
         for (l, &wd) in cfg.layer_decay.iter().enumerate() {
@@ -428,7 +428,7 @@ impl WorldModel {
         h
     }
 
-    /// Refits the ensemble on the buffer as ites-reference §9 says (see the module docs).
+    /// Refits the ensemble on the buffer (see the module docs).
     /// `rng_split` draws the data set, its permutation and so the holdout split;
     /// `rng_shuffle` the per-member epoch permutations. With fewer than two transitions
     /// nothing happens (`epochs == 0`).
@@ -715,7 +715,7 @@ impl WorldModel {
 
     /// Back-propagates `d_s_next` = dL/dŝ' through the step in imagination slot `slot`:
     /// **adds** dL/ds (the identity path plus the path through the network and the scaler)
-    /// to `d_s` and **writes** dL/da to `d_a`. No parameter gradient is formed (D 5).
+    /// to `d_s` and **writes** dL/da to `d_a`. No parameter gradient is formed.
     pub fn imagine_backward(&mut self, slot: usize, d_s_next: &[f32], d_s: &mut [f32], d_a: &mut [f32]) {
         let (d, k, inp) = (self.sizes.obs, self.sizes.act, self.sizes.inputs());
         assert!(
