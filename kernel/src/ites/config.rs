@@ -713,7 +713,10 @@ impl Config {
         if self.switches().hierarchical && c.img_horizon > m.period && self.switches().imagination {
             return Err(cfg(
                 "controller.img_horizon",
-                format!("must be at most manager.period ({}): the imagined rollout stays within one subgoal", m.period),
+                format!(
+                    "must be at most manager.period ({}): the imagined rollout stays within one subgoal",
+                    m.period
+                ),
             ));
         }
 
