@@ -14,7 +14,7 @@ use super::cost_model::CostModel;
 use super::error::{Error, check_input};
 use super::manager::{Manager, Segment};
 use super::world_model::WorldModel;
-use crate::math::{FlushDenormals, Rng};
+use crate::math::{AgentFpEnv, Rng};
 use crate::rl::CostWindow;
 
 /// What an episode is for.
@@ -291,34 +291,35 @@ impl PartSizes {
 impl Agent {
     /// Creates the agent: validates the configuration and allocates everything.
     pub fn new(cfg: &Config, seed: u64) -> Result<Agent, Error> {
-        let _fp = FlushDenormals::new();
-        cfg.validate()?;
-        let sw = cfg.switches();
-        let t = &cfg.task;
-        let mut init = Rng::stream(seed, "init");
-        let z = PartSizes::of(cfg);
-        let cost_model = sw.cost_model.then(|| z.cost_model(cfg, &mut init.fork("cost_model")));
-        let world_model = sw.world_model.then(|| z.world_model(cfg, &mut init.fork("world_model")));
-        let adjacency = sw.adjacency.then(|| z.adjacency(cfg, &mut init.fork("adjacency")));
-        let manager = sw.hierarchical.then(|| Manager::new(cfg, &mut init.fork("manager")));
-        let controller = Controller::new(cfg, &mut init.fork("controller"));
-        let phase = if sw.world_model || sw.cost_model { Phase::WarmUp } else { Phase::Learning };
-        let phase = if cfg.schedule.exploration_steps == 0 { Phase::Learning } else { phase };
-        Ok(Agent {
-            sw,
-            seed,
-            manager,
-            controller,
-            cost_model,
-            world_model,
-            adjacency,
-            rng: Streams::new(seed),
-            cost_window: CostWindow::new(cfg.cost_window),
-            phase,
-            counters: Counters::default(),
-            ep: Episode::new(t),
-            scratch: Scratch::new(t),
-            cfg: cfg.clone(),
+        AgentFpEnv::run(|| -> Result<Agent, Error> {
+            cfg.validate()?;
+            let sw = cfg.switches();
+            let t = &cfg.task;
+            let mut init = Rng::stream(seed, "init");
+            let z = PartSizes::of(cfg);
+            let cost_model = sw.cost_model.then(|| z.cost_model(cfg, &mut init.fork("cost_model")));
+            let world_model = sw.world_model.then(|| z.world_model(cfg, &mut init.fork("world_model")));
+            let adjacency = sw.adjacency.then(|| z.adjacency(cfg, &mut init.fork("adjacency")));
+            let manager = sw.hierarchical.then(|| Manager::new(cfg, &mut init.fork("manager")));
+            let controller = Controller::new(cfg, &mut init.fork("controller"));
+            let phase = if sw.world_model || sw.cost_model { Phase::WarmUp } else { Phase::Learning };
+            let phase = if cfg.schedule.exploration_steps == 0 { Phase::Learning } else { phase };
+            Ok(Agent {
+                sw,
+                seed,
+                manager,
+                controller,
+                cost_model,
+                world_model,
+                adjacency,
+                rng: Streams::new(seed),
+                cost_window: CostWindow::new(cfg.cost_window),
+                phase,
+                counters: Counters::default(),
+                ep: Episode::new(t),
+                scratch: Scratch::new(t),
+                cfg: cfg.clone(),
+            })
         })
     }
 
@@ -361,31 +362,32 @@ impl Agent {
     /// (`Mode::Eval`) runs the deterministic policies and stores nothing. Starting an
     /// episode while another is running abandons the running one (what it stored stays).
     pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
-        let _fp = FlushDenormals::new();
-        self.check_step_inputs(obs, ag, g)?;
-        self.ep.mode = mode;
-        self.ep.in_episode = true;
-        self.ep.awaiting_step = false;
-        self.ep.episode_steps = 0;
-        self.ep.episode_cost = 0.0;
-        self.ep.steps_since_subgoal = 0;
-        self.ep.s.copy_from_slice(obs);
-        self.ep.ag.copy_from_slice(ag);
-        self.ep.g.copy_from_slice(g);
-        if mode == Mode::Train {
-            if let Some(cm) = &mut self.cost_model {
-                cm.begin_trajectory();
+        AgentFpEnv::run(|| -> Result<(), Error> {
+            self.check_step_inputs(obs, ag, g)?;
+            self.ep.mode = mode;
+            self.ep.in_episode = true;
+            self.ep.awaiting_step = false;
+            self.ep.episode_steps = 0;
+            self.ep.episode_cost = 0.0;
+            self.ep.steps_since_subgoal = 0;
+            self.ep.s.copy_from_slice(obs);
+            self.ep.ag.copy_from_slice(ag);
+            self.ep.g.copy_from_slice(g);
+            if mode == Mode::Train {
+                if let Some(cm) = &mut self.cost_model {
+                    cm.begin_trajectory();
+                }
+                if self.phase == Phase::Learning
+                    && let Some(adj) = &mut self.adjacency
+                {
+                    // Lengths were checked above; a full buffer is counted inside.
+                    let _ = adj.begin_trajectory(ag);
+                }
             }
-            if self.phase == Phase::Learning
-                && let Some(adj) = &mut self.adjacency
-            {
-                // Lengths were checked above; a full buffer is counted inside.
-                let _ = adj.begin_trajectory(ag);
-            }
-        }
-        self.propose_subgoal();
-        self.open_segment();
-        Ok(())
+            self.propose_subgoal();
+            self.open_segment();
+            Ok(())
+        })
     }
 
     /// Draws the subgoal for the current state (noisy in training episodes); flat variants
@@ -436,40 +438,41 @@ impl Agent {
 
     /// Chooses the action for the current state into `action` (length `action_dim`).
     pub fn act(&mut self, obs: &[f32], ag: &[f32], g: &[f32], action: &mut [f32]) -> Result<ActInfo, Error> {
-        let _fp = FlushDenormals::new();
-        if !self.ep.in_episode {
-            return Err(Error::State("act: no episode is running (call begin_episode)"));
-        }
-        self.check_step_inputs(obs, ag, g)?;
-        let t = &self.cfg.task;
-        if action.len() != t.action_dim {
-            return Err(Error::WrongLength { what: "action", expected: t.action_dim, got: action.len() });
-        }
-        self.ep.s.copy_from_slice(obs);
-        self.ep.ag.copy_from_slice(ag);
-        self.ep.g.copy_from_slice(g);
-        let warm_up = self.phase == Phase::WarmUp && self.ep.mode == Mode::Train;
-        if warm_up {
-            for (i, a) in self.ep.a.iter_mut().enumerate() {
-                let m = self.cfg.task.action_scale[i];
-                *a = self.rng.explore_random.range_f32(-m, m);
+        AgentFpEnv::run(|| -> Result<ActInfo, Error> {
+            if !self.ep.in_episode {
+                return Err(Error::State("act: no episode is running (call begin_episode)"));
             }
-        } else {
-            self.controller.view().write(&self.ep.s, &mut self.scratch.s_view);
-            let explore = self.ep.mode == Mode::Train;
-            self.controller.act(
-                &self.scratch.s_view,
-                &self.ep.sg,
-                explore,
-                &mut self.rng.explore_controller,
-                &mut self.ep.a,
-            );
-        }
-        action.copy_from_slice(&self.ep.a);
-        self.ep.awaiting_step = true;
-        let info = ActInfo { new_subgoal: self.ep.new_subgoal, warm_up };
-        self.ep.new_subgoal = false;
-        Ok(info)
+            self.check_step_inputs(obs, ag, g)?;
+            let t = &self.cfg.task;
+            if action.len() != t.action_dim {
+                return Err(Error::WrongLength { what: "action", expected: t.action_dim, got: action.len() });
+            }
+            self.ep.s.copy_from_slice(obs);
+            self.ep.ag.copy_from_slice(ag);
+            self.ep.g.copy_from_slice(g);
+            let warm_up = self.phase == Phase::WarmUp && self.ep.mode == Mode::Train;
+            if warm_up {
+                for (i, a) in self.ep.a.iter_mut().enumerate() {
+                    let m = self.cfg.task.action_scale[i];
+                    *a = self.rng.explore_random.range_f32(-m, m);
+                }
+            } else {
+                self.controller.view().write(&self.ep.s, &mut self.scratch.s_view);
+                let explore = self.ep.mode == Mode::Train;
+                self.controller.act(
+                    &self.scratch.s_view,
+                    &self.ep.sg,
+                    explore,
+                    &mut self.rng.explore_controller,
+                    &mut self.ep.a,
+                );
+            }
+            action.copy_from_slice(&self.ep.a);
+            self.ep.awaiting_step = true;
+            let info = ActInfo { new_subgoal: self.ep.new_subgoal, warm_up };
+            self.ep.new_subgoal = false;
+            Ok(info)
+        })
     }
 
     fn intrinsic_reward(&self, next_ag: &[f32], env_reward: f32) -> f32 {
@@ -494,196 +497,199 @@ impl Agent {
 
     /// Hands the outcome of the host's physics step to the agent.
     pub fn step(&mut self, tr: &Transition<'_>) -> Result<(), Error> {
-        let _fp = FlushDenormals::new();
-        if !self.ep.awaiting_step {
-            return Err(Error::State("step: call act before step"));
-        }
-        let t = &self.cfg.task;
-        check_input("next_obs", tr.next_obs, t.obs_dim)?;
-        check_input("next_achieved_goal", tr.next_achieved_goal, t.goal_dim)?;
-        if !tr.reward.is_finite() {
-            return Err(Error::NonFinite { what: "reward", index: 0 });
-        }
-        if !tr.cost.is_finite() {
-            return Err(Error::NonFinite { what: "cost", index: 0 });
-        }
-        self.ep.awaiting_step = false;
-        let (s2, ag2) = (tr.next_obs, tr.next_achieved_goal);
-        let train = self.ep.mode == Mode::Train;
-
-        // The subgoal transition sg' = ag + sg − ag' (flat: g − ag').
-        let r_l = self.intrinsic_reward(ag2, tr.reward);
-        for i in 0..self.ep.sg.len() {
-            self.scratch.sg_next[i] = if self.sw.hierarchical {
-                self.ep.ag[i] + self.ep.sg[i] - ag2[i]
-            } else {
-                self.ep.g[i] - ag2[i]
-            };
-        }
-
-        if train {
-            if let Some(wm) = &mut self.world_model {
-                let _ = wm.add(&self.ep.s, &self.ep.a, s2);
+        AgentFpEnv::run(|| -> Result<(), Error> {
+            if !self.ep.awaiting_step {
+                return Err(Error::State("step: call act before step"));
             }
-            if let Some(cm) = &mut self.cost_model {
-                // Post-step goal, also during the warm-up (docs/reference-notes.md#defects-not-reproduced).
-                // A step past episode_len is refused and counted by the cost model.
-                let _ = cm.push_step(ag2, s2, tr.cost);
+            let t = &self.cfg.task;
+            check_input("next_obs", tr.next_obs, t.obs_dim)?;
+            check_input("next_achieved_goal", tr.next_achieved_goal, t.goal_dim)?;
+            if !tr.reward.is_finite() {
+                return Err(Error::NonFinite { what: "reward", index: 0 });
             }
-            if self.phase == Phase::Learning {
-                self.ep.seg_reward += tr.reward * self.cfg.manager.reward_scale;
-                self.ep.seg_cost += tr.cost;
-                self.ep.seg_steps += 1;
-                if let Some(adj) = &mut self.adjacency {
-                    let _ = adj.push(ag2);
-                }
-                self.controller.store(&Step {
-                    s: &self.ep.s,
-                    s2,
-                    ag: &self.ep.ag,
-                    ag2,
-                    sg2: &self.scratch.sg_next,
-                    a: &self.ep.a,
-                    reward: r_l,
-                    done: tr.done,
-                    cost: tr.cost,
-                });
-                self.counters.steps_since_manager += 1;
-                self.counters.steps_since_eval += 1;
+            if !tr.cost.is_finite() {
+                return Err(Error::NonFinite { what: "cost", index: 0 });
             }
-            self.counters.total_steps += 1;
-            self.ep.episode_cost += tr.cost as f64;
-        }
-        self.ep.episode_steps += 1;
-        self.ep.steps_since_subgoal += 1;
+            self.ep.awaiting_step = false;
+            let (s2, ag2) = (tr.next_obs, tr.next_achieved_goal);
+            let train = self.ep.mode == Mode::Train;
 
-        self.ep.s.copy_from_slice(s2);
-        self.ep.ag.copy_from_slice(ag2);
-        self.ep.sg.copy_from_slice(&self.scratch.sg_next);
-
-        let learning = train && self.phase == Phase::Learning;
-        if tr.done {
-            if learning {
-                self.close_segment(true);
-                self.cost_window.push(self.ep.episode_cost);
+            // The subgoal transition sg' = ag + sg − ag' (flat: g − ag').
+            let r_l = self.intrinsic_reward(ag2, tr.reward);
+            for i in 0..self.ep.sg.len() {
+                self.scratch.sg_next[i] = if self.sw.hierarchical {
+                    self.ep.ag[i] + self.ep.sg[i] - ag2[i]
+                } else {
+                    self.ep.g[i] - ag2[i]
+                };
             }
-            self.ep.in_episode = false;
+
             if train {
-                self.ep.update_pending = true;
+                if let Some(wm) = &mut self.world_model {
+                    let _ = wm.add(&self.ep.s, &self.ep.a, s2);
+                }
+                if let Some(cm) = &mut self.cost_model {
+                    // Post-step goal, also during the warm-up (docs/reference-notes.md#defects-not-reproduced).
+                    // A step past episode_len is refused and counted by the cost model.
+                    let _ = cm.push_step(ag2, s2, tr.cost);
+                }
+                if self.phase == Phase::Learning {
+                    self.ep.seg_reward += tr.reward * self.cfg.manager.reward_scale;
+                    self.ep.seg_cost += tr.cost;
+                    self.ep.seg_steps += 1;
+                    if let Some(adj) = &mut self.adjacency {
+                        let _ = adj.push(ag2);
+                    }
+                    self.controller.store(&Step {
+                        s: &self.ep.s,
+                        s2,
+                        ag: &self.ep.ag,
+                        ag2,
+                        sg2: &self.scratch.sg_next,
+                        a: &self.ep.a,
+                        reward: r_l,
+                        done: tr.done,
+                        cost: tr.cost,
+                    });
+                    self.counters.steps_since_manager += 1;
+                    self.counters.steps_since_eval += 1;
+                }
+                self.counters.total_steps += 1;
+                self.ep.episode_cost += tr.cost as f64;
             }
-        } else if self.sw.hierarchical && self.ep.steps_since_subgoal.is_multiple_of(self.cfg.manager.period)
-        {
-            if learning {
-                self.close_segment(false);
+            self.ep.episode_steps += 1;
+            self.ep.steps_since_subgoal += 1;
+
+            self.ep.s.copy_from_slice(s2);
+            self.ep.ag.copy_from_slice(ag2);
+            self.ep.sg.copy_from_slice(&self.scratch.sg_next);
+
+            let learning = train && self.phase == Phase::Learning;
+            if tr.done {
+                if learning {
+                    self.close_segment(true);
+                    self.cost_window.push(self.ep.episode_cost);
+                }
+                self.ep.in_episode = false;
+                if train {
+                    self.ep.update_pending = true;
+                }
+            } else if self.sw.hierarchical
+                && self.ep.steps_since_subgoal.is_multiple_of(self.cfg.manager.period)
+            {
+                if learning {
+                    self.close_segment(false);
+                }
+                self.propose_subgoal();
+                self.open_segment();
             }
-            self.propose_subgoal();
-            self.open_segment();
-        }
-        Ok(())
+            Ok(())
+        })
     }
 
     /// Runs the training due at the end of a training episode (docs/reference-notes.md#training-schedule). Called at any
     /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
     pub fn update(&mut self) -> Result<UpdateReport, Error> {
-        let _fp = FlushDenormals::new();
-        let mut rep = UpdateReport {
-            total_steps: self.counters.total_steps,
-            episodes: self.counters.episodes,
-            ..Default::default()
-        };
-        if !self.ep.update_pending {
-            rep.warm_up = self.phase == Phase::WarmUp;
-            rep.lambda = self.lambda();
-            return Ok(rep);
-        }
-        self.ep.update_pending = false;
-        let ep_steps = self.ep.episode_steps;
+        AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
+            let mut rep = UpdateReport {
+                total_steps: self.counters.total_steps,
+                episodes: self.counters.episodes,
+                ..Default::default()
+            };
+            if !self.ep.update_pending {
+                rep.warm_up = self.phase == Phase::WarmUp;
+                rep.lambda = self.lambda();
+                return Ok(rep);
+            }
+            self.ep.update_pending = false;
+            let ep_steps = self.ep.episode_steps;
 
-        if self.phase == Phase::WarmUp {
-            rep.warm_up = true;
+            if self.phase == Phase::WarmUp {
+                rep.warm_up = true;
+                if let Some(cm) = &mut self.cost_model {
+                    cm.end_trajectory(&mut self.rng.cost_model);
+                }
+                if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
+                    for _ in 0..self.cfg.schedule.pretrain_rounds {
+                        if let Some(wm) = &mut self.world_model {
+                            let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
+                            rep.world_model_trained = true;
+                            rep.world_model_epochs += r.epochs as u32;
+                            rep.world_model_holdout_mse = mean_elite_mse(&r);
+                        }
+                        if let Some(cm) = &mut self.cost_model {
+                            let it = self.cfg.schedule.cm_pretrain_iterations;
+                            rep.cost_model_loss = cm.train(it, &mut self.rng.cost_model);
+                            rep.cost_model_iterations += it as u32;
+                        }
+                        rep.pretrain_rounds += 1;
+                    }
+                    self.phase = Phase::Learning;
+                }
+                rep.lambda = self.lambda();
+                return Ok(rep);
+            }
+
+            self.counters.episodes += 1;
+            let j_c = self.cost_window.mean();
+            if let Some(cm) = &mut self.cost_model {
+                rep.cost_model_loss = cm.train(ep_steps, &mut self.rng.cost_model);
+                rep.cost_model_iterations = ep_steps as u32;
+            }
+            if let Some(wm) = &mut self.world_model {
+                let every = self.cfg.world_model.train_every_episodes as u64;
+                if self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every) {
+                    let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
+                    rep.world_model_trained = true;
+                    rep.world_model_epochs = r.epochs as u32;
+                    rep.world_model_holdout_mse = mean_elite_mse(&r);
+                }
+            }
+            let c = self.controller.train(
+                ep_steps,
+                &mut self.rng.controller,
+                self.world_model.as_mut(),
+                self.cost_model.as_mut(),
+                j_c,
+                Horizon::Drawn,
+            );
+            rep.controller_iterations = ep_steps as u32;
+            rep.controller_critic_loss = c.critic_loss;
+            rep.controller_actor_loss = c.actor_loss;
+            rep.imagined_safety = c.imagined_safety;
+            if let Some(m) = &mut self.manager {
+                let freq = self.cfg.manager.train_freq;
+                if self.counters.steps_since_manager >= freq {
+                    let iters = ep_steps.div_ceil(freq);
+                    let r = m.train(
+                        iters,
+                        &mut self.rng.manager,
+                        self.cost_model.as_mut(),
+                        self.adjacency.as_mut(),
+                        j_c,
+                    );
+                    rep.manager_iterations = iters as u32;
+                    rep.manager_critic_loss = r.critic_loss;
+                    rep.manager_actor_loss = r.actor_loss;
+                    self.counters.steps_since_manager = 0;
+                }
+            }
+            if self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps {
+                rep.eval_due = true;
+                if let Some(adj) = &mut self.adjacency {
+                    let r = adj.update_and_train(self.cfg.manager.period, &mut self.rng.adjacency);
+                    rep.adjacency_trained = true;
+                    rep.adjacency_loss = r.last_epoch_loss;
+                }
+                self.counters.steps_since_eval = 0;
+            }
             if let Some(cm) = &mut self.cost_model {
                 cm.end_trajectory(&mut self.rng.cost_model);
             }
-            if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
-                for _ in 0..self.cfg.schedule.pretrain_rounds {
-                    if let Some(wm) = &mut self.world_model {
-                        let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
-                        rep.world_model_trained = true;
-                        rep.world_model_epochs += r.epochs as u32;
-                        rep.world_model_holdout_mse = mean_elite_mse(&r);
-                    }
-                    if let Some(cm) = &mut self.cost_model {
-                        let it = self.cfg.schedule.cm_pretrain_iterations;
-                        rep.cost_model_loss = cm.train(it, &mut self.rng.cost_model);
-                        rep.cost_model_iterations += it as u32;
-                    }
-                    rep.pretrain_rounds += 1;
-                }
-                self.phase = Phase::Learning;
-            }
             rep.lambda = self.lambda();
-            return Ok(rep);
-        }
-
-        self.counters.episodes += 1;
-        let j_c = self.cost_window.mean();
-        if let Some(cm) = &mut self.cost_model {
-            rep.cost_model_loss = cm.train(ep_steps, &mut self.rng.cost_model);
-            rep.cost_model_iterations = ep_steps as u32;
-        }
-        if let Some(wm) = &mut self.world_model {
-            let every = self.cfg.world_model.train_every_episodes as u64;
-            if self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every) {
-                let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
-                rep.world_model_trained = true;
-                rep.world_model_epochs = r.epochs as u32;
-                rep.world_model_holdout_mse = mean_elite_mse(&r);
-            }
-        }
-        let c = self.controller.train(
-            ep_steps,
-            &mut self.rng.controller,
-            self.world_model.as_mut(),
-            self.cost_model.as_mut(),
-            j_c,
-            Horizon::Drawn,
-        );
-        rep.controller_iterations = ep_steps as u32;
-        rep.controller_critic_loss = c.critic_loss;
-        rep.controller_actor_loss = c.actor_loss;
-        rep.imagined_safety = c.imagined_safety;
-        if let Some(m) = &mut self.manager {
-            let freq = self.cfg.manager.train_freq;
-            if self.counters.steps_since_manager >= freq {
-                let iters = ep_steps.div_ceil(freq);
-                let r = m.train(
-                    iters,
-                    &mut self.rng.manager,
-                    self.cost_model.as_mut(),
-                    self.adjacency.as_mut(),
-                    j_c,
-                );
-                rep.manager_iterations = iters as u32;
-                rep.manager_critic_loss = r.critic_loss;
-                rep.manager_actor_loss = r.actor_loss;
-                self.counters.steps_since_manager = 0;
-            }
-        }
-        if self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps {
-            rep.eval_due = true;
-            if let Some(adj) = &mut self.adjacency {
-                let r = adj.update_and_train(self.cfg.manager.period, &mut self.rng.adjacency);
-                rep.adjacency_trained = true;
-                rep.adjacency_loss = r.last_epoch_loss;
-            }
-            self.counters.steps_since_eval = 0;
-        }
-        if let Some(cm) = &mut self.cost_model {
-            cm.end_trajectory(&mut self.rng.cost_model);
-        }
-        rep.lambda = self.lambda();
-        rep.episodes = self.counters.episodes;
-        Ok(rep)
+            rep.episodes = self.counters.episodes;
+            Ok(rep)
+        })
     }
 
     /// The probability that heading for `subgoal` (relative, goal space) from `obs` is
@@ -691,34 +697,38 @@ impl Agent {
     /// world model is trained, the cost model on the states of an imagined rollout of the
     /// controller toward the subgoal (H_max steps). Non-finite input is an error.
     pub fn safety(&mut self, obs: &[f32], subgoal: &[f32]) -> Result<f32, Error> {
-        let _fp = FlushDenormals::new();
-        let t = &self.cfg.task;
-        check_input("obs", obs, t.obs_dim)?;
-        check_input("subgoal", subgoal, t.goal_dim)?;
-        let Some(cm) = &mut self.cost_model else {
-            return Err(Error::State("safety: this configuration has no cost model"));
-        };
-        let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut());
-        if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: 0 }) }
+        AgentFpEnv::run(|| -> Result<f32, Error> {
+            let t = &self.cfg.task;
+            check_input("obs", obs, t.obs_dim)?;
+            check_input("subgoal", subgoal, t.goal_dim)?;
+            let Some(cm) = &mut self.cost_model else {
+                return Err(Error::State("safety: this configuration has no cost model"));
+            };
+            let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut());
+            if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: 0 }) }
+        })
     }
 
     /// A digest of every weight and optimiser state (for replay checks).
     pub fn digest(&self) -> u64 {
-        let mut parts = [0u64; 5];
-        parts[0] = self.controller.digest();
-        parts[1] = self.manager.as_ref().map_or(0, |m| m.digest());
-        parts[2] = self.cost_model.as_ref().map_or(0, |c| c.digest());
-        parts[3] = self.world_model.as_ref().map_or(0, |w| w.digest());
-        parts[4] = self.adjacency.as_ref().map_or(0, |a| a.digest());
-        // FNV-1a over the parts' bytes.
-        let mut h: u64 = 0xCBF2_9CE4_8422_2325;
-        for p in parts {
-            for b in p.to_le_bytes() {
-                h ^= b as u64;
-                h = h.wrapping_mul(0x0000_0100_0000_01B3);
+        // λ enters as an f32, whose conversion rounds by the environment's mode.
+        AgentFpEnv::run(|| {
+            let mut parts = [0u64; 5];
+            parts[0] = self.controller.digest();
+            parts[1] = self.manager.as_ref().map_or(0, |m| m.digest());
+            parts[2] = self.cost_model.as_ref().map_or(0, |c| c.digest());
+            parts[3] = self.world_model.as_ref().map_or(0, |w| w.digest());
+            parts[4] = self.adjacency.as_ref().map_or(0, |a| a.digest());
+            // FNV-1a over the parts' bytes.
+            let mut h: u64 = 0xCBF2_9CE4_8422_2325;
+            for p in parts {
+                for b in p.to_le_bytes() {
+                    h ^= b as u64;
+                    h = h.wrapping_mul(0x0000_0100_0000_01B3);
+                }
             }
-        }
-        h
+            h
+        })
     }
 }
 

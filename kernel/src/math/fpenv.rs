@@ -1,5 +1,5 @@
-//! The floating-point environment the learning code computes in: subnormal numbers flushed
-//! to zero.
+//! The floating-point environment the learning code computes in: round to nearest, every
+//! exception masked, subnormal numbers flushed to zero.
 //!
 //! A subnormal operand or result (|x| < 2⁻¹²⁶ ≈ 1.2e-38) sends an x86 floating-point unit
 //! to a micro-code assist that costs on the order of a hundred cycles, in every lane of a
@@ -8,14 +8,17 @@
 //! Once they appear, the matrix kernels slow down by an order of magnitude; a flat TD3-LAG
 //! run on PointGoal1 ran at 250 steps/s with them and at 1 860 steps/s without.
 //!
-//! [`FlushDenormals`] sets the MXCSR bits FTZ (results that would be subnormal become zero)
-//! and DAZ (subnormal inputs are read as zero) for as long as it lives and then restores the
-//! caller's MXCSR. The agent's public entry points ([`crate::ites::Agent`]) and
-//! [`crate::rl::Td3`]'s hold one, so
+//! [`AgentFpEnv`] sets, for as long as it lives, the MXCSR bits FTZ (results that would be
+//! subnormal become zero) and DAZ (subnormal inputs are read as zero), the rounding control to
+//! round-to-nearest-even (the mode the compiler and every kernel assume; a host may have
+//! chosen toward zero, up or down with `fesetround`) and every exception mask (a host that
+//! unmasked an exception with `feenableexcept` would otherwise take a trap inside the agent),
+//! and then restores the caller's MXCSR. The agent's public entry points
+//! ([`crate::ites::Agent`]) and [`crate::rl::Td3`]'s hold one, so
 //!
 //! - their results do not depend on the host's floating-point state (a C program built
-//!   with `-ffast-math` starts with FTZ/DAZ set; one that is not, does not): the same seed
-//!   gives the same bits in either;
+//!   with `-ffast-math` starts with FTZ/DAZ set; one that is not, does not; a host may round
+//!   another way): the same seed gives the same bits in every such state;
 //! - the SIMD and scalar paths still agree bit for bit, since both run under the same MXCSR;
 //! - nothing the host computes is affected after the call returns.
 //!
@@ -29,47 +32,84 @@ const FTZ: u32 = 1 << 15;
 #[cfg(target_arch = "x86_64")]
 const DAZ: u32 = 1 << 6;
 
+/// MXCSR bits 13–14: rounding control (00: to nearest, even on ties).
+#[cfg(target_arch = "x86_64")]
+pub const ROUNDING: u32 = 0b11 << 13;
+/// MXCSR bits 7–12: the exception masks (1: masked).
+#[cfg(target_arch = "x86_64")]
+const MASKS: u32 = 0x3F << 7;
+
 /// MXCSR bits 0–5: the sticky exception flags (status, not control).
 #[cfg(target_arch = "x86_64")]
 const FLAGS: u32 = 0x3F;
 
-/// While alive, subnormal floating-point values are flushed to zero on this thread; the
-/// previous state comes back on drop. Nesting is fine.
-#[must_use = "the flush lasts only as long as the guard lives"]
+/// The control bits the agent computes with, given the thread's MXCSR `csr`: FTZ, DAZ, every
+/// exception masked, round to nearest; the flags as they are.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn agent_csr(csr: u32) -> u32 {
+    (csr | FTZ | DAZ | MASKS) & !ROUNDING
+}
+
+/// While alive, this thread computes in the agent's floating-point environment (round to
+/// nearest, exceptions masked, subnormals flushed to zero); the previous state comes back on
+/// drop. Nesting is fine.
+#[must_use = "the environment lasts only as long as the guard lives"]
 #[derive(Debug)]
-pub struct FlushDenormals {
+pub struct AgentFpEnv {
     #[cfg(target_arch = "x86_64")]
     saved: u32,
 }
 
-impl FlushDenormals {
-    /// Sets FTZ and DAZ (if they are not set already).
+impl AgentFpEnv {
+    /// Enters the agent's environment (writing MXCSR only when it differs).
     #[inline]
-    pub fn new() -> FlushDenormals {
+    pub fn new() -> AgentFpEnv {
         #[cfg(target_arch = "x86_64")]
         {
             let saved = read_mxcsr();
-            let want = saved | FTZ | DAZ;
+            let want = agent_csr(saved);
             if want != saved {
-                // SAFETY: differs from the current MXCSR only in FTZ/DAZ.
+                // SAFETY: the agent's control bits (the default ones but FTZ/DAZ), which is
+                // what the compiled code assumes.
                 unsafe { write_mxcsr(want) };
             }
-            FlushDenormals { saved }
+            AgentFpEnv { saved }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
-            FlushDenormals {}
+            AgentFpEnv {}
         }
     }
 }
 
-impl Default for FlushDenormals {
-    fn default() -> Self {
-        FlushDenormals::new()
+impl AgentFpEnv {
+    /// Runs `f` in the agent's environment and returns its result.
+    ///
+    /// Compilers do not know that floating-point arithmetic depends on MXCSR: left to
+    /// themselves they may move arithmetic across the instructions that switch it, so that
+    /// part of the work runs in the host's mode. Here `f` runs inside a function that is
+    /// never inlined, called between the switches, so all of its work stays inside.
+    #[inline]
+    pub fn run<R>(f: impl FnOnce() -> R) -> R {
+        let _env = AgentFpEnv::new();
+        opaque(f)
     }
 }
 
-impl Drop for FlushDenormals {
+/// Calls `f` from a function of its own (see [`AgentFpEnv::run`]).
+#[inline(never)]
+fn opaque<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+impl Default for AgentFpEnv {
+    fn default() -> Self {
+        AgentFpEnv::new()
+    }
+}
+
+impl Drop for AgentFpEnv {
     #[inline]
     fn drop(&mut self) {
         #[cfg(target_arch = "x86_64")]
@@ -114,7 +154,9 @@ pub fn read_mxcsr() -> u32 {
 ///
 /// `csr` must differ from the current MXCSR at most in FTZ (bit 15) and DAZ (bit 6), or be
 /// a value read earlier on this thread: other bits (rounding mode, unmasked exceptions)
-/// break what the compiler assumes about floating-point code.
+/// break what the compiler assumes about floating-point code. (Tests that play a host with
+/// another rounding mode set one for a moment and call straight into the agent, whose guard
+/// puts round-to-nearest back before it computes.)
 #[cfg(target_arch = "x86_64")]
 #[inline]
 pub unsafe fn write_mxcsr(csr: u32) {

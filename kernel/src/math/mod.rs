@@ -12,6 +12,6 @@ pub mod rng;
 pub mod simd;
 pub mod vecops;
 
-pub use fpenv::FlushDenormals;
+pub use fpenv::AgentFpEnv;
 pub use rng::Rng;
 pub use simd::{Path, PathUnavailable, available_paths, best_path};

@@ -34,7 +34,7 @@ use ::core::fmt;
 use super::check::{self, Checked};
 use super::record::Field;
 use super::{PidConfig, ReplayRing};
-use crate::math::{FlushDenormals, Rng};
+use crate::math::{AgentFpEnv, Rng};
 
 /// The settings of a TD3 learner (the flat [`Td3`], the ITES manager and controller). Noise
 /// parameters are in absolute action units.
@@ -253,20 +253,21 @@ impl Td3 {
     /// A learner for observations of `obs_dim` floats and actions in `[−scale, scale]`
     /// (`scale.len()` actions), its weights drawn from `init` (actor, then Q1, then Q2).
     pub fn new(cfg: &Td3Config, obs_dim: usize, scale: &[f32], init: &mut Rng) -> Result<Td3, Td3Error> {
-        let _fp = FlushDenormals::new();
-        cfg.validate()?;
-        let bad = |field, message: &str| Err(Td3Error::Config { field, message: message.into() });
-        if obs_dim == 0 {
-            return bad("obs_dim", "must be positive");
-        }
-        if scale.is_empty() || !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
-            return bad("scale", "action scales must be finite, positive and at least one");
-        }
-        let act = scale.len();
-        let z = Td3::sizes(cfg, obs_dim, act);
-        let records = FlatRecord::new(obs_dim, act);
-        let core = Td3Core::new(&z, cfg, scale, PidConfig::default(), records, init);
-        Ok(Td3 { cfg: cfg.clone(), core })
+        AgentFpEnv::run(|| -> Result<Td3, Td3Error> {
+            cfg.validate()?;
+            let bad = |field, message: &str| Err(Td3Error::Config { field, message: message.into() });
+            if obs_dim == 0 {
+                return bad("obs_dim", "must be positive");
+            }
+            if scale.is_empty() || !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
+                return bad("scale", "action scales must be finite, positive and at least one");
+            }
+            let act = scale.len();
+            let z = Td3::sizes(cfg, obs_dim, act);
+            let records = FlatRecord::new(obs_dim, act);
+            let core = Td3Core::new(&z, cfg, scale, PidConfig::default(), records, init);
+            Ok(Td3 { cfg: cfg.clone(), core })
+        })
     }
 
     /// Floats per replay record, `[s, a, r, s', done]`.
@@ -333,18 +334,19 @@ impl Td3 {
         rng: &mut Rng,
         out: &mut [f32],
     ) -> Result<(), Td3Error> {
-        let _fp = FlushDenormals::new();
-        check_len("obs", obs.len(), self.obs_dim())?;
-        check_len("action", out.len(), self.act_dim())?;
-        if !obs.iter().all(|v| v.is_finite()) {
-            return Err(Td3Error::NonFinite("obs"));
-        }
-        let actor = &mut self.core.actor;
-        actor.act(obs, out);
-        if explore {
-            add_exploration_noise(out, actor.scale(), self.cfg.expl_sigma, rng);
-        }
-        Ok(())
+        AgentFpEnv::run(|| -> Result<(), Td3Error> {
+            check_len("obs", obs.len(), self.obs_dim())?;
+            check_len("action", out.len(), self.act_dim())?;
+            if !obs.iter().all(|v| v.is_finite()) {
+                return Err(Td3Error::NonFinite("obs"));
+            }
+            let actor = &mut self.core.actor;
+            actor.act(obs, out);
+            if explore {
+                add_exploration_noise(out, actor.scale(), self.cfg.expl_sigma, rng);
+            }
+            Ok(())
+        })
     }
 
     /// A uniform random action in `[−scale, scale)` (warm-up exploration).
@@ -381,15 +383,16 @@ impl Td3 {
     /// critic step, and every `policy_delay` critic steps an actor step and the Polyak
     /// updates. Does nothing (batch 0) while the buffer is empty.
     pub fn update(&mut self, rng: &mut Rng) -> Td3Report {
-        let _fp = FlushDenormals::new();
-        let c = self.core.critic_step(rng);
-        let mut actor_loss = None;
-        if self.core.actor_due() {
-            self.core.policy_forward();
-            actor_loss = Some(self.actor_q_step());
-            self.core.finish_actor_step(0.0);
-        }
-        Td3Report { batch: c.rows, critic_loss: c.critic, actor_loss }
+        AgentFpEnv::run(|| -> Td3Report {
+            let c = self.core.critic_step(rng);
+            let mut actor_loss = None;
+            if self.core.actor_due() {
+                self.core.policy_forward();
+                actor_loss = Some(self.actor_q_step());
+                self.core.finish_actor_step(0.0);
+            }
+            Td3Report { batch: c.rows, critic_loss: c.critic, actor_loss }
+        })
     }
 
     /// `L_π = −mean Q1(s, π(s))` at the actions of the actor's slot 0, its gradient added to
@@ -405,20 +408,27 @@ impl Td3 {
     /// (`n × obs_dim`) to the actor's gradients (critic parameters get none) and returns
     /// `L_π`. [`Td3::update`] runs exactly this before its actor step.
     pub fn actor_loss_grad(&mut self, states: &[f32], n: usize) -> f32 {
-        let _fp = FlushDenormals::new();
-        assert!(n <= self.cfg.batch, "Td3::actor_loss_grad: {n} rows exceed the batch {}", self.cfg.batch);
-        self.core.set_rows(n);
-        self.core.actor.input_mut(0, n).copy_from_slice(states);
-        self.core.actor.forward_staged(0, n);
-        self.actor_q_step()
+        AgentFpEnv::run(|| -> f32 {
+            assert!(
+                n <= self.cfg.batch,
+                "Td3::actor_loss_grad: {n} rows exceed the batch {}",
+                self.cfg.batch
+            );
+            self.core.set_rows(n);
+            self.core.actor.input_mut(0, n).copy_from_slice(states);
+            self.core.actor.forward_staged(0, n);
+            self.actor_q_step()
+        })
     }
 
     /// FNV-1a digest of every weight, Adam moment and step count (actor, then critics),
     /// and of the number of critic steps.
     pub fn digest(&self) -> u64 {
-        let h = self.core.actor.digest();
-        let h = self.core.critic.digest_continue(h);
-        actor::digest_steps(h, self.core.critic_steps())
+        AgentFpEnv::run(|| -> u64 {
+            let h = self.core.actor.digest();
+            let h = self.core.critic.digest_continue(h);
+            actor::digest_steps(h, self.core.critic_steps())
+        })
     }
 }
 
