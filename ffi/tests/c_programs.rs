@@ -6,7 +6,9 @@
 //! - `ffi_train.cpp`: C++17 through `ites.hpp`, sanitizers, static;
 //! - `ffi_hostile.c`: hostile calls and their statuses, sanitizers, static;
 //! - `ffi_replay.c`: determinism (action bytes, digests), zero allocations in act/step/update,
-//!   agents inside caller blocks; sanitizers, static and dynamic.
+//!   agents inside caller blocks; sanitizers, static and dynamic;
+//! - `ffi_fpenv.c`: a host in each rounding mode and with exceptions unmasked gets the same
+//!   actions and digest, and keeps its own mode; sanitizers, static.
 //!
 //! The sanitizers instrument the C/C++ side (every buffer libites reads or writes belongs to
 //! it); libites itself is plain Rust. Static linking with ASan works with gcc 12: the program
@@ -127,4 +129,10 @@ fn c11_replay_no_allocation_and_blocks_static() {
 fn c11_replay_no_allocation_and_blocks_dynamic() {
     let out = run(&build("ffi_replay.c", false, Link::Dynamic));
     assert!(out.contains("ffi_replay: ok"), "{out}");
+}
+
+#[test]
+fn c11_host_rounding_modes_and_unmasked_exceptions() {
+    let out = run(&build("ffi_fpenv.c", false, Link::Static));
+    assert!(out.contains("ffi_fpenv: ok"), "{out}");
 }
