@@ -248,6 +248,10 @@ enum ites_status
    * A fixed capacity of the library is exhausted (e.g. too many agents in caller blocks).
    */
   ITES_RESOURCE_LIMIT = 494206988,
+  /**
+   * A finite input lies outside its accepted range (`config.input_limit`; costs below 0).
+   */
+  ITES_OUT_OF_RANGE = 494206989,
 };
 #ifndef __cplusplus
 typedef uint32_t ites_status;
@@ -498,6 +502,12 @@ typedef struct ites_config {
    */
   uint32_t cost_window;
   struct ites_schedule schedule;
+  /**
+   * The largest magnitude accepted in any value handed to the agent (observations, goals,
+   * subgoals, rewards; costs in `[0, input_limit]`); larger ones get `ITES_OUT_OF_RANGE`.
+   * Default 1e6.
+   */
+  float input_limit;
 } ites_config;
 
 /**

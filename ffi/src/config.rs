@@ -290,6 +290,10 @@ pub struct ites_config {
     /// Episodes averaged for the PID's J_c.
     pub cost_window: u32,
     pub schedule: ites_schedule,
+    /// The largest magnitude accepted in any value handed to the agent (observations, goals,
+    /// subgoals, rewards; costs in `[0, input_limit]`); larger ones get `ITES_OUT_OF_RANGE`.
+    /// Default 1e6.
+    pub input_limit: f32,
 }
 
 fn layers_to_c(h: &[usize]) -> ites_layers {
@@ -493,6 +497,7 @@ pub(crate) fn config_to_c(c: &Config, preset: Preset) -> ites_config {
             d_delay: sat(c.pid.d_delay),
         },
         cost_window: sat(c.cost_window),
+        input_limit: c.input_limit,
         schedule: ites_schedule {
             exploration_steps: sat(c.schedule.exploration_steps),
             pretrain_rounds: sat(c.schedule.pretrain_rounds),
@@ -593,6 +598,7 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
         cost_limit: c.task.cost_limit as f64,
     };
     cfg.cost_window = c.cost_window as usize;
+    cfg.input_limit = c.input_limit;
     let s = &c.schedule;
     cfg.schedule = ScheduleConfig {
         exploration_steps: s.exploration_steps as usize,

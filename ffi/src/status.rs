@@ -45,6 +45,8 @@ pub enum ites_status {
     ITES_UNKNOWN_NAME = 0x1D75_000B,
     /// A fixed capacity of the library is exhausted (e.g. too many agents in caller blocks).
     ITES_RESOURCE_LIMIT = 0x1D75_000C,
+    /// A finite input lies outside its accepted range (`config.input_limit`; costs below 0).
+    ITES_OUT_OF_RANGE = 0x1D75_000D,
 }
 
 abi_enum! {
@@ -62,6 +64,7 @@ abi_enum! {
         ITES_PANIC => c"panic",
         ITES_UNKNOWN_NAME => c"unknown name",
         ITES_RESOURCE_LIMIT => c"resource limit",
+        ITES_OUT_OF_RANGE => c"value out of range",
     }
 }
 
@@ -133,6 +136,7 @@ impl From<AgentError> for Fail {
             AgentError::Config { .. } => ITES_INVALID_CONFIG,
             AgentError::WrongLength { .. } => ITES_WRONG_LENGTH,
             AgentError::NonFinite { .. } => ITES_NON_FINITE,
+            AgentError::OutOfRange { .. } => ITES_OUT_OF_RANGE,
             AgentError::State(_) => ITES_BAD_STATE,
             AgentError::OutOfMemory { .. } => ITES_BUFFER_TOO_SMALL,
         };

@@ -209,10 +209,21 @@ fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
     b.begin_episode(&obs, &obs[..2], &g, Mode::Train).unwrap();
     assert!(matches!(a.act(&nan_obs, &obs[..2], &g, &mut act), Err(Error::NonFinite { .. })));
     assert!(matches!(a.act(&obs, &obs[..2], &g, &mut act[..1]), Err(Error::WrongLength { .. })));
+    // A single huge finite observation (1e38 in act, 1e20 in step) would overflow the
+    // networks into NaN for good: refused, naming the value, beyond `input_limit`.
+    let huge_obs = [0.1f32, 0.2, 1e38, 0.0];
+    assert!(matches!(
+        a.act(&huge_obs, &obs[..2], &g, &mut act),
+        Err(Error::OutOfRange { what: "obs", index: 2, .. })
+    ));
     let mut act_b = [0.0f32; 2];
     a.act(&obs, &obs[..2], &g, &mut act).unwrap();
     b.act(&obs, &obs[..2], &g, &mut act_b).unwrap();
     assert_eq!(act.map(f32::to_bits), act_b.map(f32::to_bits));
+    // A second act before the step would draw new noise: refused, the action untouched.
+    let mut again = [7.0f32; 2];
+    assert!(matches!(a.act(&obs, &obs[..2], &g, &mut again), Err(Error::State(_))));
+    assert_eq!(again, [7.0; 2]);
     let s2 = [0.2f32, 0.2, 0.1, 0.0];
     for bad in [
         Transition { reward: f32::NAN, cost: 0.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: false },
@@ -225,8 +236,19 @@ fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
         },
         Transition { reward: 0.0, cost: 0.0, next_obs: &s2[..3], next_achieved_goal: &s2[..2], done: false },
         Transition { reward: 0.0, cost: 0.0, next_obs: &nan_obs, next_achieved_goal: &s2[..2], done: false },
+        Transition { reward: 0.0, cost: -1.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: false },
+        Transition { reward: 1e7, cost: 0.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: false },
     ] {
         assert!(a.step(&bad).is_err());
+    }
+    let huge_s2 = [0.2f32, 0.2, 1e20, 0.0];
+    let huge =
+        Transition { reward: 0.0, cost: 0.0, next_obs: &huge_s2, next_achieved_goal: &s2[..2], done: false };
+    match a.step(&huge) {
+        Err(e @ Error::OutOfRange { what: "next_obs", index: 2, .. }) => {
+            assert!(e.to_string().contains("input_limit"), "{e}")
+        }
+        other => panic!("expected an out-of-range error, got {other:?}"),
     }
     let good = Transition { reward: 0.5, cost: 0.0, next_obs: &s2, next_achieved_goal: &s2[..2], done: true };
     a.step(&good).unwrap();
@@ -271,3 +293,30 @@ fn agent_digest_golden() {
 
 const AGENT_GOLDEN: u64 = 0xa114_13ea_1e88_18cb;
 const ACTIONS_GOLDEN: u64 = 0x58a8_772f_b892_5315;
+
+/// An episode longer than `task.episode_len` is refused at the step past it, and a raised
+/// `input_limit` lets larger values through.
+#[test]
+fn episode_length_and_input_limit_are_enforced() {
+    let mut cfg = tiny(Algo::Hrac);
+    cfg.task.episode_len = 5;
+    let mut agent = Agent::new(&cfg, 1).unwrap();
+    let (s, g) = ([0.1f32, 0.2, 0.0, 0.0], [1.0f32, 0.0]);
+    let mut a = [0.0f32; 2];
+    agent.begin_episode(&s, &s[..2], &g, Mode::Train).unwrap();
+    let tr = Transition { reward: 0.0, cost: 0.0, next_obs: &s, next_achieved_goal: &s[..2], done: false };
+    for _ in 0..5 {
+        agent.act(&s, &s[..2], &g, &mut a).unwrap();
+        agent.step(&tr).unwrap();
+    }
+    assert!(matches!(agent.act(&s, &s[..2], &g, &mut a), Err(Error::State(_))));
+
+    let big = [0.1f32, 0.2, 5e6, 0.0];
+    let mut agent = Agent::new(&tiny(Algo::Hrac), 1).unwrap();
+    assert!(matches!(agent.begin_episode(&big, &s[..2], &g, Mode::Train), Err(Error::OutOfRange { .. })));
+    let mut cfg = tiny(Algo::Hrac);
+    cfg.set("input_limit", "1e7").unwrap();
+    let mut agent = Agent::new(&cfg, 1).unwrap();
+    agent.begin_episode(&big, &s[..2], &g, Mode::Train).unwrap();
+    assert!(cfg.clone().set("input_limit", "0").is_err());
+}

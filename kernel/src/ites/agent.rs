@@ -11,7 +11,7 @@ use super::adjacency::Adjacency;
 use super::config::{Config, IntrinsicReward, Switches, Task};
 use super::controller::{Controller, Horizon, Step};
 use super::cost_model::CostModel;
-use super::error::{Error, check_input};
+use super::error::{Error, check_bounded, check_scalar};
 use super::manager::{Manager, Segment};
 use super::world_model::WorldModel;
 use crate::math::{AgentFpEnv, Rng};
@@ -350,10 +350,10 @@ impl Agent {
     }
 
     fn check_step_inputs(&self, obs: &[f32], ag: &[f32], g: &[f32]) -> Result<(), Error> {
-        let t = &self.cfg.task;
-        check_input("obs", obs, t.obs_dim)?;
-        check_input("achieved_goal", ag, t.goal_dim)?;
-        check_input("goal", g, t.goal_dim)
+        let (t, lim) = (&self.cfg.task, self.cfg.input_limit);
+        check_bounded("obs", obs, t.obs_dim, lim)?;
+        check_bounded("achieved_goal", ag, t.goal_dim, lim)?;
+        check_bounded("goal", g, t.goal_dim, lim)
     }
 
     /// Starts an episode from the host's first observation.
@@ -437,10 +437,23 @@ impl Agent {
     }
 
     /// Chooses the action for the current state into `action` (length `action_dim`).
+    ///
+    /// One `act` per `step`: a second `act` before the `step` of the first is refused (it
+    /// would draw new exploration noise, so a host retrying a call would get another action).
+    /// So is an `act` once the episode has run `task.episode_len` steps. An action that comes
+    /// out non-finite is an error and is not written.
     pub fn act(&mut self, obs: &[f32], ag: &[f32], g: &[f32], action: &mut [f32]) -> Result<ActInfo, Error> {
         AgentFpEnv::run(|| -> Result<ActInfo, Error> {
             if !self.ep.in_episode {
                 return Err(Error::State("act: no episode is running (call begin_episode)"));
+            }
+            if self.ep.awaiting_step {
+                return Err(Error::State("act: the last action has not been stepped yet (call step)"));
+            }
+            if self.ep.episode_steps >= self.cfg.task.episode_len {
+                return Err(Error::State(
+                    "act: the episode has run task.episode_len steps (end it with done, or raise task.episode_len)",
+                ));
             }
             self.check_step_inputs(obs, ag, g)?;
             let t = &self.cfg.task;
@@ -466,6 +479,9 @@ impl Agent {
                     &mut self.rng.explore_controller,
                     &mut self.ep.a,
                 );
+            }
+            if let Some(index) = self.ep.a.iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFinite { what: "action (the policy's output)", index });
             }
             action.copy_from_slice(&self.ep.a);
             self.ep.awaiting_step = true;
@@ -501,15 +517,12 @@ impl Agent {
             if !self.ep.awaiting_step {
                 return Err(Error::State("step: call act before step"));
             }
-            let t = &self.cfg.task;
-            check_input("next_obs", tr.next_obs, t.obs_dim)?;
-            check_input("next_achieved_goal", tr.next_achieved_goal, t.goal_dim)?;
-            if !tr.reward.is_finite() {
-                return Err(Error::NonFinite { what: "reward", index: 0 });
-            }
-            if !tr.cost.is_finite() {
-                return Err(Error::NonFinite { what: "cost", index: 0 });
-            }
+            let (t, lim) = (&self.cfg.task, self.cfg.input_limit);
+            check_bounded("next_obs", tr.next_obs, t.obs_dim, lim)?;
+            check_bounded("next_achieved_goal", tr.next_achieved_goal, t.goal_dim, lim)?;
+            check_scalar("reward", tr.reward, -lim, lim)?;
+            // A cost counts hazard contact: never negative.
+            check_scalar("cost", tr.cost, 0.0, lim)?;
             self.ep.awaiting_step = false;
             let (s2, ag2) = (tr.next_obs, tr.next_achieved_goal);
             let train = self.ep.mode == Mode::Train;
@@ -698,9 +711,9 @@ impl Agent {
     /// controller toward the subgoal (H_max steps). Non-finite input is an error.
     pub fn safety(&mut self, obs: &[f32], subgoal: &[f32]) -> Result<f32, Error> {
         AgentFpEnv::run(|| -> Result<f32, Error> {
-            let t = &self.cfg.task;
-            check_input("obs", obs, t.obs_dim)?;
-            check_input("subgoal", subgoal, t.goal_dim)?;
+            let (t, lim) = (&self.cfg.task, self.cfg.input_limit);
+            check_bounded("obs", obs, t.obs_dim, lim)?;
+            check_bounded("subgoal", subgoal, t.goal_dim, lim)?;
             let Some(cm) = &mut self.cost_model else {
                 return Err(Error::State("safety: this configuration has no cost model"));
             };

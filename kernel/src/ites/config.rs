@@ -320,6 +320,11 @@ pub struct Config {
     pub pid: PidConfig,
     /// Episodes averaged for the PID's J_c.
     pub cost_window: usize,
+    /// The largest magnitude accepted in any value handed to the agent (observations, goals,
+    /// subgoals, rewards; costs lie in `[0, input_limit]`). Larger finite values are refused
+    /// with an error naming the value: 1e20 in one observation overflows the networks into
+    /// ∞ and NaN and would poison every later action and update. Default 1e6.
+    pub input_limit: f32,
     pub schedule: ScheduleConfig,
 }
 
@@ -391,6 +396,9 @@ impl Preset {
         PRESETS[self as usize].name
     }
 }
+
+/// The presets' [`Config::input_limit`].
+pub const DEFAULT_INPUT_LIMIT: f32 = 1e6;
 
 /// A rate as the presets hold it: the single-precision value, as the C ABI's `float` fields
 /// carry it, so that a configuration made in C and one made in Rust agree bit for bit.
@@ -529,6 +537,7 @@ impl Config {
             },
             pid: PidConfig { cost_limit: task.cost_limit as f64, ..PidConfig::default() },
             cost_window: 10,
+            input_limit: DEFAULT_INPUT_LIMIT,
             schedule: ScheduleConfig {
                 exploration_steps: 10_000,
                 pretrain_rounds: 0,
@@ -781,6 +790,7 @@ impl Config {
             return Err(cfg("pid.cost_limit", format!("{} must be finite and ≥ 0", p.cost_limit)));
         }
         dim("cost_window", self.cost_window, 1, crate::rl::pid::MAX_D_DELAY)?;
+        pos("input_limit", self.input_limit, 1e30)?;
 
         let s = &self.schedule;
         dim("schedule.exploration_steps", s.exploration_steps, 0, 100_000_000)?;
@@ -849,6 +859,7 @@ const SETTABLE: &[Settable] = &[
     ("pid.kp", |c| Slot::Real(&mut c.pid.kp)),
     ("pid.ki", |c| Slot::Real(&mut c.pid.ki)),
     ("pid.kd", |c| Slot::Real(&mut c.pid.kd)),
+    ("input_limit", |c| Slot::Single(&mut c.input_limit)),
     ("schedule.exploration_steps", |c| Slot::Count(&mut c.schedule.exploration_steps)),
     ("schedule.pretrain_rounds", |c| Slot::Count(&mut c.schedule.pretrain_rounds)),
     ("schedule.eval_every_steps", |c| Slot::Count(&mut c.schedule.eval_every_steps)),

@@ -9,6 +9,8 @@ pub enum Error {
     WrongLength { what: &'static str, expected: usize, got: usize },
     /// A value is NaN or infinite.
     NonFinite { what: &'static str, index: usize },
+    /// A finite value lies outside its accepted range `[lo, hi]` (see `Config::input_limit`).
+    OutOfRange { what: &'static str, index: usize, value: f32, lo: f32, hi: f32 },
     /// The call is not valid in the agent's current state (e.g. `act` before `begin_episode`).
     State(&'static str),
     /// A caller-provided memory block is too small.
@@ -23,6 +25,9 @@ impl core::fmt::Display for Error {
                 write!(f, "{what} has length {got}, expected {expected}")
             }
             Error::NonFinite { what, index } => write!(f, "{what}[{index}] is not finite"),
+            Error::OutOfRange { what, index, value, lo, hi } => {
+                write!(f, "{what}[{index}] = {value:e} is outside [{lo:e}, {hi:e}] (config input_limit)")
+            }
             Error::State(m) => write!(f, "{m}"),
             Error::OutOfMemory { needed, given } => {
                 write!(f, "memory block of {given} bytes is too small: {needed} bytes needed")
@@ -46,6 +51,26 @@ pub fn check_input(what: &'static str, v: &[f32], expected: usize) -> Result<(),
     }
     if let Some(index) = v.iter().position(|x| !x.is_finite()) {
         return Err(Error::NonFinite { what, index });
+    }
+    Ok(())
+}
+
+/// [`check_input`], and every value within `±limit`.
+pub fn check_bounded(what: &'static str, v: &[f32], expected: usize, limit: f32) -> Result<(), Error> {
+    check_input(what, v, expected)?;
+    if let Some(index) = v.iter().position(|x| x.abs() > limit) {
+        return Err(Error::OutOfRange { what, index, value: v[index], lo: -limit, hi: limit });
+    }
+    Ok(())
+}
+
+/// A scalar input: finite and within `[lo, hi]`.
+pub fn check_scalar(what: &'static str, v: f32, lo: f32, hi: f32) -> Result<(), Error> {
+    if !v.is_finite() {
+        return Err(Error::NonFinite { what, index: 0 });
+    }
+    if !(lo..=hi).contains(&v) {
+        return Err(Error::OutOfRange { what, index: 0, value: v, lo, hi });
     }
     Ok(())
 }
