@@ -900,11 +900,14 @@ ites_status ites_algo_from_name(const char *name, uint32_t *out);
 size_t ites_env_count(void);
 
 /**
- * Copies the name of built-in environment `index` (< `ites_env_count()`) into `buf`
- * (NUL-terminated; `ITES_ENV_NAME_MAX` bytes always suffice); `*written` gets its length.
+ * Copies the name of built-in environment `index` (< `ites_env_count()`) into `buf`, with the
+ * convention of `ites_last_error`: `*written` gets the name's full length; `len == 0` only
+ * asks it (`buf` may be NULL then); a buffer too small gets a NUL-terminated prefix and
+ * `ITES_BUFFER_TOO_SMALL`. `ITES_ENV_NAME_MAX` bytes always suffice.
  *
  * # Safety
- * `buf` names `len` writable bytes; `written` points to a writable `size_t`.
+ * `buf` names `len` writable bytes (or is NULL with `len == 0`); `written` points to a
+ * writable `size_t`.
  */
 ites_status ites_env_name(size_t index, char *buf, size_t len, size_t *written);
 
@@ -1021,14 +1024,16 @@ const char *ites_status_str(uint32_t status);
 /**
  * Copies the calling thread's last-error message (UTF-8, NUL-terminated) into `buf`.
  *
- * `*written` receives the number of bytes copied, without the NUL. The message is empty if no
- * call on this thread has failed yet; successful calls leave it unchanged. A buffer of
- * `ITES_ERROR_MESSAGE_MAX` bytes always holds the whole message. If `len` is too small the
- * message is truncated (still NUL-terminated, `*written` set) and `ITES_BUFFER_TOO_SMALL`
- * returned; `len == 0` writes nothing.
+ * The convention of every text function: `*written` receives the message's full length in
+ * bytes, without the NUL, in every case; `len == 0` only asks that length (`buf` may be NULL
+ * then) and returns `ITES_OK`. Otherwise the message is copied, cut at a UTF-8 boundary to fit
+ * and NUL-terminated, and `ITES_BUFFER_TOO_SMALL` says it did not fit. The message is empty
+ * if no call on this thread has failed yet; successful calls leave it unchanged. A buffer of
+ * `ITES_ERROR_MESSAGE_MAX` bytes always holds the whole message. This call never changes the
+ * message.
  *
  * # Safety
- * `buf` points to `len` writable bytes; `written` to a `size_t`.
+ * `buf` points to `len` writable bytes (or is NULL with `len == 0`); `written` to a `size_t`.
  */
 ites_status ites_last_error(char *buf, size_t len, size_t *written);
 

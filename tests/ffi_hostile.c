@@ -198,9 +198,15 @@ int main(void) {
         char small[8];
         size_t n = 0;
         EXPECT(ITES_WRONG_LENGTH, ites_agent_act(agent, t.obs, 1, t.ag, 2, t.g, 2, t.action, 2, NULL));
+        size_t full = 0;
         EXPECT(ITES_BUFFER_TOO_SMALL, ites_last_error(small, sizeof small, &n));
-        CHECK(n == 7 && small[7] == '\0' && strncmp(small, "obs has", 7) == 0);
-        EXPECT(ITES_BUFFER_TOO_SMALL, ites_last_error(small, 0, &n));
+        /* *written is the full length; the buffer holds a NUL-terminated prefix. */
+        CHECK(n > 7 && small[7] == '\0' && strncmp(small, "obs has", 7) == 0);
+        /* Asking the length: NULL buffer, length 0. */
+        OK(ites_last_error(NULL, 0, &full));
+        CHECK(full == n);
+        OK(ites_last_error(small, 0, &full));
+        CHECK(full == n);
         CHECK(strcmp(ites_status_str(ITES_OK), "ok") == 0);
         CHECK(strcmp(ites_status_str(ITES_WRONG_LENGTH), "wrong length") == 0);
         CHECK(strcmp(ites_status_str(12345u), "unknown status") == 0);
@@ -224,6 +230,9 @@ int main(void) {
         EXPECT(ITES_INVALID_ARGUMENT, ites_env_reset(t.env, 5, 0, NULL, 0, NULL, 0, NULL, 0));
         EXPECT(ITES_INVALID_ARGUMENT, ites_env_name(ites_env_count(), name, sizeof name, &n));
         EXPECT(ITES_BUFFER_TOO_SMALL, ites_env_name(0, name, 3, &n));
+        CHECK(n == strlen("PointGoal1") && name[2] == '\0' && strncmp(name, "Po", 2) == 0);
+        OK(ites_env_name(0, NULL, 0, &n));
+        CHECK(n == strlen("PointGoal1"));
         OK(ites_env_name(0, name, sizeof name, &n));
         CHECK(n == strlen(name) && n > 0);
     }
@@ -267,6 +276,20 @@ int main(void) {
             badtr = tr;
             badtr.next_obs = nan_obs;
             EXPECT(ITES_NON_FINITE, ites_agent_step(agent, &badtr));
+            {
+                /* A huge finite value (1e20 would overflow the networks into NaN for good)
+                 * and a negative cost are refused too; the agent stays the twin's equal. */
+                float huge_obs[30];
+                memcpy(huge_obs, t.obs2, sizeof huge_obs);
+                huge_obs[3] = 1e20f;
+                badtr = tr;
+                badtr.next_obs = huge_obs;
+                EXPECT(ITES_OUT_OF_RANGE, ites_agent_step(agent, &badtr));
+                EXPECT_MESSAGE("next_obs[3]");
+                badtr = tr;
+                badtr.cost = -1.0f;
+                EXPECT(ITES_OUT_OF_RANGE, ites_agent_step(agent, &badtr));
+            }
             badtr = tr;
             badtr.next_achieved_goal_len = 1;
             EXPECT(ITES_WRONG_LENGTH, ites_agent_step(agent, &badtr));

@@ -103,11 +103,14 @@ pub extern "C" fn ites_env_count() -> usize {
     registry::names().len()
 }
 
-/// Copies the name of built-in environment `index` (< `ites_env_count()`) into `buf`
-/// (NUL-terminated; `ITES_ENV_NAME_MAX` bytes always suffice); `*written` gets its length.
+/// Copies the name of built-in environment `index` (< `ites_env_count()`) into `buf`, with the
+/// convention of `ites_last_error`: `*written` gets the name's full length; `len == 0` only
+/// asks it (`buf` may be NULL then); a buffer too small gets a NUL-terminated prefix and
+/// `ITES_BUFFER_TOO_SMALL`. `ITES_ENV_NAME_MAX` bytes always suffice.
 ///
 /// # Safety
-/// `buf` names `len` writable bytes; `written` points to a writable `size_t`.
+/// `buf` names `len` writable bytes (or is NULL with `len == 0`); `written` points to a
+/// writable `size_t`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ites_env_name(
     index: usize,
@@ -120,19 +123,16 @@ pub unsafe extern "C" fn ites_env_name(
         let name = names
             .get(index)
             .ok_or_else(|| fail!(ITES_INVALID_ARGUMENT, "index {index} is outside [0, {})", names.len()))?;
-        if buf.is_null() || written.is_null() {
+        if written.is_null() || (buf.is_null() && len > 0) {
             return Err(fail!(ITES_NULL_ARGUMENT, "buf or written is NULL"));
         }
-        if len <= name.len() {
-            return Err(fail!(ITES_BUFFER_TOO_SMALL, "`{name}` needs {} bytes", name.len() + 1));
+        // SAFETY: checked for NULL above; the lengths are the caller's contract.
+        match unsafe { crate::util::copy_text(name.as_bytes(), buf, len, written) } {
+            crate::util::TextCopy::Whole => Ok(()),
+            crate::util::TextCopy::Truncated => {
+                Err(fail!(ITES_BUFFER_TOO_SMALL, "`{name}` needs {} bytes", name.len() + 1))
+            }
         }
-        // SAFETY: `buf` has `len > name.len()` writable bytes by contract.
-        unsafe {
-            core::ptr::copy_nonoverlapping(name.as_ptr(), buf.cast::<u8>(), name.len());
-            *buf.add(name.len()) = 0;
-            *written = name.len();
-        }
-        Ok(())
     })
 }
 

@@ -256,36 +256,27 @@ pub extern "C" fn ites_status_str(status: u32) -> *const c_char {
 
 /// Copies the calling thread's last-error message (UTF-8, NUL-terminated) into `buf`.
 ///
-/// `*written` receives the number of bytes copied, without the NUL. The message is empty if no
-/// call on this thread has failed yet; successful calls leave it unchanged. A buffer of
-/// `ITES_ERROR_MESSAGE_MAX` bytes always holds the whole message. If `len` is too small the
-/// message is truncated (still NUL-terminated, `*written` set) and `ITES_BUFFER_TOO_SMALL`
-/// returned; `len == 0` writes nothing.
+/// The convention of every text function: `*written` receives the message's full length in
+/// bytes, without the NUL, in every case; `len == 0` only asks that length (`buf` may be NULL
+/// then) and returns `ITES_OK`. Otherwise the message is copied, cut at a UTF-8 boundary to fit
+/// and NUL-terminated, and `ITES_BUFFER_TOO_SMALL` says it did not fit. The message is empty
+/// if no call on this thread has failed yet; successful calls leave it unchanged. A buffer of
+/// `ITES_ERROR_MESSAGE_MAX` bytes always holds the whole message. This call never changes the
+/// message.
 ///
 /// # Safety
-/// `buf` points to `len` writable bytes; `written` to a `size_t`.
+/// `buf` points to `len` writable bytes (or is NULL with `len == 0`); `written` to a `size_t`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ites_last_error(buf: *mut c_char, len: usize, written: *mut usize) -> ites_status {
-    if buf.is_null() || written.is_null() {
-        // Keep the message: this call is about reading it.
+    if written.is_null() || (buf.is_null() && len > 0) {
         return ITES_NULL_ARGUMENT;
-    }
-    if len == 0 {
-        return ITES_BUFFER_TOO_SMALL;
     }
     MESSAGE.with(|m| {
         let Ok(m) = m.try_borrow() else { return ITES_PANIC };
-        let mut n = m.len.min(len - 1);
-        // Do not cut a UTF-8 sequence in half.
-        while n > 0 && n < m.len && (m.bytes[n] & 0xC0) == 0x80 {
-            n -= 1;
+        // SAFETY: the caller's contract, checked for NULL above.
+        match unsafe { crate::util::copy_text(&m.bytes[..m.len], buf, len, written) } {
+            crate::util::TextCopy::Whole => ITES_OK,
+            crate::util::TextCopy::Truncated => ITES_BUFFER_TOO_SMALL,
         }
-        // SAFETY: `buf` has `len > n` writable bytes by the caller's contract.
-        unsafe {
-            core::ptr::copy_nonoverlapping(m.bytes.as_ptr(), buf.cast::<u8>(), n);
-            *buf.add(n) = 0;
-            *written = n;
-        }
-        if n < m.len { ITES_BUFFER_TOO_SMALL } else { ITES_OK }
     })
 }

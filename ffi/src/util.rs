@@ -115,3 +115,36 @@ pub(crate) unsafe fn write_out<T>(p: *mut T, v: T, what: &str) -> Result<(), Fai
     unsafe { p.write(v) };
     Ok(())
 }
+
+/// Whether a text fitted its buffer ([`copy_text`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum TextCopy {
+    /// The whole text was copied, or only its length was asked (`len == 0`).
+    Whole,
+    /// The buffer was too small: a prefix was copied.
+    Truncated,
+}
+
+/// The text functions' one convention: `*written` receives the text's full length in bytes
+/// (without the NUL) in every case; `len == 0` only asks that length (`buf` may be NULL then);
+/// otherwise the text is copied into `buf`, cut at a UTF-8 boundary to fit, NUL-terminated.
+///
+/// # Safety
+/// `written` is valid for a write; `buf` names `len` writable bytes when `len > 0`.
+pub(crate) unsafe fn copy_text(text: &[u8], buf: *mut c_char, len: usize, written: *mut usize) -> TextCopy {
+    // SAFETY: caller's contract.
+    unsafe { *written = text.len() };
+    if len == 0 {
+        return TextCopy::Whole;
+    }
+    let mut n = text.len().min(len - 1);
+    while n > 0 && n < text.len() && (text[n] & 0xC0) == 0x80 {
+        n -= 1;
+    }
+    // SAFETY: `buf` has `len > n` writable bytes by the caller's contract.
+    unsafe {
+        core::ptr::copy_nonoverlapping(text.as_ptr(), buf.cast::<u8>(), n);
+        *buf.add(n) = 0;
+    }
+    if n < text.len() { TextCopy::Truncated } else { TextCopy::Whole }
+}
