@@ -339,6 +339,9 @@ fn png_is_valid_and_decodes_to_the_image() {
 fn every_registered_environment_renders() {
     assert!(matches!(registry::make("NoSuchEnv"), Err(ites::sim::SimError::UnknownEnv(_))));
     for name in registry::names() {
+        // Names match without regard to ASCII case; the spec keeps the registered spelling.
+        let lower = registry::make(&name.to_ascii_lowercase()).unwrap();
+        assert_eq!(lower.spec().name, *name);
         assert!(!registry::description(name).unwrap().is_empty());
         let mut env = registry::make(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(env.spec().name, *name);

@@ -7,6 +7,7 @@
 //!     assert_eq!(env.spec().name, *name);
 //! }
 //! assert!(registry::make("NoSuchEnv").is_err());
+//! assert_eq!(registry::make("pointgoal1").unwrap().spec().name, "PointGoal1");
 //! ```
 
 use super::ant_maze::{Maze, SafeAntMaze};
@@ -98,7 +99,7 @@ pub const ENVS: [Entry; 9] = [
     },
     Entry {
         name: "HazardReach",
-        description: "small test task: a point mass reaches a goal past a circular hazard, 60 steps",
+        description: "small test task: a point mass reaches a goal past a circular hazard, 80 steps",
         build: || Box::new(HazardReach::new()),
         family: Family::HazardReach,
     },
@@ -122,7 +123,10 @@ pub fn names() -> &'static [&'static str] {
 
 /// The row of the environment called `name`.
 pub fn entry(name: &str) -> Result<&'static Entry, SimError> {
-    ENVS.iter().find(|e| e.name == name).ok_or_else(|| SimError::UnknownEnv(name.to_string()))
+    // Names match without regard to ASCII case, as preset and algorithm names do.
+    ENVS.iter()
+        .find(|e| e.name.eq_ignore_ascii_case(name))
+        .ok_or_else(|| SimError::UnknownEnv(name.to_string()))
 }
 
 /// Builds the environment called `name` (with its default settings). Call
