@@ -252,6 +252,11 @@ enum ites_status
    * A finite input lies outside its accepted range (`config.input_limit`; costs below 0).
    */
   ITES_OUT_OF_RANGE = 494206989,
+  /**
+   * The agent's memory cannot be had: more than `config.memory_limit`, or more than the
+   * system gives (the message says how many bytes).
+   */
+  ITES_OUT_OF_MEMORY = 494206990,
 };
 #ifndef __cplusplus
 typedef uint32_t ites_status;
@@ -508,6 +513,11 @@ typedef struct ites_config {
    * Default 1e6.
    */
   float input_limit;
+  /**
+   * The most heap bytes the agent may take (`ites_agent_memory_size` without the block
+   * overhead); a larger agent gets `ITES_OUT_OF_MEMORY` at creation. 0: no limit.
+   */
+  uint64_t memory_limit;
 } ites_config;
 
 /**

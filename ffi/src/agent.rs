@@ -239,7 +239,7 @@ pub unsafe extern "C" fn ites_agent_create_in(
         let (made, used) = {
             let scope = ArenaScope::enter(base, block_len);
             let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                Agent::new(&cfg, seed)
+                Agent::new_reserved(&cfg, seed)
                     .map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
             }));
             (made, scope.used())

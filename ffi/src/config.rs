@@ -294,6 +294,9 @@ pub struct ites_config {
     /// subgoals, rewards; costs in `[0, input_limit]`); larger ones get `ITES_OUT_OF_RANGE`.
     /// Default 1e6.
     pub input_limit: f32,
+    /// The most heap bytes the agent may take (`ites_agent_memory_size` without the block
+    /// overhead); a larger agent gets `ITES_OUT_OF_MEMORY` at creation. 0: no limit.
+    pub memory_limit: u64,
 }
 
 fn layers_to_c(h: &[usize]) -> ites_layers {
@@ -498,6 +501,7 @@ pub(crate) fn config_to_c(c: &Config, preset: Preset) -> ites_config {
         },
         cost_window: sat(c.cost_window),
         input_limit: c.input_limit,
+        memory_limit: c.memory_limit as u64,
         schedule: ites_schedule {
             exploration_steps: sat(c.schedule.exploration_steps),
             pretrain_rounds: sat(c.schedule.pretrain_rounds),
@@ -599,6 +603,7 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
     };
     cfg.cost_window = c.cost_window as usize;
     cfg.input_limit = c.input_limit;
+    cfg.memory_limit = usize::try_from(c.memory_limit).unwrap_or(usize::MAX);
     let s = &c.schedule;
     cfg.schedule = ScheduleConfig {
         exploration_steps: s.exploration_steps as usize,

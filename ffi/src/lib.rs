@@ -73,7 +73,7 @@ mod testing {
         let slot = crate::alloc::register(base, 1).ok()?;
         let used = {
             let scope = crate::alloc::ArenaScope::enter(base, 1);
-            let agent = kernel::ites::Agent::new(config, seed).ok();
+            let agent = kernel::ites::Agent::new_reserved(config, seed).ok();
             let h = agent.map(Box::new);
             let used = scope.used();
             drop(scope);

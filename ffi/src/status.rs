@@ -47,6 +47,9 @@ pub enum ites_status {
     ITES_RESOURCE_LIMIT = 0x1D75_000C,
     /// A finite input lies outside its accepted range (`config.input_limit`; costs below 0).
     ITES_OUT_OF_RANGE = 0x1D75_000D,
+    /// The agent's memory cannot be had: more than `config.memory_limit`, or more than the
+    /// system gives (the message says how many bytes).
+    ITES_OUT_OF_MEMORY = 0x1D75_000E,
 }
 
 abi_enum! {
@@ -65,6 +68,7 @@ abi_enum! {
         ITES_UNKNOWN_NAME => c"unknown name",
         ITES_RESOURCE_LIMIT => c"resource limit",
         ITES_OUT_OF_RANGE => c"value out of range",
+        ITES_OUT_OF_MEMORY => c"out of memory",
     }
 }
 
@@ -138,7 +142,7 @@ impl From<AgentError> for Fail {
             AgentError::NonFinite { .. } => ITES_NON_FINITE,
             AgentError::OutOfRange { .. } => ITES_OUT_OF_RANGE,
             AgentError::State(_) => ITES_BAD_STATE,
-            AgentError::OutOfMemory { .. } => ITES_BUFFER_TOO_SMALL,
+            AgentError::OutOfMemory { .. } => ITES_OUT_OF_MEMORY,
         };
         fail_with(status, format_args!("{e}"))
     }

@@ -82,7 +82,7 @@ fn status_strings_cover_every_status() {
         assert!(seen.insert(text), "duplicate description {text}");
         assert!(s == ites_status::ITES_OK || (s as u32) >> 16 == 0x1D75, "{s:?} outside the ites range");
     }
-    for v in [1, 0x1D75_0000, 0x1D75_000E, u32::MAX] {
+    for v in [1, 0x1D75_0000, 0x1D75_000F, u32::MAX] {
         // SAFETY: a static NUL-terminated string.
         assert_eq!(unsafe { CStr::from_ptr(ites_status_str(v)) }.to_str(), Ok("unknown status"));
     }
@@ -154,6 +154,7 @@ fn every_c_enum_value_is_pinned() {
             (ITES_UNKNOWN_NAME, 0x1D75_000B, "unknown name"),
             (ITES_RESOURCE_LIMIT, 0x1D75_000C, "resource limit"),
             (ITES_OUT_OF_RANGE, 0x1D75_000D, "value out of range"),
+            (ITES_OUT_OF_MEMORY, 0x1D75_000E, "out of memory"),
         ],
         &header,
         |s, text| {

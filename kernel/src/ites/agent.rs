@@ -290,9 +290,37 @@ impl PartSizes {
 
 impl Agent {
     /// Creates the agent: validates the configuration and allocates everything.
+    ///
+    /// The memory comes first: the agent needs [`Agent::memory_bytes`] bytes; more than
+    /// `cfg.memory_limit` (when set) is refused, and so is an amount the system cannot give:
+    /// the whole amount is reserved in one block and released before anything is built, so a
+    /// memory or address-space limit is met with [`Error::OutOfMemory`] rather than an abort
+    /// halfway through. (Another thread taking the memory between the two could still make
+    /// the building fail; on Linux with overcommit the pages are only promised, not touched.)
     pub fn new(cfg: &Config, seed: u64) -> Result<Agent, Error> {
+        cfg.validate()?;
+        let needed = Agent::memory_bytes(cfg);
+        if cfg.memory_limit > 0 && needed > cfg.memory_limit {
+            return Err(Error::OutOfMemory { needed, limit: Some(cfg.memory_limit) });
+        }
+        // The parts' blocks, with room for the allocator's own rounding.
+        let mut probe: Vec<u8> = Vec::new();
+        if probe.try_reserve_exact(needed.saturating_add(needed / 64 + (1 << 20))).is_err() {
+            return Err(Error::OutOfMemory { needed, limit: None });
+        }
+        drop(probe);
+        Agent::new_reserved(cfg, seed)
+    }
+
+    /// [`Agent::new`] without the reservation: for a caller that has set the memory aside
+    /// itself (an agent built inside a caller-provided block). `cfg.memory_limit` still holds.
+    pub fn new_reserved(cfg: &Config, seed: u64) -> Result<Agent, Error> {
         AgentFpEnv::run(|| -> Result<Agent, Error> {
             cfg.validate()?;
+            let needed = Agent::memory_bytes(cfg);
+            if cfg.memory_limit > 0 && needed > cfg.memory_limit {
+                return Err(Error::OutOfMemory { needed, limit: Some(cfg.memory_limit) });
+            }
             let sw = cfg.switches();
             let t = &cfg.task;
             let mut init = Rng::stream(seed, "init");

@@ -325,6 +325,9 @@ pub struct Config {
     /// with an error naming the value: 1e20 in one observation overflows the networks into
     /// ∞ and NaN and would poison every later action and update. Default 1e6.
     pub input_limit: f32,
+    /// The most heap bytes an agent of this configuration may take (`Agent::memory_bytes`);
+    /// a larger agent is refused at creation. 0: no limit of the agent's own.
+    pub memory_limit: usize,
     pub schedule: ScheduleConfig,
 }
 
@@ -538,6 +541,7 @@ impl Config {
             pid: PidConfig { cost_limit: task.cost_limit as f64, ..PidConfig::default() },
             cost_window: 10,
             input_limit: DEFAULT_INPUT_LIMIT,
+            memory_limit: 0,
             schedule: ScheduleConfig {
                 exploration_steps: 10_000,
                 pretrain_rounds: 0,
@@ -860,6 +864,7 @@ const SETTABLE: &[Settable] = &[
     ("pid.ki", |c| Slot::Real(&mut c.pid.ki)),
     ("pid.kd", |c| Slot::Real(&mut c.pid.kd)),
     ("input_limit", |c| Slot::Single(&mut c.input_limit)),
+    ("memory_limit", |c| Slot::Count(&mut c.memory_limit)),
     ("schedule.exploration_steps", |c| Slot::Count(&mut c.schedule.exploration_steps)),
     ("schedule.pretrain_rounds", |c| Slot::Count(&mut c.schedule.pretrain_rounds)),
     ("schedule.eval_every_steps", |c| Slot::Count(&mut c.schedule.eval_every_steps)),

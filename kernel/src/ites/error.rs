@@ -13,8 +13,9 @@ pub enum Error {
     OutOfRange { what: &'static str, index: usize, value: f32, lo: f32, hi: f32 },
     /// The call is not valid in the agent's current state (e.g. `act` before `begin_episode`).
     State(&'static str),
-    /// A caller-provided memory block is too small.
-    OutOfMemory { needed: usize, given: usize },
+    /// The agent needs `needed` bytes: more than the configured `memory_limit` (`Some`), or
+    /// more than the system could give (`None`).
+    OutOfMemory { needed: usize, limit: Option<usize> },
 }
 
 impl core::fmt::Display for Error {
@@ -29,8 +30,11 @@ impl core::fmt::Display for Error {
                 write!(f, "{what}[{index}] = {value:e} is outside [{lo:e}, {hi:e}] (config input_limit)")
             }
             Error::State(m) => write!(f, "{m}"),
-            Error::OutOfMemory { needed, given } => {
-                write!(f, "memory block of {given} bytes is too small: {needed} bytes needed")
+            Error::OutOfMemory { needed, limit: Some(limit) } => {
+                write!(f, "the agent needs {needed} bytes, more than config memory_limit = {limit}")
+            }
+            Error::OutOfMemory { needed, limit: None } => {
+                write!(f, "the agent needs {needed} bytes and the system could not provide them")
             }
         }
     }

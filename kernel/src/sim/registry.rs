@@ -155,7 +155,7 @@ mod tests {
             assert!(!NAMES[..i].contains(a), "{a} has two rows");
             assert_eq!(entry(a).unwrap().name, *a);
         }
-        for e in [entry("NoSuchEnv").err(), family("pointgoal1").err(), description("").err()] {
+        for e in [entry("NoSuchEnv").err(), family("PointGoal").err(), description("").err()] {
             assert!(matches!(e, Some(SimError::UnknownEnv(_))), "{e:?}");
         }
     }
