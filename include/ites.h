@@ -315,7 +315,8 @@ typedef struct ites_task {
    */
   float cost_limit;
   /**
-   * Nonzero: the controller sees the robot's xy (zero: `obs[0..2]` are zeroed for it).
+   * Nonzero: the controller sees its achieved-goal coordinates (zero: the observation values
+   * at `goal_in_obs`, the robot's xy on the built-in tasks, are zeroed for it).
    */
   uint8_t controller_sees_xy;
   /**

@@ -131,7 +131,8 @@ pub struct ites_task {
     pub episode_len: u32,
     /// The episode cost limit d.
     pub cost_limit: f32,
-    /// Nonzero: the controller sees the robot's xy (zero: `obs[0..2]` are zeroed for it).
+    /// Nonzero: the controller sees its achieved-goal coordinates (zero: the observation values
+    /// at `goal_in_obs`, the robot's xy on the built-in tasks, are zeroed for it).
     pub controller_sees_xy: u8,
     /// Symmetric action bound per dimension (`|a_i| <= action_scale[i]`), `action_dim` used.
     pub action_scale: [f32; ITES_MAX_ACTION_DIM],

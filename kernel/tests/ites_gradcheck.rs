@@ -99,7 +99,7 @@ fn imagined_safety_gradient_matches_finite_differences() {
     let mut actor = Actor::new(OBS + GOAL, &[8, 8], &scale, AdamConfig::new(1e-3), n, 1 + h, &mut rng);
     let mut wm = world_model(&mut rng, n, h);
     let mut cm = cost_model(&mut rng, n);
-    let mut img = Imagination::new(OBS, GOAL, ACT, &[0, 1], ControllerView::new(false), h, n);
+    let mut img = Imagination::new(OBS, GOAL, ACT, &[0, 1], ControllerView::new(false, &[0, 1]), h, n);
     let mut data = Rng::stream(9, "gradcheck.batch");
     let s0: Vec<f32> = (0..n * OBS).map(|_| data.range_f32(-1.0, 1.0)).collect();
     let g0: Vec<f32> = (0..n * GOAL).map(|_| data.range_f32(-0.5, 0.5)).collect();

@@ -196,7 +196,8 @@ pub struct Task {
     pub action_scale: Vec<f32>,
     /// Observation indices of the achieved goal (`phi(s)`).
     pub goal_in_obs: Vec<usize>,
-    /// Whether the controller sees the robot's xy (false: obs[0..2] are zeroed for it).
+    /// Whether the controller sees its achieved-goal coordinates (false: the observation
+    /// values at `goal_in_obs`, the robot's xy on the built-in tasks, are zeroed for it).
     pub controller_sees_xy: bool,
     /// Relative subgoal range per goal dimension.
     pub subgoal_scale: Vec<f32>,
@@ -696,12 +697,6 @@ impl Config {
                     format!("index {i} is outside the observation (< {})", t.obs_dim),
                 ));
             }
-        }
-        if !t.controller_sees_xy && t.obs_dim < 2 {
-            return Err(cfg(
-                "task.controller_sees_xy",
-                "false needs an observation of at least 2 values".into(),
-            ));
         }
         len("task.subgoal_scale", t.subgoal_scale.len(), t.goal_dim)?;
         for &s in &t.subgoal_scale {
