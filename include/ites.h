@@ -704,7 +704,9 @@ uint32_t ites_version_number(void);
 /**
  * The size of the block `ites_agent_create_in` needs for `*config` (an upper bound that
  * covers the agent's parts, the padding and temporaries of its creation and the handle).
- * `ites_agent_create` allocates about the same from the heap.
+ * `ites_agent_create` allocates about the same from the heap. The count itself allocates
+ * nothing; reading the C configuration makes a short-lived copy of it (its few small
+ * vectors of widths and scales).
  *
  * # Safety
  * `config` points to a readable `ites_config`; `bytes` to a writable `size_t`.

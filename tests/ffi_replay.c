@@ -120,8 +120,18 @@ int main(void) {
         /* The size is tight: a block (of the same alignment) one byte smaller than what was
          * used is refused, one of exactly that size works. */
         EXPECT(ITES_BUFFER_TOO_SMALL, ites_agent_create_in(&cfg, 21, block2, used - 1, &e));
-        EXPECT_MESSAGE("bytes needed");
+        EXPECT_MESSAGE("bytes are enough");
         CHECK(e == NULL);
+        {
+            /* The size the message names is one that works. */
+            char msg[ITES_ERROR_MESSAGE_MAX];
+            size_t n = 0, named = 0;
+            const char *at;
+            OK(ites_last_error(msg, sizeof msg, &n));
+            at = strstr(msg, "small: ");
+            CHECK(at != NULL && sscanf(at, "small: %zu bytes", &named) == 1);
+            CHECK(named >= used && named <= need);
+        }
         OK(ites_agent_create_in(&cfg, 21, block2, used, &e));
         ites_agent_free(e);
     }

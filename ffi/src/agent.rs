@@ -141,7 +141,9 @@ pub const ITES_BLOCK_ALIGN: usize = 64;
 
 /// The size of the block `ites_agent_create_in` needs for `*config` (an upper bound that
 /// covers the agent's parts, the padding and temporaries of its creation and the handle).
-/// `ites_agent_create` allocates about the same from the heap.
+/// `ites_agent_create` allocates about the same from the heap. The count itself allocates
+/// nothing; reading the C configuration makes a short-lived copy of it (its few small
+/// vectors of widths and scales).
 ///
 /// # Safety
 /// `config` points to a readable `ites_config`; `bytes` to a writable `size_t`.
@@ -212,11 +214,13 @@ pub unsafe extern "C" fn ites_agent_create_in(
         // active, so its heap copy does not use block space.
         let cfg = unsafe { read_config(config)? };
         let lower = cfg.memory_bytes();
+        // The size that always suffices (what `ites_agent_memory_size` reports).
+        let enough = alloc::arena_bytes_for(lower) + ITES_BLOCK_ALIGN;
         if block_len < lower {
             return Err(fail!(
                 ITES_BUFFER_TOO_SMALL,
-                "memory block of {block_len} bytes is too small: at least {lower} bytes needed \
-                 (ites_agent_memory_size gives the size to use)"
+                "memory block of {block_len} bytes is too small: {enough} bytes are enough \
+                 (ites_agent_memory_size), the agent's parts alone take {lower}"
             ));
         }
         let base = block as usize;
@@ -266,7 +270,9 @@ pub unsafe extern "C" fn ites_agent_create_in(
                 alloc::unregister(slot);
                 Err(fail!(
                     ITES_BUFFER_TOO_SMALL,
-                    "memory block of {block_len} bytes is too small: {used} bytes needed"
+                    "memory block of {block_len} bytes is too small: {} bytes are enough \
+                     (ites_agent_memory_size)",
+                    enough.max(used)
                 ))
             }
             Err(e) => {

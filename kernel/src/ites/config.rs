@@ -749,12 +749,17 @@ impl Config {
             return Err(cfg("world_model.holdout_ratio", format!("{} is outside (0, 1)", w.holdout_ratio)));
         }
         dim("world_model.max_epochs_since_update", w.max_epochs_since_update, 1, 1000)?;
+        dim("world_model.capacity", w.capacity, 2, 100_000_000)?;
         if let WmSchedule::Budget { epochs, samples } = w.schedule {
             dim("world_model.schedule.epochs", epochs, 1, 100_000)?;
-            dim("world_model.schedule.samples", samples, 2, w.capacity.max(2))?;
+            if samples < 2 || samples > w.capacity {
+                return Err(cfg(
+                    "world_model.schedule.samples",
+                    format!("{samples} is outside [2, world_model.capacity = {}]", w.capacity),
+                ));
+            }
         }
         dim("world_model.train_every_episodes", w.train_every_episodes, 1, 1_000_000)?;
-        dim("world_model.capacity", w.capacity, 2, 100_000_000)?;
 
         let a = &self.adjacency;
         dim("adjacency.max_cells", a.max_cells, 2, 20_000)?;
@@ -795,7 +800,7 @@ impl Config {
         dim("schedule.exploration_steps", s.exploration_steps, 0, 100_000_000)?;
         dim("schedule.pretrain_rounds", s.pretrain_rounds, 0, 100_000)?;
         dim("schedule.cm_pretrain_iterations", s.cm_pretrain_iterations, 0, 1_000_000)?;
-        dim("schedule.eval_every_steps", s.eval_every_steps, 1, usize::MAX)?;
+        dim("schedule.eval_every_steps", s.eval_every_steps, 1, u32::MAX as usize)?;
         dim("schedule.eval_episodes", s.eval_episodes, 1, 100_000)?;
         Ok(())
     }
@@ -911,6 +916,9 @@ mod tests {
             ("cost_model.lr", Box::new(|c| c.cost_model.lr = -1.0)),
             ("task.action_scale", Box::new(|c| c.task.action_scale.pop().map(|_| ()).unwrap_or(()))),
             ("pid.alpha_p", Box::new(|c| c.pid.alpha_p = 1.5)),
+            // A capacity too small is named as itself, not as the schedule that depends on it.
+            ("world_model.capacity", Box::new(|c| c.world_model.capacity = 1)),
+            ("world_model.schedule.samples", Box::new(|c| c.world_model.capacity = 100)),
         ];
         for (field, mutate) in cases {
             let mut c = base.clone();
