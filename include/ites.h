@@ -582,7 +582,8 @@ typedef struct ites_update_report {
    */
   uint64_t episodes;
   /**
-   * lambda of the PID Lagrangian.
+   * lambda of the PID Lagrangian (from Python's ctypes, a keyword there:
+   * `getattr(report, "lambda")`).
    */
   double lambda;
   uint32_t pretrain_rounds;
@@ -611,6 +612,11 @@ typedef struct ites_update_report {
    * The host should run evaluation episodes now.
    */
   bool eval_due;
+  /**
+   * A training episode had ended and its training ran; false: the call came at another
+   * time (mid-episode, after an evaluation episode, twice) and did nothing.
+   */
+  bool ran;
 } ites_update_report;
 
 /**
@@ -888,6 +894,19 @@ ites_status ites_config_default(uint32_t preset,
  * `config` points to a readable `ites_config`.
  */
 ites_status ites_config_validate(const struct ites_config *config);
+
+/**
+ * Scales `config->schedule` to a run of `steps` agent steps, as `ites train` does: the random
+ * warm-up at most a tenth of the run, at most 5 pretraining rounds, an evaluation due at
+ * least 6 times, at most 10 evaluation episodes. A preset's schedule is the reference's, for
+ * runs of millions of steps (10 000 warm-up steps, an evaluation every 30 000 steps); a host
+ * with a smaller budget calls this after `ites_config_default`. The configuration must be
+ * valid; only its schedule changes.
+ *
+ * # Safety
+ * `config` points to a readable and writable `ites_config`.
+ */
+ites_status ites_config_schedule_for_steps(struct ites_config *config, uint64_t steps);
 
 /**
  * The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `safety-gym-small`,

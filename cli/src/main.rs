@@ -178,11 +178,7 @@ fn run_config(a: &TrainArgs) -> Result<(Config, u64, Preset), String> {
     let steps = a.steps.unwrap_or(default_steps(preset));
     let mut cfg = Config::preset(preset, algo, task_from_spec(env.spec()));
     if !a.reference_schedule {
-        let s = &mut cfg.schedule;
-        s.exploration_steps = s.exploration_steps.min((steps / 10) as usize);
-        s.pretrain_rounds = s.pretrain_rounds.min(5);
-        s.eval_every_steps = s.eval_every_steps.min(((steps / 6) as usize).max(1));
-        s.eval_episodes = s.eval_episodes.min(10);
+        cfg.scale_schedule_to(steps);
     }
     if let Some(e) = a.eval_every {
         cfg.schedule.eval_every_steps = e as usize;

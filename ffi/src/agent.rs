@@ -85,7 +85,8 @@ pub struct ites_update_report {
     pub total_steps: u64,
     /// Learning episodes so far.
     pub episodes: u64,
-    /// lambda of the PID Lagrangian.
+    /// lambda of the PID Lagrangian (from Python's ctypes, a keyword there:
+    /// `getattr(report, "lambda")`).
     pub lambda: f64,
     pub pretrain_rounds: u32,
     pub cost_model_iterations: u32,
@@ -107,6 +108,9 @@ pub struct ites_update_report {
     pub adjacency_trained: bool,
     /// The host should run evaluation episodes now.
     pub eval_due: bool,
+    /// A training episode had ended and its training ran; false: the call came at another
+    /// time (mid-episode, after an evaluation episode, twice) and did nothing.
+    pub ran: bool,
 }
 
 fn report_to_c(r: &UpdateReport) -> ites_update_report {
@@ -132,6 +136,7 @@ fn report_to_c(r: &UpdateReport) -> ites_update_report {
         world_model_trained: r.world_model_trained,
         adjacency_trained: r.adjacency_trained,
         eval_due: r.eval_due,
+        ran: r.ran,
     }
 }
 

@@ -670,6 +670,29 @@ pub unsafe extern "C" fn ites_config_validate(config: *const ites_config) -> ite
     guard(|| unsafe { read_config(config) }.map(|_| ()))
 }
 
+/// Scales `config->schedule` to a run of `steps` agent steps, as `ites train` does: the random
+/// warm-up at most a tenth of the run, at most 5 pretraining rounds, an evaluation due at
+/// least 6 times, at most 10 evaluation episodes. A preset's schedule is the reference's, for
+/// runs of millions of steps (10 000 warm-up steps, an evaluation every 30 000 steps); a host
+/// with a smaller budget calls this after `ites_config_default`. The configuration must be
+/// valid; only its schedule changes.
+///
+/// # Safety
+/// `config` points to a readable and writable `ites_config`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_config_schedule_for_steps(config: *mut ites_config, steps: u64) -> ites_status {
+    guard(|| {
+        // SAFETY: caller's contract.
+        let mut cfg = unsafe { read_config(config)? };
+        cfg.scale_schedule_to(steps);
+        // SAFETY: checked readable above; writable by the caller's contract.
+        let c = unsafe { &mut *config };
+        let preset = decode::<ites_preset>("preset", c.preset, ITES_INVALID_CONFIG)?.to_kernel();
+        c.schedule = config_to_c(&cfg, preset).schedule;
+        Ok(())
+    })
+}
+
 /// The `ites_preset` called `name` (`antmaze`, `pusher`, `safety-gym`, `safety-gym-small`,
 /// `small`, `tiny`; any case).
 ///

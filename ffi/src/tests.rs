@@ -481,3 +481,29 @@ fn caller_blocks_are_reusable_after_free() {
         ites_agent_free(b);
     }
 }
+
+/// `ites_config_schedule_for_steps` gives the schedule `ites train` uses for a budget, and
+/// changes nothing else.
+#[test]
+fn schedule_for_steps_is_the_cli_schedule() {
+    let task = pointgoal_task();
+    let mut c = default_config(ITES_PRESET_SAFETY_GYM as u32, ITES_ALGO_ITES as u32, &task);
+    let before = testing::config_of(&c).unwrap();
+    // SAFETY: a valid, writable config.
+    assert_eq!(unsafe { ites_config_schedule_for_steps(&mut c, 20_000) }, ites_status::ITES_OK);
+    let mut want = before.clone();
+    want.scale_schedule_to(20_000);
+    assert_eq!(testing::config_of(&c).as_ref(), Ok(&want));
+    let s = &c.schedule;
+    assert_eq!(
+        (s.exploration_steps, s.pretrain_rounds, s.eval_every_steps, s.eval_episodes),
+        (2_000, 5, 3_333, 10)
+    );
+    assert_ne!(before.schedule, want.schedule);
+    // An invalid configuration is refused and left as it was.
+    c.controller.td3.gamma = 2.0;
+    let copy = c;
+    // SAFETY: as above.
+    assert_eq!(unsafe { ites_config_schedule_for_steps(&mut c, 100) }, ites_status::ITES_INVALID_CONFIG);
+    assert_eq!(format!("{copy:?}"), format!("{c:?}"));
+}

@@ -95,6 +95,7 @@ fn episodes(
             }
         }
         let rep = agent.update().unwrap();
+        assert!(rep.ran, "an episode end trains");
         after_update(agent, rep, &env.s);
     }
     h
@@ -304,6 +305,8 @@ fn episode_length_and_input_limit_are_enforced() {
     let (s, g) = ([0.1f32, 0.2, 0.0, 0.0], [1.0f32, 0.0]);
     let mut a = [0.0f32; 2];
     agent.begin_episode(&s, &s[..2], &g, Mode::Train).unwrap();
+    // Mid-episode, an update does nothing and says so.
+    assert!(!agent.update().unwrap().ran);
     let tr = Transition { reward: 0.0, cost: 0.0, next_obs: &s, next_achieved_goal: &s[..2], done: false };
     for _ in 0..5 {
         agent.act(&s, &s[..2], &g, &mut a).unwrap();

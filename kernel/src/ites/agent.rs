@@ -72,6 +72,9 @@ pub struct UpdateReport {
     pub lambda: f64,
     /// The host should run an evaluation now (every `schedule.eval_every_steps`).
     pub eval_due: bool,
+    /// A training episode had ended and its training ran. `false`: the call came at another
+    /// time (mid-episode, after an evaluation episode, twice) and did nothing.
+    pub ran: bool,
     /// Training steps so far.
     pub total_steps: u64,
     /// Learning episodes so far.
@@ -643,6 +646,7 @@ impl Agent {
                 return Ok(rep);
             }
             self.ep.update_pending = false;
+            rep.ran = true;
             let ep_steps = self.ep.episode_steps;
 
             if self.phase == Phase::WarmUp {

@@ -659,6 +659,20 @@ impl Config {
         Ok(())
     }
 
+    /// Scales the schedule to a run of `steps` agent steps, as `ites train` does unless asked
+    /// for the reference schedule: the random warm-up at most a tenth of the run, at most 5
+    /// pretraining rounds, an evaluation due at least 6 times, at most 10 evaluation episodes.
+    /// A preset's schedule is written for runs of millions of steps; a host with a smaller
+    /// budget calls this to get the one the CLI would use.
+    pub fn scale_schedule_to(&mut self, steps: u64) {
+        let s = &mut self.schedule;
+        let steps = usize::try_from(steps).unwrap_or(usize::MAX);
+        s.exploration_steps = s.exploration_steps.min(steps / 10);
+        s.pretrain_rounds = s.pretrain_rounds.min(5);
+        s.eval_every_steps = s.eval_every_steps.min((steps / 6).max(1));
+        s.eval_episodes = s.eval_episodes.min(10);
+    }
+
     /// Heap bytes a clone of this configuration owns (its vectors).
     pub fn heap_bytes(&self) -> usize {
         let (u, f) = (size_of::<usize>(), size_of::<f32>());
