@@ -24,6 +24,13 @@ pub struct Actor {
     scale: Vec<f32>,
     slots: usize,
     max_batch: usize,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The actor's per-call buffer: the smoothed target actions (`max_batch × actions`).
+#[derive(Clone, Debug)]
+struct Scratch {
     /// `max_batch × actions`: the smoothed target actions.
     smoothed: Vec<f32>,
 }
@@ -65,7 +72,7 @@ impl Actor {
             scale: scale.to_vec(),
             slots,
             max_batch,
-            smoothed: vec![0.0; max_batch * scale.len()],
+            scratch: Scratch { smoothed: vec![0.0; max_batch * scale.len()] },
         }
     }
 
@@ -242,7 +249,7 @@ impl Actor {
     /// `rows × actions` smoothed actions (kept in the actor until the next call).
     pub fn smoothed_target_action(&mut self, sigma: f32, clip: f32, rng: &mut Rng) -> &[f32] {
         let y = self.target.output(0);
-        let out = &mut self.smoothed[..y.len()];
+        let out = &mut self.scratch.smoothed[..y.len()];
         out.copy_from_slice(y);
         add_clipped_noise(out, &self.scale, sigma, clip, rng);
         out

@@ -32,6 +32,13 @@ pub struct TwinCritic {
     q2t: Mlp,
     adam: AdamConfig,
     max_batch: usize,
+    // Scratch.
+    scratch: Scratch,
+}
+
+/// The critics' per-call buffers: dL/dQ1, dL/dQ2 and the per-row weights of an input gradient, `max_batch` each.
+#[derive(Clone, Debug)]
+struct Scratch {
     /// `max_batch` each: dL/dQ1, dL/dQ2, and the per-row weights of the input gradient.
     g1: Vec<f32>,
     g2: Vec<f32>,
@@ -67,9 +74,7 @@ impl TwinCritic {
             q2t,
             adam,
             max_batch,
-            g1: vec![0.0; max_batch],
-            g2: vec![0.0; max_batch],
-            w: vec![0.0; max_batch],
+            scratch: Scratch { g1: vec![0.0; max_batch], g2: vec![0.0; max_batch], w: vec![0.0; max_batch] },
         }
     }
 
@@ -178,10 +183,10 @@ impl TwinCritic {
         }
         let src = self.q1.input_mut(0, n);
         self.q2.input_mut(0, n).copy_from_slice(src);
-        let l1 = huber(self.q1.forward_staged(0, n), y, &mut self.g1[..n]);
-        let l2 = huber(self.q2.forward_staged(0, n), y, &mut self.g2[..n]);
-        self.q1.backward(0, &self.g1[..n], None, true);
-        self.q2.backward(0, &self.g2[..n], None, true);
+        let l1 = huber(self.q1.forward_staged(0, n), y, &mut self.scratch.g1[..n]);
+        let l2 = huber(self.q2.forward_staged(0, n), y, &mut self.scratch.g2[..n]);
+        self.q1.backward(0, &self.scratch.g1[..n], None, true);
+        self.q2.backward(0, &self.scratch.g2[..n], None, true);
         self.q1.adam_step(&self.adam);
         self.q2.adam_step(&self.adam);
         self.q1.zero_grad();
@@ -212,7 +217,7 @@ impl TwinCritic {
     /// [`TwinCritic::input_mut`] (for example `weight = −1/n` for `−mean Q1`). No parameter
     /// gradient is formed. Returns the `n` values `Q1(x_r)`.
     pub fn q1_input_grad_staged(&mut self, n: usize, weight: f32, dq_dinput: &mut [f32]) -> &[f32] {
-        let w = &mut self.w[..n];
+        let w = &mut self.scratch.w[..n];
         w.fill(weight);
         self.q1.forward_staged(0, n);
         self.q1.backward(0, w, Some(dq_dinput), false);
