@@ -130,12 +130,14 @@ fn with_host_rounding<T>(mode: u32, f: impl FnOnce() -> T) -> T {
 #[test]
 fn the_guard_rounds_to_nearest_and_restores_the_hosts_mode() {
     // 1 + 2^-24 is halfway between 1 and the next float: nearest-even gives 1, up gives more.
-    let (a, b) = (black_box(1.0f32), black_box(f32::EPSILON / 2.0));
-    let up = with_host_rounding(2, || black_box(a + b));
+    // The operands come out of `black_box` and the sum goes into one where it must be
+    // computed, so that the optimiser cannot move the addition across an MXCSR switch.
+    let (a, b) = (1.0f32, f32::EPSILON / 2.0);
+    let up = with_host_rounding(2, || black_box(black_box(a) + black_box(b)));
     assert!(up > 1.0, "the host's mode rounds up");
     let inside = with_host_rounding(2, || {
         let _g = AgentFpEnv::new();
-        black_box(a + b)
+        black_box(black_box(a) + black_box(b))
     });
     assert_eq!(inside, 1.0, "inside the guard: round to nearest");
 }
