@@ -349,11 +349,24 @@ typedef struct ites_td3 {
   float actor_lr;
   float critic_lr;
   float critic_weight_decay;
-  float gamma;
+  /**
+   * Discount per agent step, in [0, 1) (the manager discounts a segment of `period` steps
+   * by `gamma^period`; the reference's 0.99 per 20-step segment is 0.99^(1/20)).
+   */
+  double gamma;
   float tau;
-  float policy_noise;
-  float noise_clip;
-  float expl_sigma;
+  /**
+   * Target policy smoothing σ, as a fraction of each dimension's half-range.
+   */
+  double policy_noise;
+  /**
+   * Target policy smoothing clip, as a fraction of each dimension's half-range.
+   */
+  double noise_clip;
+  /**
+   * Exploration noise σ, as a fraction of each dimension's half-range.
+   */
+  double expl_sigma;
   uint32_t policy_delay;
   uint32_t batch;
   uint32_t buffer_capacity;

@@ -158,11 +158,16 @@ pub struct ites_td3 {
     pub actor_lr: f32,
     pub critic_lr: f32,
     pub critic_weight_decay: f32,
-    pub gamma: f32,
+    /// Discount per agent step, in [0, 1) (the manager discounts a segment of `period` steps
+    /// by `gamma^period`; the reference's 0.99 per 20-step segment is 0.99^(1/20)).
+    pub gamma: f64,
     pub tau: f32,
-    pub policy_noise: f32,
-    pub noise_clip: f32,
-    pub expl_sigma: f32,
+    /// Target policy smoothing σ, as a fraction of each dimension's half-range.
+    pub policy_noise: f64,
+    /// Target policy smoothing clip, as a fraction of each dimension's half-range.
+    pub noise_clip: f64,
+    /// Exploration noise σ, as a fraction of each dimension's half-range.
+    pub expl_sigma: f64,
     pub policy_delay: u32,
     pub batch: u32,
     pub buffer_capacity: u32,
@@ -319,8 +324,9 @@ fn layers_from_c(field: &str, l: &ites_layers) -> Result<Vec<usize>, Fail> {
     Ok(l.width[..n].iter().map(|&w| w as usize).collect())
 }
 
-// The C fields are `float`: the kernel's rates are f64 holding single-precision values (the
-// presets' and `Config::set`'s), so the round trip is exact.
+// The rates' C fields are `float`: the kernel's rates are f64 holding single-precision values
+// (the presets' and `Config::set`'s), so the round trip is exact. The discount and the noise
+// fractions are `double` both sides.
 fn td3_to_c(t: &Td3Config) -> ites_td3 {
     ites_td3 {
         hidden: layers_to_c(&t.hidden),

@@ -16,7 +16,7 @@ use ites::rl::{Reduce, Td3, Td3Config, TwinCritic};
 use values::random_vec;
 
 /// `Td3::digest` after `UPDATES` updates of the learner of `seed` on seeded synthetic data.
-const TD3_GOLDEN: u64 = 0xb428_76ae_6cdd_53a9;
+const TD3_GOLDEN: u64 = 0x0db6_2ceb_a8e3_5774;
 /// `TwinCritic::digest` after `UPDATES` max-target (cost critic) steps of seed 1.
 const COST_CRITIC_GOLDEN: u64 = 0xdf6f_f375_3cf4_0e5d;
 const UPDATES: usize = 40;

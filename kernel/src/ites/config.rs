@@ -410,21 +410,40 @@ fn single(rate: f32) -> f64 {
     rate as f64
 }
 
-fn td3(hidden: usize) -> Td3Config {
+/// The per-step discount whose `period`-step power is `per_segment`: how a preset states the
+/// reference's manager discount (0.99 per segment) in the per-step terms of [`Td3Config`]. The
+/// segment discount is then `per_segment` again bit for bit (see [`record_discount`]).
+///
+/// [`record_discount`]: crate::rl::td3::record_discount
+pub fn per_step_discount(per_segment: f64, period: usize) -> f64 {
+    per_segment.powf(1.0 / period as f64)
+}
+
+/// The reference's networks and optimisers with the reference's absolute noise (exploration
+/// σ 1, target smoothing 0.2 clipped at 0.5) written as fractions of a half-range of
+/// `half_range`, the range the reference used it on.
+fn td3(hidden: usize, gamma: f64, half_range: f64) -> Td3Config {
     Td3Config {
         hidden: vec![hidden, hidden],
         actor_lr: single(1e-4),
         critic_lr: single(1e-3),
         critic_weight_decay: single(1e-4),
-        gamma: 0.99,
+        gamma,
         tau: single(0.005),
-        policy_noise: 0.2,
-        noise_clip: 0.5,
-        expl_sigma: 1.0,
+        policy_noise: 0.2 / half_range,
+        noise_clip: 0.5 / half_range,
+        expl_sigma: 1.0 / half_range,
         policy_delay: 1,
         batch: 128,
         buffer_capacity: 200_000,
     }
+}
+
+/// Sets the noise of `td3` to the reference's absolute numbers on a half-range of `half_range`
+/// (see [`td3`]).
+fn reference_noise(td3: &mut Td3Config, half_range: f64) {
+    let r = self::td3(0, 0.0, half_range);
+    (td3.expl_sigma, td3.policy_noise, td3.noise_clip) = (r.expl_sigma, r.policy_noise, r.noise_clip);
 }
 
 impl Task {
@@ -453,6 +472,9 @@ fn small(c: &mut Config) {
     }
     c.manager.period = 5;
     c.manager.train_freq = 5;
+    c.manager.td3.gamma = per_step_discount(0.99, 5);
+    reference_noise(&mut c.manager.td3, 0.6);
+    reference_noise(&mut c.controller.td3, 1.0);
     // Scaled so that the manager's Q values, β_h·CM and β_l·S stand in the same
     // proportions as in the antmaze preset (Q ~ 10², β_h ~ 20, β_l ≪ |Q_l|).
     c.manager.reward_scale = 10.0;
@@ -493,7 +515,8 @@ impl Config {
         let mut c = Config {
             algo,
             manager: ManagerConfig {
-                td3: td3(300),
+                // The reference: 0.99 per 20-step segment, noise on the ant's ±10 subgoal box.
+                td3: td3(300, per_step_discount(0.99, 20), 10.0),
                 period: 20,
                 train_freq: 10,
                 reward_scale: 0.1,
@@ -501,7 +524,8 @@ impl Config {
                 beta_cost_model: 800.0,
             },
             controller: ControllerConfig {
-                td3: Td3Config { gamma: 0.95, ..td3(300) },
+                // The reference: 0.95 per step, noise on the ant's ±30 torques.
+                td3: td3(300, 0.95, 30.0),
                 reward: IntrinsicReward::Distance,
                 reward_scale: 1.0,
                 beta_imagination: 6.0,
@@ -555,6 +579,9 @@ impl Config {
         match preset {
             Preset::AntMaze => {}
             Preset::Pusher => {
+                // The reference's absolute noise on the arm's ±2 box and ±2 torques.
+                reference_noise(&mut c.manager.td3, 2.0);
+                reference_noise(&mut c.controller.td3, 2.0);
                 c.manager.beta_cost_model = 80.0;
                 c.controller.beta_imagination = 1.0;
                 c.controller.img_horizon = 10;
@@ -567,6 +594,11 @@ impl Config {
                 c.schedule.pretrain_rounds = 100;
             }
             Preset::SafetyGym => {
+                // The reference: 0.99 per 10-step segment; its absolute noise on the ±5
+                // subgoal box and the robot's ±1 actions.
+                c.manager.td3.gamma = per_step_discount(0.99, 10);
+                reference_noise(&mut c.manager.td3, 5.0);
+                reference_noise(&mut c.controller.td3, 1.0);
                 c.manager.period = 10;
                 c.manager.train_freq = 5;
                 c.manager.reward_scale = 100.0;
@@ -586,6 +618,8 @@ impl Config {
                 // and manager training every 10, 1-unit adjacency cells.
                 c.manager.period = 10;
                 c.manager.train_freq = 10;
+                c.manager.td3.gamma = per_step_discount(0.99, 10);
+                reference_noise(&mut c.manager.td3, 5.0);
                 c.adjacency.discretization = 1.0;
                 // The reference weighs the cost-model term at β_h = 10 against a manager
                 // reward scale of 100; the same ratio at this preset's scale of 10 is 1.
@@ -594,6 +628,10 @@ impl Config {
                 c.schedule.eval_every_steps = 20_000;
             }
             Preset::Tiny => {
+                // The reference's discount and absolute noise on a unit box.
+                c.manager.td3.gamma = per_step_discount(0.99, 5);
+                reference_noise(&mut c.manager.td3, 1.0);
+                reference_noise(&mut c.controller.td3, 1.0);
                 c.manager.td3.hidden = vec![32, 32];
                 c.manager.td3.batch = 32;
                 c.manager.td3.buffer_capacity = 2_000;
@@ -850,10 +888,10 @@ const SETTABLE: &[Settable] = &[
     ("manager.beta_cost_model", |c| Slot::Single(&mut c.manager.beta_cost_model)),
     ("manager.td3.actor_lr", |c| Slot::Rate(&mut c.manager.td3.actor_lr)),
     ("manager.td3.critic_lr", |c| Slot::Rate(&mut c.manager.td3.critic_lr)),
-    ("manager.td3.gamma", |c| Slot::Single(&mut c.manager.td3.gamma)),
-    ("manager.td3.expl_sigma", |c| Slot::Single(&mut c.manager.td3.expl_sigma)),
-    ("manager.td3.policy_noise", |c| Slot::Single(&mut c.manager.td3.policy_noise)),
-    ("manager.td3.noise_clip", |c| Slot::Single(&mut c.manager.td3.noise_clip)),
+    ("manager.td3.gamma", |c| Slot::Real(&mut c.manager.td3.gamma)),
+    ("manager.td3.expl_sigma", |c| Slot::Real(&mut c.manager.td3.expl_sigma)),
+    ("manager.td3.policy_noise", |c| Slot::Real(&mut c.manager.td3.policy_noise)),
+    ("manager.td3.noise_clip", |c| Slot::Real(&mut c.manager.td3.noise_clip)),
     ("manager.td3.policy_delay", |c| Slot::Count(&mut c.manager.td3.policy_delay)),
     ("manager.td3.batch", |c| Slot::Count(&mut c.manager.td3.batch)),
     ("manager.td3.buffer_capacity", |c| Slot::Count(&mut c.manager.td3.buffer_capacity)),
@@ -862,10 +900,10 @@ const SETTABLE: &[Settable] = &[
     ("controller.reward_scale", |c| Slot::Single(&mut c.controller.reward_scale)),
     ("controller.td3.actor_lr", |c| Slot::Rate(&mut c.controller.td3.actor_lr)),
     ("controller.td3.critic_lr", |c| Slot::Rate(&mut c.controller.td3.critic_lr)),
-    ("controller.td3.gamma", |c| Slot::Single(&mut c.controller.td3.gamma)),
-    ("controller.td3.expl_sigma", |c| Slot::Single(&mut c.controller.td3.expl_sigma)),
-    ("controller.td3.policy_noise", |c| Slot::Single(&mut c.controller.td3.policy_noise)),
-    ("controller.td3.noise_clip", |c| Slot::Single(&mut c.controller.td3.noise_clip)),
+    ("controller.td3.gamma", |c| Slot::Real(&mut c.controller.td3.gamma)),
+    ("controller.td3.expl_sigma", |c| Slot::Real(&mut c.controller.td3.expl_sigma)),
+    ("controller.td3.policy_noise", |c| Slot::Real(&mut c.controller.td3.policy_noise)),
+    ("controller.td3.noise_clip", |c| Slot::Real(&mut c.controller.td3.noise_clip)),
     ("controller.td3.policy_delay", |c| Slot::Count(&mut c.controller.td3.policy_delay)),
     ("controller.td3.batch", |c| Slot::Count(&mut c.controller.td3.batch)),
     ("controller.td3.buffer_capacity", |c| Slot::Count(&mut c.controller.td3.buffer_capacity)),

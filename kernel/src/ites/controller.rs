@@ -119,7 +119,7 @@ impl Td3Records for ControllerRecords {
 /// The scalar settings the controller reads while it runs.
 #[derive(Clone, Copy, Debug)]
 struct Settings {
-    expl_sigma: f32,
+    expl_sigma: f64,
     beta_imagination: f32,
     img_horizon: usize,
 }
@@ -192,6 +192,7 @@ impl Controller {
             // Back-propagated into its inputs at every imagined step but the first.
             untransposed_actor: imagination,
             cost_critic: cfg.switches().controller_cost_critic,
+            record_steps: 1,
         }
     }
 

@@ -96,7 +96,7 @@ pub struct ManagerReport {
 /// The scalar settings the manager reads while it runs.
 #[derive(Clone, Copy, Debug)]
 struct Settings {
-    expl_sigma: f32,
+    expl_sigma: f64,
     goal_loss_coeff: f32,
     /// β_h, 0 when the variant has no cost-model term.
     beta_cost_model: f32,
@@ -158,6 +158,8 @@ impl Manager {
             actor_slots: 1,
             untransposed_actor: false,
             cost_critic: cfg.switches().manager_cost_critic,
+            // A segment spans the manager period's agent steps.
+            record_steps: cfg.manager.period,
         }
     }
 

@@ -25,8 +25,8 @@ mod actor;
 pub mod core;
 mod critic;
 
-pub use self::core::{CriticLosses, Td3Core, Td3Records, Td3Sizes};
-pub use actor::{Actor, add_clipped_noise, add_exploration_noise};
+pub use self::core::{CriticLosses, Td3Core, Td3Records, Td3Sizes, record_discount};
+pub use actor::{Actor, add_clipped_noise, add_exploration_noise, of_range};
 pub use critic::{Reduce, TwinCritic};
 
 use ::core::fmt;
@@ -36,8 +36,10 @@ use super::record::Field;
 use super::{PidConfig, ReplayRing};
 use crate::math::{AgentFpEnv, Rng};
 
-/// The settings of a TD3 learner (the flat [`Td3`], the ITES manager and controller). Noise
-/// parameters are in absolute action units.
+/// The settings of a TD3 learner (the flat [`Td3`], the ITES manager and controller), in
+/// terms that carry across tasks: the discount is per agent step (a learner whose record spans
+/// `k` steps, such as the manager's segment of `c` steps, discounts a record by `γ^k`), and the
+/// noise is a fraction of each action dimension's half-range (`σ_i = expl_sigma · scale_i`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Td3Config {
     /// Hidden widths of the actor and of each critic head (ReLU).
@@ -48,16 +50,17 @@ pub struct Td3Config {
     pub critic_lr: f64,
     /// Critic Adam weight decay (PyTorch's L2 on every critic parameter).
     pub critic_weight_decay: f64,
-    /// Discount γ.
-    pub gamma: f32,
+    /// Discount γ per agent step, in [0, 1). The horizon it means, `1/(1 − γ)` steps, is the
+    /// same whatever the learner's record spans.
+    pub gamma: f64,
     /// Polyak rate τ of all targets.
     pub tau: f64,
-    /// Target policy smoothing σ.
-    pub policy_noise: f32,
-    /// Target policy smoothing clip c.
-    pub noise_clip: f32,
-    /// Exploration noise σ.
-    pub expl_sigma: f32,
+    /// Target policy smoothing σ, as a fraction of each dimension's half-range.
+    pub policy_noise: f64,
+    /// Target policy smoothing clip c, as a fraction of each dimension's half-range.
+    pub noise_clip: f64,
+    /// Exploration noise σ, as a fraction of each dimension's half-range.
+    pub expl_sigma: f64,
     /// An actor step and target updates every `policy_delay` critic steps (the reference:
     /// 1; sfujim: 2).
     pub policy_delay: usize,
@@ -70,7 +73,8 @@ pub struct Td3Config {
 impl Default for Td3Config {
     /// The reference's networks and optimisers (300-300, actor 1e-4, critic 1e-3 with
     /// weight decay 1e-4, γ 0.99, τ 0.005, batch 128, no policy delay) with sfujim's noise
-    /// for actions in ±1 (σ 0.2, c 0.5, exploration 0.1), and 10⁶ transitions.
+    /// (σ 0.2, c 0.5, exploration 0.1 of the half-range: its numbers for actions in ±1), and
+    /// 10⁶ transitions.
     fn default() -> Td3Config {
         Td3Config {
             hidden: vec![300, 300],
@@ -147,9 +151,9 @@ impl Td3Config {
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return check::fail(n.tau, format!("{} is outside (0, 1]", self.tau));
         }
-        check::non_negative(n.policy_noise, self.policy_noise, 1e6)?;
-        check::non_negative(n.noise_clip, self.noise_clip, 1e6)?;
-        check::non_negative(n.expl_sigma, self.expl_sigma, 1e6)?;
+        check::non_negative(n.policy_noise, self.policy_noise, 100.0)?;
+        check::non_negative(n.noise_clip, self.noise_clip, 100.0)?;
+        check::non_negative(n.expl_sigma, self.expl_sigma, 100.0)?;
         check::count(n.policy_delay, self.policy_delay, 1, 1000)?;
         check::count(n.batch, self.batch, 1, 65_536)?;
         check::count(n.buffer_capacity, self.buffer_capacity, 1, 100_000_000)
@@ -247,6 +251,7 @@ impl Td3 {
             actor_slots: 1,
             untransposed_actor: false,
             cost_critic: false,
+            record_steps: 1,
         }
     }
 
@@ -325,8 +330,8 @@ impl Td3 {
         self.core.critic_steps()
     }
 
-    /// The action for `obs`: `π(obs)`, plus with `explore` Gaussian noise of σ =
-    /// `expl_sigma` from `rng`, clipped to `±scale`.
+    /// The action for `obs`: `π(obs)`, plus with `explore` Gaussian noise of σ_i =
+    /// `expl_sigma · scale_i` from `rng`, clipped to `±scale`.
     pub fn act(
         &mut self,
         obs: &[f32],

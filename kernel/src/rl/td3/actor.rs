@@ -245,9 +245,9 @@ impl Actor {
 
     /// TD3's target policy smoothing on the last target forward pass:
     /// `clip(π'(x) + clip(σ·ε, −c, c), −scale, scale)` with `ε ~ N(0, 1)` drawn from `rng`
-    /// row by row (`sigma` and `clip` are in absolute action units). Returns the
+    /// row by row (`sigma` and `clip` are fractions of each dimension's half-range). Returns the
     /// `rows × actions` smoothed actions (kept in the actor until the next call).
-    pub fn smoothed_target_action(&mut self, sigma: f32, clip: f32, rng: &mut Rng) -> &[f32] {
+    pub fn smoothed_target_action(&mut self, sigma: f64, clip: f64, rng: &mut Rng) -> &[f32] {
         let y = self.target.output(0);
         let out = &mut self.scratch.smoothed[..y.len()];
         out.copy_from_slice(y);
@@ -283,9 +283,17 @@ pub(crate) fn digest_steps(mut h: u64, steps: u64) -> u64 {
     h
 }
 
-/// `a ← clip(a + clip(σ·ε, −c, c), −scale, scale)` over `rows × scale.len()` actions
-/// (row-major), `ε ~ N(0, 1)` drawn in element order: TD3's target policy smoothing.
-pub fn add_clipped_noise(actions: &mut [f32], scale: &[f32], sigma: f32, clip: f32, rng: &mut Rng) {
+/// `fraction · half_range` rounded once to single precision: a noise setting in the units of
+/// one action dimension (the presets' fractions such as 1/30 of ±30 give the reference's
+/// absolute numbers bit for bit).
+pub fn of_range(fraction: f64, half_range: f32) -> f32 {
+    (fraction * half_range as f64) as f32
+}
+
+/// `a_i ← clip(a_i + clip(σ_i·ε, −c_i, c_i), −scale_i, scale_i)` over `rows × scale.len()`
+/// actions (row-major), with `σ_i = sigma · scale_i` and `c_i = clip · scale_i`, `ε ~ N(0, 1)`
+/// drawn in element order: TD3's target policy smoothing.
+pub fn add_clipped_noise(actions: &mut [f32], scale: &[f32], sigma: f64, clip: f64, rng: &mut Rng) {
     let w = scale.len();
     assert!(
         w > 0 && actions.len().is_multiple_of(w),
@@ -294,15 +302,16 @@ pub fn add_clipped_noise(actions: &mut [f32], scale: &[f32], sigma: f32, clip: f
     );
     for row in actions.chunks_exact_mut(w) {
         for (a, &s) in row.iter_mut().zip(scale) {
+            let (sigma, clip) = (of_range(sigma, s), of_range(clip, s));
             let e = (sigma * rng.normal_f32()).clamp(-clip, clip);
             *a = (*a + e).clamp(-s, s);
         }
     }
 }
 
-/// `a ← clip(a + σ·ε, −scale, scale)` over `rows × scale.len()` actions, `ε ~ N(0, 1)` drawn
-/// in element order: Gaussian exploration noise in absolute units.
-pub fn add_exploration_noise(actions: &mut [f32], scale: &[f32], sigma: f32, rng: &mut Rng) {
+/// `a_i ← clip(a_i + σ_i·ε, −scale_i, scale_i)` over `rows × scale.len()` actions, with
+/// `σ_i = sigma · scale_i` and `ε ~ N(0, 1)` drawn in element order: Gaussian exploration noise.
+pub fn add_exploration_noise(actions: &mut [f32], scale: &[f32], sigma: f64, rng: &mut Rng) {
     let w = scale.len();
     assert!(
         w > 0 && actions.len().is_multiple_of(w),
@@ -311,7 +320,7 @@ pub fn add_exploration_noise(actions: &mut [f32], scale: &[f32], sigma: f32, rng
     );
     for row in actions.chunks_exact_mut(w) {
         for (a, &s) in row.iter_mut().zip(scale) {
-            *a = (*a + sigma * rng.normal_f32()).clamp(-s, s);
+            *a = (*a + of_range(sigma, s) * rng.normal_f32()).clamp(-s, s);
         }
     }
 }

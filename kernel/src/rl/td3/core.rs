@@ -2,17 +2,18 @@
 //! critics, an optional cost critic with its PID multiplier, and the critic-target step.
 //!
 //! ```text
-//! ã' = clip(π'(x') + clip(σ·ε, ±c), ±scale)                     x, x': the policy's inputs
-//! y  = r + γ(1 − d)·min(Q1', Q2')(x', ã')      Huber on Q1, Q2 at (x, a), one Adam step
-//! y_c = c + γ(1 − d)·max(Qc1', Qc2')(x', ã')   (with a cost critic) likewise on Qc1, Qc2
+//! ã' = clip(π'(x') + clip(σ·scale·ε, ±c·scale), ±scale)          x, x': the policy's inputs
+//! y  = r + γᵏ(1 − d)·min(Q1', Q2')(x', ã')     Huber on Q1, Q2 at (x, a), one Adam step
+//! y_c = c + γᵏ(1 − d)·max(Qc1', Qc2')(x', ã')  (with a cost critic) likewise on Qc1, Qc2
 //! every policy_delay critic steps, the learner's own actor loss, then
 //!     one Adam step on π;  θ' ← τ·θ + (1 − τ)·θ' for every target;  λ ← PID(J_c)
 //! ```
 //!
 //! A learner says how its records feed this step through [`Td3Records`]: the policy's input at
 //! a record's state and next state, and where its action, reward, done flag and cost lie. The
-//! critics' input is always the policy's input followed by the action. Nothing allocates after
-//! construction.
+//! critics' input is always the policy's input followed by the action. γ is per agent step and
+//! a record spans k of them (the manager's segment: k = c); σ and c are fractions of each
+//! action's half-range. Nothing allocates after construction.
 
 use super::{Actor, Reduce, Td3Config, TwinCritic};
 use crate::math::Rng;
@@ -60,6 +61,9 @@ pub struct Td3Sizes<'a> {
     pub untransposed_actor: bool,
     /// A cost critic (max target) and its PID multiplier are trained.
     pub cost_critic: bool,
+    /// Agent steps one record spans (the manager's period; 1 for a per-step learner): a
+    /// record's target discounts by `γ^record_steps`.
+    pub record_steps: usize,
 }
 
 impl Td3Sizes<'_> {
@@ -92,11 +96,20 @@ impl Td3Sizes<'_> {
 #[derive(Clone, Copy, Debug)]
 struct StepSettings {
     batch: usize,
+    /// The discount per record, `γ^record_steps` rounded once to single precision.
     gamma: f32,
     tau: f64,
-    policy_noise: f32,
-    noise_clip: f32,
+    policy_noise: f64,
+    noise_clip: f64,
     policy_delay: usize,
+}
+
+/// The discount of a record spanning `steps` agent steps at `gamma` per step, rounded once to
+/// single precision: a preset's per-step γ = 0.99^(1/c) gives the reference's 0.99 per segment
+/// bit for bit.
+pub fn record_discount(gamma: f64, steps: usize) -> f32 {
+    let k = i32::try_from(steps.max(1)).unwrap_or(i32::MAX);
+    gamma.powi(k) as f32
 }
 
 /// Losses of one critic step.
@@ -175,7 +188,7 @@ impl<R: Td3Records> Td3Core<R> {
             critic_steps: 0,
             settings: StepSettings {
                 batch: b,
-                gamma: cfg.gamma,
+                gamma: record_discount(cfg.gamma, z.record_steps),
                 tau: cfg.tau,
                 policy_noise: cfg.policy_noise,
                 noise_clip: cfg.noise_clip,
