@@ -105,8 +105,39 @@ pub struct Adjacency {
     /// Whether `push` appends to the last episode (false: not begun, or the buffer filled).
     recording: bool,
     dropped_steps: usize,
+    /// The refresh in progress (its permutation is `scratch.perm`).
+    refresh: Refresh,
     // Scratch.
     scratch: Scratch,
+}
+
+/// Pairs of an epoch's permutation built or shuffled per unit of refresh work.
+pub const PREP_CHUNK: usize = 1 << 15;
+
+/// Where a refresh stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RefreshStep {
+    Idle,
+    /// Marking trajectory `t` (past the last: clearing the buffer).
+    Mark { t: usize },
+    /// Building the epoch's pair list from row `i` on, `k` pairs written.
+    Build { i: usize, k: usize },
+    /// Shuffling it (Fisher–Yates, `next` pairs still to place).
+    Permute { next: usize },
+    /// The epoch's minibatch starting at pair `chunk_start`.
+    Batch { chunk_start: usize },
+    Done,
+}
+
+/// A refresh's progress.
+#[derive(Clone, Copy, Debug)]
+struct Refresh {
+    step: RefreshStep,
+    c: usize,
+    epoch: usize,
+    sum: f64,
+    batches: usize,
+    rep: AdjReport,
 }
 
 /// The adjacency module's per-call buffers (nothing in them outlives a call).
@@ -206,6 +237,7 @@ impl Adjacency {
             n_traj: 0,
             recording: false,
             dropped_steps: 0,
+            refresh: Refresh { step: RefreshStep::Idle, c: 0, epoch: 0, sum: 0.0, batches: 0, rep: AdjReport::default() },
             scratch: Scratch {
                 step_cells: vec![0; cfg.trajectory_capacity],
                 perm: vec![0; max_pairs(mc)],
@@ -373,133 +405,227 @@ impl Adjacency {
 
     /// The adjacency refresh: marks the matrix from every stored trajectory with manager
     /// period `c`, clears the buffer, then trains the A-net with shuffles from `rng`
-    /// (`adjacency.shuffle`). See the module docs.
+    /// (`adjacency.shuffle`). See the module docs. The same as [`Adjacency::begin_update`]
+    /// followed by [`Adjacency::update`] with an unbounded budget.
     pub fn update_and_train(&mut self, c: usize, rng: &mut Rng) -> AdjReport {
-        let mut rep = AdjReport {
+        self.begin_update(c);
+        let mut budget = u64::MAX;
+        loop {
+            if let Some(rep) = self.update(&mut budget, rng) {
+                return rep;
+            }
+        }
+    }
+
+    /// Starts a refresh with manager period `c`, to be worked through by
+    /// [`Adjacency::update`]. Until it is finished nothing may be pushed.
+    pub fn begin_update(&mut self, c: usize) {
+        let rep = AdjReport {
             trajectories: self.n_traj,
             steps: self.traj_len,
             dropped_steps: self.dropped_steps,
             ..AdjReport::default()
         };
-        self.mark(c, &mut rep);
-        self.traj_len = 0;
-        self.n_traj = 0;
-        self.recording = false;
-        self.dropped_steps = 0;
-        rep.cells = self.n_cells;
-        self.train(rng, &mut rep);
-        rep
+        self.refresh = Refresh { step: RefreshStep::Mark { t: 0 }, c, epoch: 0, sum: 0.0, batches: 0, rep };
     }
 
-    fn mark(&mut self, c: usize, rep: &mut AdjReport) {
+    /// Whether a refresh is in progress.
+    pub fn update_pending(&self) -> bool {
+        self.refresh.step != RefreshStep::Idle
+    }
+
+    /// Works on the refresh in progress for at most `budget` units, taking them from
+    /// `budget`: a unit is one trajectory marked, one Adam step of the A-net, or
+    /// [`PREP_CHUNK`] pairs of an epoch's permutation built or shuffled. Returns the report
+    /// when the refresh is finished. However the work is split, the result is the same bits.
+    pub fn update(&mut self, budget: &mut u64, rng: &mut Rng) -> Option<AdjReport> {
+        while *budget > 0 {
+            let np = self.n_cells * self.n_cells.saturating_sub(1) / 2;
+            match self.refresh.step {
+                RefreshStep::Idle => return None,
+                RefreshStep::Done => {
+                    self.refresh.step = RefreshStep::Idle;
+                    return Some(self.refresh.rep);
+                }
+                RefreshStep::Mark { t } if t < self.n_traj => {
+                    *budget -= 1;
+                    let mut rep = self.refresh.rep;
+                    self.mark_trajectory(t, self.refresh.c, &mut rep);
+                    self.refresh.rep = rep;
+                    self.refresh.step = RefreshStep::Mark { t: t + 1 };
+                }
+                RefreshStep::Mark { .. } => {
+                    self.traj_len = 0;
+                    self.n_traj = 0;
+                    self.recording = false;
+                    self.dropped_steps = 0;
+                    let r = &mut self.refresh;
+                    r.rep.cells = self.n_cells;
+                    if self.n_cells >= 2 {
+                        r.rep.pairs = np;
+                    }
+                    r.step = if self.n_cells < 2 || self.epochs == 0 {
+                        RefreshStep::Done
+                    } else {
+                        RefreshStep::Build { i: 0, k: 0 }
+                    };
+                }
+                RefreshStep::Build { i, k } => {
+                    *budget -= 1;
+                    let n = self.n_cells;
+                    let (mut i, mut k) = (i, k);
+                    let stop = k + PREP_CHUNK;
+                    while i < n && k < stop {
+                        for j in i + 1..n {
+                            self.scratch.perm[k] = ((i as u32) << 16) | j as u32;
+                            k += 1;
+                        }
+                        i += 1;
+                    }
+                    self.refresh.step =
+                        if i < n { RefreshStep::Build { i, k } } else { RefreshStep::Permute { next: np } };
+                }
+                RefreshStep::Permute { next } => {
+                    *budget -= 1;
+                    let next = rng.shuffle_part(&mut self.scratch.perm[..np], next, PREP_CHUNK);
+                    let r = &mut self.refresh;
+                    (r.sum, r.batches) = (0.0, 0);
+                    r.step = if next > 1 { RefreshStep::Permute { next } } else { RefreshStep::Batch { chunk_start: 0 } };
+                }
+                RefreshStep::Batch { chunk_start } => {
+                    *budget -= 1;
+                    let loss = self.pair_batch(chunk_start, np);
+                    let r = &mut self.refresh;
+                    r.sum += loss as f64;
+                    r.batches += 1;
+                    r.rep.batches += 1;
+                    let next = chunk_start + self.batch;
+                    if next < np {
+                        r.step = RefreshStep::Batch { chunk_start: next };
+                        continue;
+                    }
+                    let mean = (r.sum / r.batches as f64) as f32;
+                    if r.epoch == 0 {
+                        r.rep.first_epoch_loss = mean;
+                    }
+                    r.rep.last_epoch_loss = mean;
+                    r.epoch += 1;
+                    r.step = if r.epoch < self.epochs { RefreshStep::Build { i: 0, k: 0 } } else { RefreshStep::Done };
+                }
+            }
+        }
+        None
+    }
+
+    /// The units a refresh still needs (one not yet begun when `begun` is false), counted
+    /// with the cells known now (marking can add cells and so pairs).
+    pub fn update_units_estimate(&self, begun: bool) -> u64 {
+        let n = self.n_cells;
+        let np = n * n.saturating_sub(1) / 2;
+        let per_epoch = if n < 2 { 0 } else { (2 * np.div_ceil(PREP_CHUNK) + np.div_ceil(self.batch)) as u64 };
+        let all = per_epoch * self.epochs as u64;
+        let r = &self.refresh;
+        if !begun {
+            return self.n_traj as u64 + all;
+        }
+        match r.step {
+            RefreshStep::Idle | RefreshStep::Done => 0,
+            RefreshStep::Mark { t } => self.n_traj.saturating_sub(t) as u64 + all,
+            RefreshStep::Build { k, .. } => (per_epoch * (self.epochs - r.epoch) as u64).saturating_sub((k / PREP_CHUNK) as u64),
+            RefreshStep::Permute { next } => {
+                (per_epoch * (self.epochs - r.epoch) as u64)
+                    .saturating_sub(((np - next) / PREP_CHUNK + np.div_ceil(PREP_CHUNK)) as u64)
+            }
+            RefreshStep::Batch { chunk_start } => {
+                (per_epoch * (self.epochs - r.epoch) as u64)
+                    .saturating_sub((2 * np.div_ceil(PREP_CHUNK) + chunk_start / self.batch) as u64)
+            }
+        }
+    }
+
+    /// Marks the pairs of trajectory `t` (module docs).
+    fn mark_trajectory(&mut self, t: usize, c: usize, rep: &mut AdjReport) {
         let gd = self.goal_dim;
         let mc = self.max_cells;
         const UNSEEN: u32 = u32::MAX - 1;
         const DROPPED: u32 = u32::MAX;
-        for t in 0..self.n_traj {
-            let a = self.starts[t] as usize;
-            let b = if t + 1 < self.n_traj { self.starts[t + 1] as usize } else { self.traj_len };
-            let len = b - a;
-            self.scratch.step_cells[..len].fill(UNSEEN);
-            for i in 0..len {
-                for j in 1..c.min(len - i) {
-                    let mut ids = [0u32; 2];
-                    for (id, s) in ids.iter_mut().zip([a + i, a + i + j]) {
-                        let k = s - a;
-                        if self.scratch.step_cells[k] == UNSEEN {
-                            let mut cell = [0i32; MAX_GOAL_DIM];
-                            let cell = &mut cell[..gd];
-                            for (o, &v) in cell.iter_mut().zip(&self.traj[s * gd..(s + 1) * gd]) {
-                                *o = discretize(v, self.discretization);
-                            }
-                            let r = self.intern(cell, &mut rep.new_cells);
-                            self.scratch.step_cells[k] = r.unwrap_or(DROPPED);
+        let a = self.starts[t] as usize;
+        let b = if t + 1 < self.n_traj { self.starts[t + 1] as usize } else { self.traj_len };
+        let len = b - a;
+        self.scratch.step_cells[..len].fill(UNSEEN);
+        for i in 0..len {
+            for j in 1..c.min(len - i) {
+                let mut ids = [0u32; 2];
+                for (id, s) in ids.iter_mut().zip([a + i, a + i + j]) {
+                    let k = s - a;
+                    if self.scratch.step_cells[k] == UNSEEN {
+                        let mut cell = [0i32; MAX_GOAL_DIM];
+                        let cell = &mut cell[..gd];
+                        for (o, &v) in cell.iter_mut().zip(&self.traj[s * gd..(s + 1) * gd]) {
+                            *o = discretize(v, self.discretization);
                         }
-                        *id = self.scratch.step_cells[k];
+                        let r = self.intern(cell, &mut rep.new_cells);
+                        self.scratch.step_cells[k] = r.unwrap_or(DROPPED);
                     }
-                    if ids[0] == DROPPED || ids[1] == DROPPED {
-                        rep.dropped_pairs += 1;
-                        // A cell that did not fit may fit later only if the table grows,
-                        // which it never does: the lookup result stays valid.
-                        continue;
-                    }
-                    let (p, q) = (ids[0] as usize, ids[1] as usize);
-                    if p != q && self.adj[p * mc + q] == 0 {
-                        rep.new_edges += 1;
-                    }
-                    self.adj[p * mc + q] = 1;
-                    self.adj[q * mc + p] = 1;
+                    *id = self.scratch.step_cells[k];
                 }
+                if ids[0] == DROPPED || ids[1] == DROPPED {
+                    rep.dropped_pairs += 1;
+                    // A cell that did not fit may fit later only if the table grows,
+                    // which it never does: the lookup result stays valid.
+                    continue;
+                }
+                let (p, q) = (ids[0] as usize, ids[1] as usize);
+                if p != q && self.adj[p * mc + q] == 0 {
+                    rep.new_edges += 1;
+                }
+                self.adj[p * mc + q] = 1;
+                self.adj[q * mc + p] = 1;
             }
         }
     }
 
-    fn train(&mut self, rng: &mut Rng, rep: &mut AdjReport) {
-        let n = self.n_cells;
-        if n < 2 {
-            return;
-        }
-        let np = n * (n - 1) / 2;
-        rep.pairs = np;
+    /// One Adam step of the A-net on the pairs `perm[chunk_start ..]` of the epoch's
+    /// permutation (at most a batch, `np` pairs in all); returns the batch's loss.
+    fn pair_batch(&mut self, chunk_start: usize, np: usize) -> f32 {
         let (gd, e, mc) = (self.goal_dim, self.net.outputs(), self.max_cells);
-        for epoch in 0..self.epochs {
-            let mut k = 0;
-            for i in 0..n {
-                for j in i + 1..n {
-                    self.scratch.perm[k] = ((i as u32) << 16) | j as u32;
-                    k += 1;
-                }
+        let nb = self.batch.min(np - chunk_start);
+        let pairs = &self.scratch.perm[chunk_start..chunk_start + nb];
+        {
+            let x = self.net.input_mut(SLOT_X, nb);
+            for (row, &pk) in x.chunks_exact_mut(gd).zip(pairs) {
+                let i = (pk >> 16) as usize;
+                row.copy_from_slice(&self.cell_x[i * gd..(i + 1) * gd]);
             }
-            rng.shuffle(&mut self.scratch.perm[..np]);
-            let mut sum = 0.0f64;
-            let mut batches = 0usize;
-            for chunk_start in (0..np).step_by(self.batch) {
-                let nb = self.batch.min(np - chunk_start);
-                let pairs = &self.scratch.perm[chunk_start..chunk_start + nb];
-                {
-                    let x = self.net.input_mut(SLOT_X, nb);
-                    for (row, &pk) in x.chunks_exact_mut(gd).zip(pairs) {
-                        let i = (pk >> 16) as usize;
-                        row.copy_from_slice(&self.cell_x[i * gd..(i + 1) * gd]);
-                    }
-                }
-                {
-                    let y = self.net.input_mut(SLOT_Y, nb);
-                    for (row, &pk) in y.chunks_exact_mut(gd).zip(pairs) {
-                        let j = (pk & 0xFFFF) as usize;
-                        row.copy_from_slice(&self.cell_x[j * gd..(j + 1) * gd]);
-                    }
-                }
-                for (l, &pk) in self.scratch.labels.iter_mut().zip(pairs) {
-                    let (i, j) = ((pk >> 16) as usize, (pk & 0xFFFF) as usize);
-                    *l = self.adj[i * mc + j] as f32;
-                }
-                self.net.forward_staged(SLOT_X, nb);
-                self.net.forward_staged(SLOT_Y, nb);
-                let loss = contrastive(
-                    self.net.output(SLOT_X),
-                    self.net.output(SLOT_Y),
-                    &self.scratch.labels[..nb],
-                    self.margin_pos,
-                    self.margin_neg,
-                    e,
-                    &mut self.scratch.de_x[..nb * e],
-                    &mut self.scratch.de_y[..nb * e],
-                );
-                self.net.zero_grad();
-                self.net.backward(SLOT_X, &self.scratch.de_x[..nb * e], None, true);
-                self.net.backward(SLOT_Y, &self.scratch.de_y[..nb * e], None, true);
-                self.net.adam_step(&self.adam);
-                sum += loss as f64;
-                batches += 1;
-            }
-            rep.batches += batches;
-            let mean = (sum / batches as f64) as f32;
-            if epoch == 0 {
-                rep.first_epoch_loss = mean;
-            }
-            rep.last_epoch_loss = mean;
         }
+        {
+            let y = self.net.input_mut(SLOT_Y, nb);
+            for (row, &pk) in y.chunks_exact_mut(gd).zip(pairs) {
+                let j = (pk & 0xFFFF) as usize;
+                row.copy_from_slice(&self.cell_x[j * gd..(j + 1) * gd]);
+            }
+        }
+        for (l, &pk) in self.scratch.labels.iter_mut().zip(pairs) {
+            let (i, j) = ((pk >> 16) as usize, (pk & 0xFFFF) as usize);
+            *l = self.adj[i * mc + j] as f32;
+        }
+        self.net.forward_staged(SLOT_X, nb);
+        self.net.forward_staged(SLOT_Y, nb);
+        let loss = contrastive(
+            self.net.output(SLOT_X),
+            self.net.output(SLOT_Y),
+            &self.scratch.labels[..nb],
+            self.margin_pos,
+            self.margin_neg,
+            e,
+            &mut self.scratch.de_x[..nb * e],
+            &mut self.scratch.de_y[..nb * e],
+        );
+        self.net.zero_grad();
+        self.net.backward(SLOT_X, &self.scratch.de_x[..nb * e], None, true);
+        self.net.backward(SLOT_Y, &self.scratch.de_y[..nb * e], None, true);
+        self.net.adam_step(&self.adam);
+        loss
     }
 
     /// The embedding `A(x)` of one goal-space point (`goal_dim` values) into `out`

@@ -9,10 +9,10 @@
 
 use super::adjacency::Adjacency;
 use super::config::{Config, IntrinsicReward, Switches, Task};
-use super::controller::{Controller, Horizon, Step};
+use super::controller::{Controller, ControllerSums, Horizon, Step};
 use super::cost_model::CostModel;
 use super::error::{Error, check_bounded, check_scalar};
-use super::manager::{Manager, Segment};
+use super::manager::{Manager, ManagerSums, Segment};
 use super::world_model::WorldModel;
 use crate::math::{AgentFpEnv, Rng};
 use crate::rl::CostWindow;
@@ -75,6 +75,15 @@ pub struct UpdateReport {
     /// A training episode had ended and its training ran. `false`: the call came at another
     /// time (mid-episode, after an evaluation episode, twice) and did nothing.
     pub ran: bool,
+    /// The update is complete (always so for [`Agent::update`]; [`Agent::update_slice`]
+    /// may leave work for later calls).
+    pub finished: bool,
+    /// Units of work done by this call.
+    pub units: u64,
+    /// Units the unfinished update still needs: exact for the counted iterations, the world
+    /// model's refit counted to its epoch cap (early stopping can only shorten it), the
+    /// adjacency refresh with the cells known so far.
+    pub units_left: u64,
     /// Training steps so far.
     pub total_steps: u64,
     /// Learning episodes so far.
@@ -134,8 +143,69 @@ pub struct Agent {
     phase: Phase,
     counters: Counters,
     ep: Episode,
+    /// The update in progress.
+    plan: Plan,
     // Scratch.
     scratch: Scratch,
+}
+
+/// Where the update in progress stands (docs/reference-notes.md#training-schedule for the order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    Idle,
+    /// The end of a warm-up episode: its cost-model pairs.
+    WarmUpEnd,
+    /// Pretraining round `round`: the world-model refit (`begun`: in progress) …
+    PretrainWorld { round: usize, begun: bool },
+    /// … then its cost-model iterations.
+    PretrainCost { round: usize, left: usize },
+    /// A learning episode's end: cost-model iterations, the world-model refit when due, the
+    /// controller's and the manager's iterations, the adjacency refresh when an evaluation is
+    /// due, then the episode's cost-model pairs.
+    CostModel { left: usize },
+    WorldModel { begun: bool },
+    Controller { left: usize },
+    Manager { left: usize },
+    Adjacency { begun: bool },
+    Finish,
+}
+
+/// The update in progress: what it was laid out with and what it has reported so far.
+#[derive(Clone, Copy, Debug)]
+struct Plan {
+    stage: Stage,
+    ep_steps: usize,
+    j_c: f64,
+    rep: UpdateReport,
+    cost_model_total: f64,
+    controller: ControllerSums,
+    manager: ManagerSums,
+}
+
+impl Plan {
+    fn idle() -> Plan {
+        Plan {
+            stage: Stage::Idle,
+            ep_steps: 0,
+            j_c: 0.0,
+            rep: UpdateReport::default(),
+            cost_model_total: 0.0,
+            controller: ControllerSums::default(),
+            manager: ManagerSums::default(),
+        }
+    }
+}
+
+/// Takes up to `left` units from `budget`; returns how many.
+fn take(budget: &mut u64, left: usize) -> usize {
+    let n = (*budget).min(left as u64);
+    *budget -= n;
+    n as usize
+}
+
+/// A mean loss per iteration as [`CostModel::train`] reports it.
+fn per_iteration(total: f64, iterations: usize, empty: bool) -> f32 {
+    if empty || iterations == 0 { 0.0 } else { (total / iterations as f64) as f32 }
 }
 
 /// The agent's training counters.
@@ -348,6 +418,7 @@ impl Agent {
                 phase,
                 counters: Counters::default(),
                 ep: Episode::new(t),
+                plan: Plan::idle(),
                 scratch: Scratch::new(t),
                 cfg: cfg.clone(),
             })
@@ -395,6 +466,11 @@ impl Agent {
     pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
         AgentFpEnv::run(|| -> Result<(), Error> {
             self.check_step_inputs(obs, ag, g)?;
+            if mode == Mode::Train && self.plan.stage != Stage::Idle {
+                return Err(Error::State(
+                    "begin_episode: an update is in progress; finish it (update, or update_slice until finished) before a training episode",
+                ));
+            }
             self.ep.mode = mode;
             self.ep.in_episode = true;
             self.ep.awaiting_step = false;
@@ -633,108 +709,305 @@ impl Agent {
 
     /// Runs the training due at the end of a training episode (docs/reference-notes.md#training-schedule). Called at any
     /// other time it does nothing and says so (`total_steps` unchanged, nothing trained).
+    /// The same as [`Agent::update_slice`] with an unbounded budget.
     pub fn update(&mut self) -> Result<UpdateReport, Error> {
+        self.update_slice(u64::MAX)
+    }
+
+    /// Works on the training due at the end of a training episode for at most `max_units`
+    /// units of work, so that a real-time host can spread it over its next control ticks.
+    /// A unit is one minibatch step of one network (a cost-model, controller or manager
+    /// iteration, one minibatch of every world-model member, one A-net batch) or one bounded
+    /// preparation step (a holdout batch, one input of the world model's scaler, up to 32 768
+    /// elements of a data draw or shuffle, one trajectory's adjacency marks, the cost model's
+    /// pairs of the episode); `docs/benchmarks.md` gives the worst time of a unit per preset.
+    ///
+    /// However the work is split, the result is the bits of one [`Agent::update`]. The report
+    /// says what has run so far (`units` in this call) and whether the update is `finished`;
+    /// `units_left` bounds what remains. While an update is unfinished the agent acts,
+    /// answers `safety` and runs evaluation episodes, but a training episode cannot begin.
+    /// `max_units` = 0 is an error.
+    pub fn update_slice(&mut self, max_units: u64) -> Result<UpdateReport, Error> {
+        if max_units == 0 {
+            return Err(Error::Config { field: "max_units", message: "must be at least 1".into() });
+        }
         AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
-            let mut rep = UpdateReport {
-                total_steps: self.counters.total_steps,
-                episodes: self.counters.episodes,
-                ..Default::default()
-            };
-            if !self.ep.update_pending {
-                rep.warm_up = self.phase == Phase::WarmUp;
-                rep.lambda = self.lambda();
-                return Ok(rep);
-            }
-            self.ep.update_pending = false;
-            rep.ran = true;
-            let ep_steps = self.ep.episode_steps;
-
-            if self.phase == Phase::WarmUp {
-                rep.warm_up = true;
-                if let Some(cm) = &mut self.cost_model {
-                    cm.end_trajectory(&mut self.rng.cost_model);
+            if self.plan.stage == Stage::Idle {
+                if !self.ep.update_pending {
+                    return Ok(UpdateReport {
+                        total_steps: self.counters.total_steps,
+                        episodes: self.counters.episodes,
+                        warm_up: self.phase == Phase::WarmUp,
+                        lambda: self.lambda(),
+                        finished: true,
+                        ..Default::default()
+                    });
                 }
-                if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
-                    for _ in 0..self.cfg.schedule.pretrain_rounds {
-                        if let Some(wm) = &mut self.world_model {
-                            let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
-                            rep.world_model_trained = true;
-                            rep.world_model_epochs += r.epochs as u32;
-                            rep.world_model_holdout_mse = mean_elite_mse(&r);
-                        }
-                        if let Some(cm) = &mut self.cost_model {
-                            let it = self.cfg.schedule.cm_pretrain_iterations;
-                            rep.cost_model_loss = cm.train(it, &mut self.rng.cost_model);
-                            rep.cost_model_iterations += it as u32;
-                        }
-                        rep.pretrain_rounds += 1;
-                    }
-                    self.phase = Phase::Learning;
-                }
-                rep.lambda = self.lambda();
-                return Ok(rep);
+                self.ep.update_pending = false;
+                self.begin_plan();
             }
-
-            self.counters.episodes += 1;
-            let j_c = self.cost_window.mean();
-            if let Some(cm) = &mut self.cost_model {
-                rep.cost_model_loss = cm.train(ep_steps, &mut self.rng.cost_model);
-                rep.cost_model_iterations = ep_steps as u32;
-            }
-            if let Some(wm) = &mut self.world_model {
-                let every = self.cfg.world_model.train_every_episodes as u64;
-                if self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every) {
-                    let r = wm.train(&mut self.rng.world_split, &mut self.rng.world_shuffle);
-                    rep.world_model_trained = true;
-                    rep.world_model_epochs = r.epochs as u32;
-                    rep.world_model_holdout_mse = mean_elite_mse(&r);
-                }
-            }
-            let c = self.controller.train(
-                ep_steps,
-                &mut self.rng.controller,
-                self.world_model.as_mut(),
-                self.cost_model.as_mut(),
-                j_c,
-                Horizon::Drawn,
-            );
-            rep.controller_iterations = ep_steps as u32;
-            rep.controller_critic_loss = c.critic_loss;
-            rep.controller_actor_loss = c.actor_loss;
-            rep.imagined_safety = c.imagined_safety;
-            if let Some(m) = &mut self.manager {
-                let freq = self.cfg.manager.train_freq;
-                if self.counters.steps_since_manager >= freq {
-                    let iters = ep_steps.div_ceil(freq);
-                    let r = m.train(
-                        iters,
-                        &mut self.rng.manager,
-                        self.cost_model.as_mut(),
-                        self.adjacency.as_mut(),
-                        j_c,
-                    );
-                    rep.manager_iterations = iters as u32;
-                    rep.manager_critic_loss = r.critic_loss;
-                    rep.manager_actor_loss = r.actor_loss;
-                    self.counters.steps_since_manager = 0;
-                }
-            }
-            if self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps {
-                rep.eval_due = true;
-                if let Some(adj) = &mut self.adjacency {
-                    let r = adj.update_and_train(self.cfg.manager.period, &mut self.rng.adjacency);
-                    rep.adjacency_trained = true;
-                    rep.adjacency_loss = r.last_epoch_loss;
-                }
-                self.counters.steps_since_eval = 0;
-            }
-            if let Some(cm) = &mut self.cost_model {
-                cm.end_trajectory(&mut self.rng.cost_model);
-            }
+            let mut budget = max_units;
+            self.work(&mut budget);
+            let p = &mut self.plan;
+            let mut rep = p.rep;
+            rep.units = max_units - budget;
+            rep.finished = p.stage == Stage::Idle;
+            rep.units_left = self.units_left();
             rep.lambda = self.lambda();
+            rep.total_steps = self.counters.total_steps;
             rep.episodes = self.counters.episodes;
             Ok(rep)
         })
+    }
+
+    /// Lays out the update due now (nothing is trained yet).
+    fn begin_plan(&mut self) {
+        let ep_steps = self.ep.episode_steps;
+        let mut rep = UpdateReport { ran: true, ..Default::default() };
+        let stage = if self.phase == Phase::WarmUp {
+            rep.warm_up = true;
+            Stage::WarmUpEnd
+        } else {
+            self.counters.episodes += 1;
+            Stage::CostModel { left: if self.cost_model.is_some() { ep_steps } else { 0 } }
+        };
+        self.plan = Plan {
+            stage,
+            ep_steps,
+            j_c: self.cost_window.mean(),
+            rep,
+            cost_model_total: 0.0,
+            controller: ControllerSums::default(),
+            manager: ManagerSums::default(),
+        };
+    }
+
+    /// Works through the plan until it is finished or `budget` is spent.
+    fn work(&mut self, budget: &mut u64) {
+        let rounds = self.cfg.schedule.pretrain_rounds;
+        let cm_it = self.cfg.schedule.cm_pretrain_iterations;
+        while *budget > 0 {
+            let p = &mut self.plan;
+            let (rng, rep) = (&mut self.rng, &mut p.rep);
+            p.stage = match p.stage {
+                Stage::Idle => return,
+                // The warm-up's end: the episode's cost-model pairs, then pretraining rounds
+                // (each one world-model refit and `cm_pretrain_iterations`) once exploration
+                // is over.
+                Stage::WarmUpEnd => {
+                    *budget -= 1;
+                    if let Some(cm) = &mut self.cost_model {
+                        cm.end_trajectory(&mut rng.cost_model);
+                    }
+                    if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
+                        Stage::PretrainWorld { round: 0, begun: false }
+                    } else {
+                        Stage::Idle
+                    }
+                }
+                Stage::PretrainWorld { round, .. } if round == rounds => {
+                    self.phase = Phase::Learning;
+                    Stage::Idle
+                }
+                Stage::PretrainWorld { round, begun } => match &mut self.world_model {
+                    None => Stage::PretrainCost { round, left: cm_it },
+                    Some(wm) => {
+                        if !begun {
+                            wm.begin_refit();
+                        }
+                        match wm.refit(budget, &mut rng.world_split, &mut rng.world_shuffle) {
+                            None => Stage::PretrainWorld { round, begun: true },
+                            Some(r) => {
+                                rep.world_model_trained = true;
+                                rep.world_model_epochs += r.epochs as u32;
+                                rep.world_model_holdout_mse = mean_elite_mse(&r);
+                                Stage::PretrainCost { round, left: cm_it }
+                            }
+                        }
+                    }
+                },
+                Stage::PretrainCost { round, left } => match &mut self.cost_model {
+                    Some(cm) if left > 0 => {
+                        let n = take(budget, left);
+                        cm.train_part(n, &mut rng.cost_model, &mut p.cost_model_total);
+                        if n == left {
+                            rep.cost_model_loss = per_iteration(p.cost_model_total, cm_it, cm.is_empty());
+                            rep.cost_model_iterations += cm_it as u32;
+                            p.cost_model_total = 0.0;
+                            rep.pretrain_rounds += 1;
+                            Stage::PretrainWorld { round: round + 1, begun: false }
+                        } else {
+                            Stage::PretrainCost { round, left: left - n }
+                        }
+                    }
+                    _ => {
+                        rep.pretrain_rounds += 1;
+                        Stage::PretrainWorld { round: round + 1, begun: false }
+                    }
+                },
+                // A learning episode's end.
+                Stage::CostModel { left } => match &mut self.cost_model {
+                    Some(cm) if left > 0 => {
+                        let n = take(budget, left);
+                        cm.train_part(n, &mut rng.cost_model, &mut p.cost_model_total);
+                        if n == left {
+                            rep.cost_model_loss = per_iteration(p.cost_model_total, p.ep_steps, cm.is_empty());
+                            rep.cost_model_iterations = p.ep_steps as u32;
+                            Stage::WorldModel { begun: false }
+                        } else {
+                            Stage::CostModel { left: left - n }
+                        }
+                    }
+                    _ => Stage::WorldModel { begun: false },
+                },
+                Stage::WorldModel { begun } => {
+                    let every = self.cfg.world_model.train_every_episodes as u64;
+                    let due = self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every);
+                    match &mut self.world_model {
+                        Some(wm) if due => {
+                            if !begun {
+                                wm.begin_refit();
+                            }
+                            match wm.refit(budget, &mut rng.world_split, &mut rng.world_shuffle) {
+                                None => Stage::WorldModel { begun: true },
+                                Some(r) => {
+                                    rep.world_model_trained = true;
+                                    rep.world_model_epochs = r.epochs as u32;
+                                    rep.world_model_holdout_mse = mean_elite_mse(&r);
+                                    Stage::Controller { left: p.ep_steps }
+                                }
+                            }
+                        }
+                        _ => Stage::Controller { left: p.ep_steps },
+                    }
+                }
+                Stage::Controller { left } => {
+                    let n = take(budget, left);
+                    self.controller.train_part(
+                        n,
+                        &mut rng.controller,
+                        self.world_model.as_mut(),
+                        self.cost_model.as_mut(),
+                        p.j_c,
+                        Horizon::Drawn,
+                        &mut p.controller,
+                    );
+                    if n < left {
+                        Stage::Controller { left: left - n }
+                    } else {
+                        let c = p.controller.report();
+                        rep.controller_iterations = p.ep_steps as u32;
+                        rep.controller_critic_loss = c.critic_loss;
+                        rep.controller_actor_loss = c.actor_loss;
+                        rep.imagined_safety = c.imagined_safety;
+                        let freq = self.cfg.manager.train_freq;
+                        if self.manager.is_some() && self.counters.steps_since_manager >= freq {
+                            self.counters.steps_since_manager = 0;
+                            let iters = p.ep_steps.div_ceil(freq);
+                            rep.manager_iterations = iters as u32;
+                            Stage::Manager { left: iters }
+                        } else {
+                            Stage::Adjacency { begun: false }
+                        }
+                    }
+                }
+                Stage::Manager { left } => {
+                    let m = self.manager.as_mut().expect("a manager stage without a manager");
+                    let n = take(budget, left);
+                    m.train_part(
+                        n,
+                        &mut rng.manager,
+                        self.cost_model.as_mut(),
+                        self.adjacency.as_mut(),
+                        p.j_c,
+                        &mut p.manager,
+                    );
+                    if n < left {
+                        Stage::Manager { left: left - n }
+                    } else {
+                        let r = p.manager.report();
+                        rep.manager_critic_loss = r.critic_loss;
+                        rep.manager_actor_loss = r.actor_loss;
+                        Stage::Adjacency { begun: false }
+                    }
+                }
+                Stage::Adjacency { begun } => {
+                    if !begun && self.counters.steps_since_eval < self.cfg.schedule.eval_every_steps {
+                        Stage::Finish
+                    } else {
+                        if !begun {
+                            rep.eval_due = true;
+                            self.counters.steps_since_eval = 0;
+                        }
+                        match &mut self.adjacency {
+                            None => Stage::Finish,
+                            Some(adj) => {
+                                if !begun {
+                                    adj.begin_update(self.cfg.manager.period);
+                                }
+                                match adj.update(budget, &mut rng.adjacency) {
+                                    None => Stage::Adjacency { begun: true },
+                                    Some(r) => {
+                                        rep.adjacency_trained = true;
+                                        rep.adjacency_loss = r.last_epoch_loss;
+                                        Stage::Finish
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                Stage::Finish => {
+                    *budget -= 1;
+                    if let Some(cm) = &mut self.cost_model {
+                        cm.end_trajectory(&mut rng.cost_model);
+                    }
+                    Stage::Idle
+                }
+            };
+        }
+    }
+
+    /// An upper bound on the units the unfinished update still needs (0 when none is in
+    /// progress); exact but for the world model's early stopping, which can only shorten it.
+    fn units_left(&self) -> u64 {
+        let p = &self.plan;
+        let ep = p.ep_steps as u64;
+        let wm_due = || {
+            let every = self.cfg.world_model.train_every_episodes as u64;
+            self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every)
+        };
+        let wm = |begun: bool| self.world_model.as_ref().map_or(0, |w| w.refit_units_estimate(begun));
+        let adj = |begun: bool| {
+            let due = begun || self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps;
+            if due { self.adjacency.as_ref().map_or(0, |a| a.update_units_estimate(begun)) } else { 0 }
+        };
+        let freq = self.cfg.manager.train_freq;
+        let manager =
+            if self.manager.is_some() && self.counters.steps_since_manager >= freq { ep.div_ceil(freq as u64) } else { 0 };
+        let rounds = self.cfg.schedule.pretrain_rounds as u64;
+        let cm_it = if self.cost_model.is_some() { self.cfg.schedule.cm_pretrain_iterations as u64 } else { 0 };
+        let pretrain = |from: u64| (rounds.saturating_sub(from)) * (wm(false) + cm_it);
+        match p.stage {
+            Stage::Idle => 0,
+            Stage::WarmUpEnd => {
+                1 + if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 { pretrain(0) } else { 0 }
+            }
+            Stage::PretrainWorld { round, begun } => {
+                if round as u64 >= rounds { 0 } else { wm(begun) + cm_it + pretrain(round as u64 + 1) }
+            }
+            Stage::PretrainCost { round, left } => left as u64 + pretrain(round as u64 + 1),
+            Stage::CostModel { left } => {
+                left as u64 + if wm_due() { wm(false) } else { 0 } + ep + manager + adj(false) + 1
+            }
+            Stage::WorldModel { begun } => {
+                (if begun || wm_due() { wm(begun) } else { 0 }) + ep + manager + adj(false) + 1
+            }
+            Stage::Controller { left } => left as u64 + manager + adj(false) + 1,
+            Stage::Manager { left } => left as u64 + adj(false) + 1,
+            Stage::Adjacency { begun } => adj(begun) + 1,
+            Stage::Finish => 1,
+        }
     }
 
     /// The probability that heading for `subgoal` (relative, goal space) from `obs` is

@@ -33,6 +33,32 @@ pub struct ControllerReport {
     pub imagined_safety: f32,
 }
 
+/// The loss sums of a [`Controller::train`] run split into parts.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ControllerSums {
+    rep: ControllerReport,
+    iterations: u32,
+    img_count: u32,
+}
+
+impl ControllerSums {
+    /// The means over the iterations run.
+    pub(crate) fn report(&self) -> ControllerReport {
+        let mut rep = self.rep;
+        if self.iterations == 0 {
+            return ControllerReport::default();
+        }
+        let k = 1.0 / self.iterations as f32;
+        rep.critic_loss *= k;
+        rep.cost_critic_loss *= k;
+        rep.actor_loss *= k;
+        if self.img_count > 0 {
+            rep.imagined_safety /= self.img_count as f32;
+        }
+        rep
+    }
+}
+
 /// One transition, as [`Controller::store`] keeps it.
 #[derive(Clone, Copy, Debug)]
 pub struct Step<'a> {
@@ -283,39 +309,48 @@ impl Controller {
         &mut self,
         iterations: usize,
         rng: &mut Rng,
+        wm: Option<&mut WorldModel>,
+        cm: Option<&mut CostModel>,
+        j_c: f64,
+        horizon: Horizon,
+    ) -> ControllerReport {
+        let mut sums = ControllerSums::default();
+        self.train_part(iterations, rng, wm, cm, j_c, horizon, &mut sums);
+        sums.report()
+    }
+
+    /// `iterations` more iterations of [`Controller::train`], their losses added to `sums`:
+    /// any split of a run into parts gives the bits of one call.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn train_part(
+        &mut self,
+        iterations: usize,
+        rng: &mut Rng,
         mut wm: Option<&mut WorldModel>,
         mut cm: Option<&mut CostModel>,
         j_c: f64,
         horizon: Horizon,
-    ) -> ControllerReport {
-        let mut rep = ControllerReport::default();
-        if self.td3.ring.is_empty() || iterations == 0 {
-            return rep;
+        sums: &mut ControllerSums,
+    ) {
+        if self.td3.ring.is_empty() {
+            return;
         }
-        let mut img_count = 0u32;
         for _ in 0..iterations {
+            sums.iterations += 1;
             let c = self.critic_step(rng);
-            rep.critic_loss += c.critic;
-            rep.cost_critic_loss += c.cost_critic;
+            sums.rep.critic_loss += c.critic;
+            sums.rep.cost_critic_loss += c.cost_critic;
             if !self.td3.actor_due() {
                 continue;
             }
             let (loss, safety) = self.actor_step(wm.as_deref_mut(), cm.as_deref_mut(), horizon);
-            rep.actor_loss += loss;
+            sums.rep.actor_loss += loss;
             if let Some(s) = safety {
-                rep.imagined_safety += s;
-                img_count += 1;
+                sums.rep.imagined_safety += s;
+                sums.img_count += 1;
             }
             self.td3.finish_actor_step(j_c);
         }
-        let k = 1.0 / iterations as f32;
-        rep.critic_loss *= k;
-        rep.cost_critic_loss *= k;
-        rep.actor_loss *= k;
-        if img_count > 0 {
-            rep.imagined_safety /= img_count as f32;
-        }
-        rep
     }
 
     /// The critic step: `y = r + γ(1 − d)·min(Q1', Q2')(view(s'), g', ã)`, and for flat

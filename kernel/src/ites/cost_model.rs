@@ -344,12 +344,19 @@ impl CostModel {
     /// Adam step each) and returns the mean batch loss. With an empty buffer nothing happens
     /// and 0 is returned.
     pub fn train(&mut self, iterations: usize, rng: &mut Rng) -> f32 {
-        if self.ring.is_empty() || iterations == 0 {
-            return 0.0;
+        let mut total = 0.0f64;
+        self.train_part(iterations, rng, &mut total);
+        if self.ring.is_empty() || iterations == 0 { 0.0 } else { (total / iterations as f64) as f32 }
+    }
+
+    /// `iterations` more iterations of [`CostModel::train`], their losses added to `total`:
+    /// any split of a run into parts gives the bits of one call.
+    pub fn train_part(&mut self, iterations: usize, rng: &mut Rng, total: &mut f64) {
+        if self.ring.is_empty() {
+            return;
         }
         let inputs = self.goal_dim + self.obs_dim;
         let slot = self.query_slots;
-        let mut total = 0.0f64;
         for _ in 0..iterations {
             let nb = self.ring.sample(rng, self.batch, &mut self.scratch.batch_idx);
             let idx = &self.scratch.batch_idx[..nb];
@@ -358,12 +365,11 @@ impl CostModel {
                 *t = self.ring.get(i)[inputs];
             }
             let p = self.net.forward_staged(slot, nb);
-            total += loss::bce(p, &self.scratch.targets[..nb], &mut self.scratch.dp[..nb]) as f64;
+            *total += loss::bce(p, &self.scratch.targets[..nb], &mut self.scratch.dp[..nb]) as f64;
             self.net.zero_grad();
             self.net.backward(slot, &self.scratch.dp[..nb], None, true);
             self.net.adam_step(&self.adam);
         }
-        (total / iterations as f64) as f32
     }
 
     /// Forward pass of `n` rows in query slot `slot`: `g` is `n × goal_dim`, `s` is

@@ -93,6 +93,30 @@ pub struct ManagerReport {
     pub cost_model_term: f32,
 }
 
+/// The loss sums of a [`Manager::train`] run split into parts.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ManagerSums {
+    rep: ManagerReport,
+    iterations: u32,
+}
+
+impl ManagerSums {
+    /// The means over the iterations run.
+    pub(crate) fn report(&self) -> ManagerReport {
+        if self.iterations == 0 {
+            return ManagerReport::default();
+        }
+        let mut rep = self.rep;
+        let k = 1.0 / self.iterations as f32;
+        rep.critic_loss *= k;
+        rep.cost_critic_loss *= k;
+        rep.actor_loss *= k;
+        rep.adjacency_loss *= k;
+        rep.cost_model_term *= k;
+        rep
+    }
+}
+
 /// The scalar settings the manager reads while it runs.
 #[derive(Clone, Copy, Debug)]
 struct Settings {
@@ -224,16 +248,33 @@ impl Manager {
         &mut self,
         iterations: usize,
         rng: &mut Rng,
+        cm: Option<&mut CostModel>,
+        adj: Option<&mut Adjacency>,
+        j_c: f64,
+    ) -> ManagerReport {
+        let mut sums = ManagerSums::default();
+        self.train_part(iterations, rng, cm, adj, j_c, &mut sums);
+        sums.report()
+    }
+
+    /// `iterations` more iterations of [`Manager::train`], their losses added to `sums`: any
+    /// split of a run into parts gives the bits of one call.
+    pub(crate) fn train_part(
+        &mut self,
+        iterations: usize,
+        rng: &mut Rng,
         mut cm: Option<&mut CostModel>,
         mut adj: Option<&mut Adjacency>,
         j_c: f64,
-    ) -> ManagerReport {
-        let mut rep = ManagerReport::default();
-        if self.td3.ring.is_empty() || iterations == 0 {
-            return rep;
+        sums: &mut ManagerSums,
+    ) {
+        if self.td3.ring.is_empty() {
+            return;
         }
+        let rep = &mut sums.rep;
         for _ in 0..iterations {
-            // y = R + γ(1 − d)·min(Q1', Q2')(s', g, ã'), y_c likewise with max (module docs).
+            sums.iterations += 1;
+            // y = R + γᶜ(1 − d)·min(Q1', Q2')(s', g, ã'), y_c likewise with max (module docs).
             let c = self.td3.critic_step(rng);
             rep.critic_loss += c.critic;
             rep.cost_critic_loss += c.cost_critic;
@@ -246,13 +287,6 @@ impl Manager {
             rep.actor_loss += l.loss;
             self.td3.finish_actor_step(j_c);
         }
-        let k = 1.0 / iterations as f32;
-        rep.critic_loss *= k;
-        rep.cost_critic_loss *= k;
-        rep.actor_loss *= k;
-        rep.adjacency_loss *= k;
-        rep.cost_model_term *= k;
-        rep
     }
 
     /// The actor loss of the module docs on the current minibatch, its gradient added to the

@@ -74,6 +74,23 @@ pub struct WmReport {
 }
 
 impl WmReport {
+    /// A report of no refit.
+    fn empty(members: usize, n_elites: usize) -> WmReport {
+        WmReport {
+            epochs: 0,
+            train_samples: 0,
+            holdout_samples: 0,
+            train_loss: 0.0,
+            l2: 0.0,
+            last_improved_epoch: None,
+            early_stopped: false,
+            members,
+            n_elites,
+            holdout_mse: [f32::NAN; MAX_MEMBERS],
+            elites: [0; MAX_MEMBERS],
+        }
+    }
+
     /// Holdout MSE (mean only) of every member after the last epoch.
     pub fn holdout_mse(&self) -> &[f32] {
         &self.holdout_mse[..self.members]
@@ -211,8 +228,73 @@ pub struct WorldModel {
     elites: [u8; MAX_MEMBERS],
     holdout_mse: [f32; MAX_MEMBERS],
     trained: bool,
+    /// The refit in progress (its data set is `data`, its permutations `scratch.perms`).
+    refit: Refit,
     // Scratch.
     scratch: Scratch,
+}
+
+/// Elements of data-set drawing or permuting done per unit of refit work.
+pub const PREP_CHUNK: usize = 1 << 15;
+
+/// Where a refit stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RefitStep {
+    /// No refit in progress.
+    Idle,
+    /// Drawing the data set: `i` ring records looked at, `chosen` taken.
+    Select { i: usize, chosen: usize },
+    /// Permuting the data set (Fisher–Yates, `next` elements still to place).
+    Permute { next: usize },
+    /// Fitting the scaler's input `j`.
+    Scaler { j: usize },
+    /// Drawing member `member`'s permutation of the training split for the next epoch.
+    Shuffle { member: usize },
+    /// The epoch's minibatch starting at training row `start`.
+    Batch { start: usize },
+    /// The holdout batch starting at holdout row `start`.
+    Holdout { start: usize },
+    /// Finished; the next call returns the report.
+    Done,
+}
+
+/// A refit's progress and the sums it carries between units.
+#[derive(Clone, Copy, Debug)]
+struct Refit {
+    step: RefitStep,
+    /// Ring records when the refit began, and the data set's size.
+    len: usize,
+    n: usize,
+    max_epochs: Option<usize>,
+    n_train: usize,
+    epoch: usize,
+    loss: f64,
+    batches: usize,
+    /// The epoch's holdout squared-error sums per member.
+    acc: [f64; MAX_MEMBERS],
+    /// The best holdout MSE per member (early stopping).
+    best: [f64; MAX_MEMBERS],
+    since: usize,
+    rep: WmReport,
+}
+
+impl Refit {
+    fn idle(rep: WmReport) -> Refit {
+        Refit {
+            step: RefitStep::Idle,
+            len: 0,
+            n: 0,
+            max_epochs: None,
+            n_train: 0,
+            epoch: 0,
+            loss: 0.0,
+            batches: 0,
+            acc: [0.0; MAX_MEMBERS],
+            best: [INITIAL_BEST; MAX_MEMBERS],
+            since: 0,
+            rep,
+        }
+    }
 }
 
 /// The world model's per-call buffers: training minibatches, the per-member permutations of a refit's training split, and the imagination's inputs, outputs and input gradients.
@@ -283,6 +365,7 @@ impl WorldModel {
             elites,
             holdout_mse: [f32::NAN; MAX_MEMBERS],
             trained: false,
+            refit: Refit::idle(WmReport::empty(cfg.members, cfg.elites)),
             scratch: Scratch {
                 x: vec![0.0; z.rows0 * inp],
                 y: vec![0.0; z.rows0 * d],
@@ -431,9 +514,23 @@ impl WorldModel {
     /// Refits the ensemble on the buffer (see the module docs).
     /// `rng_split` draws the data set, its permutation and so the holdout split;
     /// `rng_shuffle` the per-member epoch permutations. With fewer than two transitions
-    /// nothing happens (`epochs == 0`).
+    /// nothing happens (`epochs == 0`). The same as [`WorldModel::begin_refit`] followed by
+    /// [`WorldModel::refit`] with an unbounded budget.
     pub fn train(&mut self, rng_split: &mut Rng, rng_shuffle: &mut Rng) -> WmReport {
-        let mut rep = WmReport {
+        self.begin_refit();
+        let mut budget = u64::MAX;
+        loop {
+            if let Some(rep) = self.refit(&mut budget, rng_split, rng_shuffle) {
+                return rep;
+            }
+        }
+    }
+
+    /// Starts a refit to be worked through by [`WorldModel::refit`] (a refit in progress is
+    /// abandoned where it stands).
+    pub fn begin_refit(&mut self) {
+        let len = self.ring.len();
+        let rep = WmReport {
             epochs: 0,
             train_samples: 0,
             holdout_samples: 0,
@@ -446,122 +543,238 @@ impl WorldModel {
             holdout_mse: self.holdout_mse,
             elites: self.elites,
         };
-        if self.ring.len() < 2 {
-            return rep;
-        }
-        let max_epochs = self.select_data(rng_split);
-        let n_train = self.n_data - self.n_hold;
-        self.fit_scaler();
-        rep.train_samples = n_train;
-        rep.holdout_samples = self.n_hold;
-
-        let e_n = self.sizes.members;
-        let mut best = [INITIAL_BEST; MAX_MEMBERS];
-        let mut since = 0usize;
-        for epoch in 0.. {
-            for e in 0..e_n {
-                let p = &mut self.scratch.perms[e * n_train..(e + 1) * n_train];
-                for (i, v) in p.iter_mut().enumerate() {
-                    *v = i as u32;
-                }
-                rng_shuffle.shuffle(p);
-            }
-            let mut loss = 0.0f64;
-            let mut batches = 0usize;
-            let mut start = 0;
-            while start < n_train {
-                let cnt = self.sizes.batch.min(n_train - start);
-                loss += self.minibatch(start, cnt, n_train);
-                batches += 1;
-                start += cnt;
-            }
-            rep.train_loss = (loss / batches as f64) as f32;
-            self.evaluate_holdout();
-            self.pick_elites();
-
-            let mut updated = false;
-            for (b, &cur) in best.iter_mut().zip(&self.holdout_mse[..e_n]) {
-                let cur = cur as f64;
-                if (*b - cur) / *b > IMPROVEMENT {
-                    *b = cur;
-                    updated = true;
-                }
-            }
-            if updated {
-                since = 0;
-                rep.last_improved_epoch = Some(epoch);
-            } else {
-                since += 1;
-            }
-            rep.epochs = epoch + 1;
-            if since > self.sizes.max_epochs_since_update {
-                rep.early_stopped = true;
-                break;
-            }
-            if max_epochs.is_some_and(|m| rep.epochs >= m) {
-                break;
-            }
-        }
-        self.trained = true;
-        rep.l2 = self.ens.l2_penalty();
-        rep.holdout_mse = self.holdout_mse;
-        rep.elites = self.elites;
-        rep
-    }
-
-    /// Draws the refit's data set into `data[..n_data]` (holdout first) and returns the
-    /// epoch cap.
-    fn select_data(&mut self, rng: &mut Rng) -> Option<usize> {
-        let len = self.ring.len();
-        let (n, cap) = match self.sizes.schedule {
+        let (n, max_epochs) = match self.sizes.schedule {
             WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
             WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
         };
-        let data = &mut self.data[..n];
-        if n == len {
-            for (i, v) in data.iter_mut().enumerate() {
-                *v = i as u32;
-            }
-        } else {
-            // Selection sampling (Knuth's algorithm S): a uniform n-subset in one pass.
-            let mut chosen = 0;
-            for i in 0..len {
-                if rng.index(len - i) < n - chosen {
-                    data[chosen] = i as u32;
-                    chosen += 1;
-                    if chosen == n {
-                        break;
+        let step = if len < 2 { RefitStep::Done } else { RefitStep::Select { i: 0, chosen: 0 } };
+        self.refit = Refit {
+            step,
+            len,
+            n,
+            max_epochs,
+            n_train: 0,
+            epoch: 0,
+            loss: 0.0,
+            batches: 0,
+            acc: [0.0; MAX_MEMBERS],
+            best: [INITIAL_BEST; MAX_MEMBERS],
+            since: 0,
+            rep,
+        };
+    }
+
+    /// Whether a refit is in progress.
+    pub fn refit_pending(&self) -> bool {
+        self.refit.step != RefitStep::Idle
+    }
+
+    /// Works on the refit in progress for at most `budget` units, taking them from `budget`:
+    /// a unit is one minibatch step of every member, one holdout batch, one input of the
+    /// scaler, one member's epoch permutation, or [`PREP_CHUNK`] elements of drawing or
+    /// permuting the data set. Returns the report when the refit is finished (nothing is in
+    /// progress then). However the work is split, the result is the same bits.
+    pub fn refit(&mut self, budget: &mut u64, rng_split: &mut Rng, rng_shuffle: &mut Rng) -> Option<WmReport> {
+        let e_n = self.sizes.members;
+        while *budget > 0 {
+            let r = &mut self.refit;
+            match r.step {
+                RefitStep::Idle => return None,
+                RefitStep::Done => {
+                    r.step = RefitStep::Idle;
+                    return Some(r.rep);
+                }
+                RefitStep::Select { i, chosen } => {
+                    *budget -= 1;
+                    let (len, n) = (r.len, r.n);
+                    if n == len {
+                        for (k, v) in self.data[..n].iter_mut().enumerate() {
+                            *v = k as u32;
+                        }
+                        r.step = RefitStep::Permute { next: n };
+                        continue;
+                    }
+                    // Selection sampling (Knuth's algorithm S): a uniform n-subset in one pass.
+                    let (mut i, mut chosen) = (i, chosen);
+                    let stop = (i + PREP_CHUNK).min(len);
+                    while i < stop && chosen < n {
+                        if rng_split.index(len - i) < n - chosen {
+                            self.data[chosen] = i as u32;
+                            chosen += 1;
+                        }
+                        i += 1;
+                    }
+                    r.step =
+                        if chosen == n { RefitStep::Permute { next: n } } else { RefitStep::Select { i, chosen } };
+                }
+                RefitStep::Permute { next } => {
+                    *budget -= 1;
+                    let next = rng_split.shuffle_part(&mut self.data[..r.n], next, PREP_CHUNK);
+                    if next > 1 {
+                        r.step = RefitStep::Permute { next };
+                        continue;
+                    }
+                    self.n_data = r.n;
+                    self.n_hold = holdout_count(r.n, self.sizes.holdout_ratio);
+                    r.n_train = r.n - self.n_hold;
+                    r.rep.train_samples = r.n_train;
+                    r.rep.holdout_samples = self.n_hold;
+                    r.step = RefitStep::Scaler { j: 0 };
+                }
+                RefitStep::Scaler { j } => {
+                    *budget -= 1;
+                    self.fit_scaler_input(j);
+                    self.refit.step = if j + 1 < self.sizes.inputs() {
+                        RefitStep::Scaler { j: j + 1 }
+                    } else {
+                        RefitStep::Shuffle { member: 0 }
+                    };
+                }
+                RefitStep::Shuffle { member } => {
+                    *budget -= 1;
+                    let n_train = r.n_train;
+                    let p = &mut self.scratch.perms[member * n_train..(member + 1) * n_train];
+                    for (i, v) in p.iter_mut().enumerate() {
+                        *v = i as u32;
+                    }
+                    rng_shuffle.shuffle(p);
+                    (r.loss, r.batches) = (0.0, 0);
+                    r.step = if member + 1 < e_n {
+                        RefitStep::Shuffle { member: member + 1 }
+                    } else {
+                        RefitStep::Batch { start: 0 }
+                    };
+                }
+                RefitStep::Batch { start } => {
+                    *budget -= 1;
+                    let n_train = r.n_train;
+                    let cnt = self.sizes.batch.min(n_train - start);
+                    let loss = self.minibatch(start, cnt, n_train);
+                    let r = &mut self.refit;
+                    r.loss += loss;
+                    r.batches += 1;
+                    r.step = if start + cnt < n_train {
+                        RefitStep::Batch { start: start + cnt }
+                    } else {
+                        r.rep.train_loss = (r.loss / r.batches as f64) as f32;
+                        r.acc = [0.0; MAX_MEMBERS];
+                        RefitStep::Holdout { start: 0 }
+                    };
+                }
+                RefitStep::Holdout { start } => {
+                    *budget -= 1;
+                    let cnt = HOLDOUT_BATCH.min(self.n_hold - start);
+                    self.holdout_batch(start, cnt);
+                    if start + cnt < self.n_hold {
+                        self.refit.step = RefitStep::Holdout { start: start + cnt };
+                    } else {
+                        self.end_epoch();
                     }
                 }
             }
         }
-        rng.shuffle(data);
-        self.n_data = n;
-        self.n_hold = holdout_count(n, self.sizes.holdout_ratio);
-        cap
+        None
     }
 
-    /// Refits the scaler on the training split (mean and population std per input, in `f64`;
-    /// std below 1e-12 becomes 1).
-    fn fit_scaler(&mut self) {
-        let inp = self.sizes.inputs();
+    /// The units a refit still needs (a refit not yet begun when `begun` is false): exact
+    /// with an epoch cap unless early stopping shortens it; without a cap, counted as if it
+    /// stopped at the earliest epoch it could.
+    pub fn refit_units_estimate(&self, begun: bool) -> u64 {
+        let r = &self.refit;
+        let (len, n, max_epochs, epoch, since) = if begun {
+            (r.len, r.n, r.max_epochs, r.epoch, r.since)
+        } else {
+            let len = self.ring.len();
+            let (n, cap) = match self.sizes.schedule {
+                WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
+                WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
+            };
+            (len, n, cap, 0, 0)
+        };
+        if len < 2 {
+            return 0;
+        }
+        let hold = holdout_count(n, self.sizes.holdout_ratio);
+        let train = n - hold;
+        let per_epoch = (self.sizes.members + train.div_ceil(self.sizes.batch) + hold.div_ceil(HOLDOUT_BATCH)) as u64;
+        let epochs_left = match max_epochs {
+            Some(m) => m.saturating_sub(epoch),
+            None => (self.sizes.max_epochs_since_update + 1).saturating_sub(since).max(1),
+        } as u64;
+        let prep = (len.div_ceil(PREP_CHUNK) + n.div_ceil(PREP_CHUNK) + self.sizes.inputs()) as u64;
+        let (prep, done_this_epoch) = match r.step {
+            _ if !begun => (prep, 0),
+            RefitStep::Select { .. } | RefitStep::Permute { .. } | RefitStep::Scaler { .. } => (prep, 0),
+            RefitStep::Shuffle { member } => (0, member as u64),
+            RefitStep::Batch { start } => (0, (self.sizes.members + start.div_ceil(self.sizes.batch)) as u64),
+            RefitStep::Holdout { start } => {
+                (0, (self.sizes.members + train.div_ceil(self.sizes.batch) + start.div_ceil(HOLDOUT_BATCH)) as u64)
+            }
+            RefitStep::Idle | RefitStep::Done => return 0,
+        };
+        prep + (epochs_left * per_epoch).saturating_sub(done_this_epoch)
+    }
+
+    /// The bookkeeping after an epoch's holdout evaluation: elites, early stopping, the cap.
+    fn end_epoch(&mut self) {
+        let e_n = self.sizes.members;
+        let n = (self.n_hold * self.sizes.obs) as f64;
+        for (m, &a) in self.holdout_mse.iter_mut().zip(&self.refit.acc).take(e_n) {
+            *m = (a / n) as f32;
+        }
+        self.pick_elites();
+        let r = &mut self.refit;
+        let mut updated = false;
+        for (b, &cur) in r.best.iter_mut().zip(&self.holdout_mse[..e_n]) {
+            let cur = cur as f64;
+            if (*b - cur) / *b > IMPROVEMENT {
+                *b = cur;
+                updated = true;
+            }
+        }
+        if updated {
+            r.since = 0;
+            r.rep.last_improved_epoch = Some(r.epoch);
+        } else {
+            r.since += 1;
+        }
+        r.rep.epochs = r.epoch + 1;
+        r.epoch += 1;
+        let stop = if r.since > self.sizes.max_epochs_since_update {
+            r.rep.early_stopped = true;
+            true
+        } else {
+            r.max_epochs.is_some_and(|m| r.rep.epochs >= m)
+        };
+        if stop {
+            self.trained = true;
+            r.rep.l2 = self.ens.l2_penalty();
+            r.rep.holdout_mse = self.holdout_mse;
+            r.rep.elites = self.elites;
+            r.step = RefitStep::Done;
+        } else {
+            r.step = RefitStep::Shuffle { member: 0 };
+        }
+    }
+
+    /// Refits input `j` of the scaler on the training split (mean and population std, in
+    /// `f64`; a std below 1e-12 becomes 1).
+    fn fit_scaler_input(&mut self, j: usize) {
         let train = &self.data[self.n_hold..self.n_data];
         let n = train.len() as f64;
-        for j in 0..inp {
-            let mut sum = 0.0f64;
-            for &i in train {
-                sum += self.ring.get(i as usize)[j] as f64;
-            }
-            let mean = sum / n;
-            let mut sq = 0.0f64;
-            for &i in train {
-                let dv = self.ring.get(i as usize)[j] as f64 - mean;
-                sq += dv * dv;
-            }
-            let std = libm::sqrt(sq / n);
-            self.mu[j] = mean as f32;
-            self.sd[j] = if std < 1e-12 { 1.0 } else { std as f32 };
+        let mut sum = 0.0f64;
+        for &i in train {
+            sum += self.ring.get(i as usize)[j] as f64;
         }
+        let mean = sum / n;
+        let mut sq = 0.0f64;
+        for &i in train {
+            let dv = self.ring.get(i as usize)[j] as f64 - mean;
+            sq += dv * dv;
+        }
+        let std = libm::sqrt(sq / n);
+        self.mu[j] = mean as f32;
+        self.sd[j] = if std < 1e-12 { 1.0 } else { std as f32 };
     }
 
     /// Writes `norm([s, a])` of buffer record `rec` into `x` and `s' − s` into `y`.
@@ -609,36 +822,27 @@ impl WorldModel {
         loss
     }
 
-    /// Holdout MSE of every member's mean, in batches of [`HOLDOUT_BATCH`] (`f64` sums).
-    fn evaluate_holdout(&mut self) {
+    /// Adds holdout rows `start .. start + cnt` to every member's squared-error sum of its
+    /// mean (`f64` sums; the epoch's MSE is formed in [`WorldModel::end_epoch`]).
+    fn holdout_batch(&mut self, start: usize, cnt: usize) {
         let (d, inp, e_n) = (self.sizes.obs, self.sizes.inputs(), self.sizes.members);
-        let mut acc = [0.0f64; MAX_MEMBERS];
         let mut x = core::mem::take(&mut self.scratch.x);
         let mut y = core::mem::take(&mut self.scratch.y);
-        let mut start = 0;
-        while start < self.n_hold {
-            let cnt = HOLDOUT_BATCH.min(self.n_hold - start);
-            for i in 0..cnt {
-                let rec = self.data[start + i] as usize;
-                self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
-            }
-            for (e, a) in acc.iter_mut().enumerate().take(e_n) {
-                let o = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
-                for (orow, yrow) in o.chunks_exact(2 * d).zip(y[..cnt * d].chunks_exact(d)) {
-                    for (&m, &t) in orow[..d].iter().zip(yrow) {
-                        let diff = m - t;
-                        *a += (diff * diff) as f64;
-                    }
+        for i in 0..cnt {
+            let rec = self.data[start + i] as usize;
+            self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
+        }
+        for (e, a) in self.refit.acc.iter_mut().enumerate().take(e_n) {
+            let o = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
+            for (orow, yrow) in o.chunks_exact(2 * d).zip(y[..cnt * d].chunks_exact(d)) {
+                for (&m, &t) in orow[..d].iter().zip(yrow) {
+                    let diff = m - t;
+                    *a += (diff * diff) as f64;
                 }
             }
-            start += cnt;
         }
         self.scratch.x = x;
         self.scratch.y = y;
-        let n = (self.n_hold * d) as f64;
-        for (m, &a) in self.holdout_mse.iter_mut().zip(&acc).take(e_n) {
-            *m = (a / n) as f32;
-        }
     }
 
     /// Elites = the `n_elites` members with the lowest holdout MSE (ties by index).
@@ -786,16 +990,13 @@ pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize
         }
         let _ = wm.add(&s, &a, &s2);
     }
-    wm.select_data(&mut rng);
-    wm.fit_scaler();
-    let n_train = wm.n_data - wm.n_hold;
-    for e in 0..wm.sizes.members {
-        let p = &mut wm.scratch.perms[e * n_train..(e + 1) * n_train];
-        for (i, v) in p.iter_mut().enumerate() {
-            *v = i as u32;
-        }
-        rng.shuffle(p);
+    // Draw the data set, fit the scaler and permute, up to the epoch's first minibatch.
+    let mut shuffle = Rng::stream(12, "bench.world_model.shuffle");
+    wm.begin_refit();
+    while !matches!(wm.refit.step, RefitStep::Batch { .. }) {
+        let _ = wm.refit(&mut 1, &mut rng, &mut shuffle);
     }
+    let n_train = wm.n_data - wm.n_hold;
     let batch = c.batch.min(n_train);
     let t0 = std::time::Instant::now();
     std::hint::black_box(wm.minibatch(0, batch, n_train));

@@ -236,4 +236,19 @@ impl Rng {
             items.swap(i, j);
         }
     }
+
+    /// Part of [`Rng::shuffle`]: with `next` elements of `items` still to place (start with
+    /// `items.len()`), places at most `steps` more and returns how many are left; the shuffle
+    /// is finished when that is at most 1. Any split into parts gives the bits of one
+    /// `shuffle` call.
+    pub fn shuffle_part<T>(&mut self, items: &mut [T], next: usize, steps: usize) -> usize {
+        let mut i = next.min(items.len());
+        let stop = i.saturating_sub(steps).max(1);
+        while i > stop {
+            i -= 1;
+            let j = self.index(i + 1);
+            items.swap(i, j);
+        }
+        i
+    }
 }
