@@ -599,6 +599,16 @@ typedef struct ites_update_report {
    * `getattr(report, "lambda")`).
    */
   double lambda;
+  /**
+   * Units of work done by this call (see `ites_agent_update_slice`).
+   */
+  uint64_t units;
+  /**
+   * Units the unfinished update still needs (0 when finished): exact for the counted
+   * iterations; a world-model refit is counted to its epoch cap (early stopping can only
+   * shorten it), an adjacency refresh with the cells known so far.
+   */
+  uint64_t units_left;
   uint32_t pretrain_rounds;
   uint32_t cost_model_iterations;
   uint32_t world_model_epochs;
@@ -630,6 +640,10 @@ typedef struct ites_update_report {
    * time (mid-episode, after an evaluation episode, twice) and did nothing.
    */
   bool ran;
+  /**
+   * The update is complete (always after `ites_agent_update`).
+   */
+  bool finished;
 } ites_update_report;
 
 /**
@@ -833,6 +847,24 @@ ites_status ites_agent_step(struct ites_agent *agent, const struct ites_transiti
  * `agent` is a live agent handle; `report` points to a writable `ites_update_report`.
  */
 ites_status ites_agent_update(struct ites_agent *agent, struct ites_update_report *report);
+
+/**
+ * Works on the training due at the end of a training episode for at most `max_units` units
+ * of work and reports it in `*report` (`report->size` set by the caller), so that a real-time
+ * host can spread the update over its next control ticks: call it once per tick until
+ * `report->finished`. A unit is one minibatch step of one network or one bounded
+ * preparation step; `docs/benchmarks.md` lists the worst time of one unit per preset.
+ * However the work is split, the result is the bits of one `ites_agent_update`; the same
+ * sequence of calls always gives the same bits. While an update is unfinished the agent acts,
+ * answers `ites_agent_safety` and runs evaluation episodes, but `ites_agent_begin_episode`
+ * with `ITES_MODE_TRAIN` returns `ITES_BAD_STATE`. `max_units` = 0 is `ITES_INVALID_ARGUMENT`.
+ *
+ * # Safety
+ * `agent` is a live agent handle; `report` points to a writable `ites_update_report`.
+ */
+ites_status ites_agent_update_slice(struct ites_agent *agent,
+                                    uint64_t max_units,
+                                    struct ites_update_report *report);
 
 /**
  * The probability in [0, 1] that heading for `subgoal` (relative, goal space) from `obs` is

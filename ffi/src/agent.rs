@@ -88,6 +88,12 @@ pub struct ites_update_report {
     /// lambda of the PID Lagrangian (from Python's ctypes, a keyword there:
     /// `getattr(report, "lambda")`).
     pub lambda: f64,
+    /// Units of work done by this call (see `ites_agent_update_slice`).
+    pub units: u64,
+    /// Units the unfinished update still needs (0 when finished): exact for the counted
+    /// iterations; a world-model refit is counted to its epoch cap (early stopping can only
+    /// shorten it), an adjacency refresh with the cells known so far.
+    pub units_left: u64,
     pub pretrain_rounds: u32,
     pub cost_model_iterations: u32,
     pub world_model_epochs: u32,
@@ -111,6 +117,8 @@ pub struct ites_update_report {
     /// A training episode had ended and its training ran; false: the call came at another
     /// time (mid-episode, after an evaluation episode, twice) and did nothing.
     pub ran: bool,
+    /// The update is complete (always after `ites_agent_update`).
+    pub finished: bool,
 }
 
 fn report_to_c(r: &UpdateReport) -> ites_update_report {
@@ -119,6 +127,8 @@ fn report_to_c(r: &UpdateReport) -> ites_update_report {
         total_steps: r.total_steps,
         episodes: r.episodes,
         lambda: r.lambda,
+        units: r.units,
+        units_left: r.units_left,
         pretrain_rounds: r.pretrain_rounds,
         cost_model_iterations: r.cost_model_iterations,
         world_model_epochs: r.world_model_epochs,
@@ -137,6 +147,7 @@ fn report_to_c(r: &UpdateReport) -> ites_update_report {
         adjacency_trained: r.adjacency_trained,
         eval_due: r.eval_due,
         ran: r.ran,
+        finished: r.finished,
     }
 }
 
@@ -432,6 +443,35 @@ pub unsafe extern "C" fn ites_agent_update(
         with_handle(agent, |h| {
             let out = check_size_mut(report, "report")?;
             let r = h.agent.update()?;
+            *out = report_to_c(&r);
+            Ok(())
+        })
+    }
+}
+
+/// Works on the training due at the end of a training episode for at most `max_units` units
+/// of work and reports it in `*report` (`report->size` set by the caller), so that a real-time
+/// host can spread the update over its next control ticks: call it once per tick until
+/// `report->finished`. A unit is one minibatch step of one network or one bounded
+/// preparation step; `docs/benchmarks.md` lists the worst time of one unit per preset.
+/// However the work is split, the result is the bits of one `ites_agent_update`; the same
+/// sequence of calls always gives the same bits. While an update is unfinished the agent acts,
+/// answers `ites_agent_safety` and runs evaluation episodes, but `ites_agent_begin_episode`
+/// with `ITES_MODE_TRAIN` returns `ITES_BAD_STATE`. `max_units` = 0 is `ITES_INVALID_ARGUMENT`.
+///
+/// # Safety
+/// `agent` is a live agent handle; `report` points to a writable `ites_update_report`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_update_slice(
+    agent: *mut ites_agent,
+    max_units: u64,
+    report: *mut ites_update_report,
+) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            let out = check_size_mut(report, "report")?;
+            let r = h.agent.update_slice(max_units)?;
             *out = report_to_c(&r);
             Ok(())
         })

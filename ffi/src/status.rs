@@ -142,6 +142,7 @@ impl From<AgentError> for Fail {
             AgentError::NonFinite { .. } => ITES_NON_FINITE,
             AgentError::OutOfRange { .. } => ITES_OUT_OF_RANGE,
             AgentError::State(_) => ITES_BAD_STATE,
+            AgentError::InvalidArgument { .. } => ITES_INVALID_ARGUMENT,
             AgentError::OutOfMemory { .. } => ITES_OUT_OF_MEMORY,
         };
         fail_with(status, format_args!("{e}"))

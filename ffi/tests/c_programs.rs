@@ -7,6 +7,9 @@
 //! - `ffi_hostile.c`: hostile calls and their statuses, sanitizers, static;
 //! - `ffi_replay.c`: determinism (action bytes, digests), zero allocations in act/step/update,
 //!   agents inside caller blocks; sanitizers, static and dynamic;
+//! - `ffi_realtime.c`: findings 1, 2 and 8 of the hardening issue, fixed: an impossible
+//!   memory request is a status, huge finite inputs are refused and change nothing, the
+//!   episode-end update in slices gives the bits of whole updates;
 //! - `ffi_fpenv.c`: a host in each rounding mode and with exceptions unmasked gets the same
 //!   actions and digest, and keeps its own mode; sanitizers, static.
 //!
@@ -79,6 +82,13 @@ fn build(source: &str, cxx: bool, link: Link) -> PathBuf {
 /// Runs a built program and returns its standard output; fails the test on a non-zero exit
 /// or a sanitizer report.
 fn run(exe: &Path) -> String {
+    run_allowing(exe, &[])
+}
+
+/// [`run`], with sanitizer lines that start with one of `allowed` (after the `==pid==`
+/// prefix) not counted as reports: a program that asks for memory the system cannot give on
+/// purpose sees AddressSanitizer's warning that it returned NULL.
+fn run_allowing(exe: &Path, allowed: &[&str]) -> String {
     let out = Command::new(exe)
         .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:halt_on_error=1")
         .env("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
@@ -88,11 +98,12 @@ fn run(exe: &Path) -> String {
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{} failed ({}):\n{stdout}\n{stderr}", exe.display(), out.status);
-    assert!(
-        !stderr.contains("runtime error") && !stderr.contains("AddressSanitizer"),
-        "sanitizer report from {}:\n{stderr}",
-        exe.display()
-    );
+    let report = stderr.lines().any(|line| {
+        let body = line.trim_start_matches(|c: char| c == '=' || c.is_ascii_digit());
+        (line.contains("runtime error") || line.contains("AddressSanitizer"))
+            && !allowed.iter().any(|a| body.starts_with(a))
+    });
+    assert!(!report, "sanitizer report from {}:\n{stderr}", exe.display());
     stdout
 }
 
@@ -135,4 +146,13 @@ fn c11_replay_no_allocation_and_blocks_dynamic() {
 fn c11_host_rounding_modes_and_unmasked_exceptions() {
     let out = run(&build("ffi_fpenv.c", false, Link::Static));
     assert!(out.contains("ffi_fpenv: ok"), "{out}");
+}
+
+#[test]
+fn c11_realtime_host_memory_huge_inputs_and_sliced_updates() {
+    let out = run_allowing(
+        &build("ffi_realtime.c", false, Link::Static),
+        &["WARNING: AddressSanitizer failed to allocate"],
+    );
+    assert!(out.contains("ffi_realtime: ok"), "{out}");
 }

@@ -323,3 +323,70 @@ fn episode_length_and_input_limit_are_enforced() {
     agent.begin_episode(&big, &s[..2], &g, Mode::Train).unwrap();
     assert!(cfg.clone().set("input_limit", "0").is_err());
 }
+
+/// The episode-end update worked through in slices of 1–13 units, with evaluation acts on
+/// the partly trained agent between slices, gives the bits of whole updates: the same
+/// training actions and the same final digest. A training episode cannot begin while an
+/// update is unfinished, and the units reported add up.
+#[test]
+fn sliced_updates_equal_whole_updates() {
+    let cfg = tiny(Algo::Ites);
+    let mut whole = Agent::new(&cfg, 31).unwrap();
+    let (_, whole_actions) = run(&mut whole, 31, 14);
+
+    let mut sliced = Agent::new(&cfg, 31).unwrap();
+    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+    let mut rng = Rng::stream(31, "test.env");
+    let mut cut = Rng::stream(5, "test.slices");
+    let mut a = [0.0f32; 2];
+    let mut h = 0xCBF2_9CE4_8422_2325u64;
+    let (mut slices, mut refused) = (0usize, 0usize);
+    for _ in 0..14 {
+        env.reset(&mut rng);
+        let obs = env.s;
+        sliced.begin_episode(&obs, &obs[..2], &env.g, Mode::Train).unwrap();
+        loop {
+            let obs = env.s;
+            sliced.act(&obs, &obs[..2], &env.g, &mut a).unwrap();
+            for v in a {
+                h = (h ^ v.to_bits() as u64).wrapping_mul(0x0000_0100_0000_01B3);
+            }
+            let (r, c, done) = env.step(&a);
+            let s2 = env.s;
+            sliced
+                .step(&Transition { reward: r, cost: c, next_obs: &s2, next_achieved_goal: &s2[..2], done })
+                .unwrap();
+            if done {
+                break;
+            }
+        }
+        assert!(matches!(sliced.update_slice(0), Err(Error::InvalidArgument { what: "max_units", .. })));
+        let mut last_left = u64::MAX;
+        loop {
+            let k = 1 + cut.index(13) as u64;
+            let rep = sliced.update_slice(k).unwrap();
+            assert!(rep.ran && rep.units <= k);
+            slices += 1;
+            if rep.finished {
+                assert_eq!(rep.units_left, 0);
+                break;
+            }
+            assert_eq!(rep.units, k, "an unfinished slice uses its whole budget");
+            assert!(rep.units_left > 0 && rep.units_left <= last_left.saturating_add(k));
+            last_left = rep.units_left;
+            // The host keeps acting (evaluation) while the update is unfinished; a training
+            // episode has to wait.
+            let digest = sliced.digest();
+            let o = env.s;
+            assert!(matches!(sliced.begin_episode(&o, &o[..2], &env.g, Mode::Train), Err(Error::State(_))));
+            assert_eq!(sliced.digest(), digest);
+            refused += 1;
+            sliced.begin_episode(&o, &o[..2], &env.g, Mode::Eval).unwrap();
+            sliced.act(&o, &o[..2], &env.g, &mut a).unwrap();
+            assert!(a.iter().all(|v| v.is_finite()));
+        }
+    }
+    assert!(slices > 100 && refused > 50, "{slices} slices, {refused} refusals: the test must slice");
+    assert_eq!(h, whole_actions, "training actions");
+    assert_eq!(sliced.digest(), whole.digest(), "final state");
+}

@@ -726,10 +726,10 @@ impl Agent {
     /// says what has run so far (`units` in this call) and whether the update is `finished`;
     /// `units_left` bounds what remains. While an update is unfinished the agent acts,
     /// answers `safety` and runs evaluation episodes, but a training episode cannot begin.
-    /// `max_units` = 0 is an error.
+    /// `max_units` = 0 is [`Error::InvalidArgument`].
     pub fn update_slice(&mut self, max_units: u64) -> Result<UpdateReport, Error> {
         if max_units == 0 {
-            return Err(Error::Config { field: "max_units", message: "must be at least 1".into() });
+            return Err(Error::InvalidArgument { what: "max_units", message: "must be at least 1" });
         }
         AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
             if self.plan.stage == Stage::Idle {

@@ -13,6 +13,8 @@ pub enum Error {
     OutOfRange { what: &'static str, index: usize, value: f32, lo: f32, hi: f32 },
     /// The call is not valid in the agent's current state (e.g. `act` before `begin_episode`).
     State(&'static str),
+    /// A scalar argument of the call is outside what it accepts (e.g. `update_slice(0)`).
+    InvalidArgument { what: &'static str, message: &'static str },
     /// The agent needs `needed` bytes: more than the configured `memory_limit` (`Some`), or
     /// more than the system could give (`None`).
     OutOfMemory { needed: usize, limit: Option<usize> },
@@ -30,6 +32,7 @@ impl core::fmt::Display for Error {
                 write!(f, "{what}[{index}] = {value:e} is outside [{lo:e}, {hi:e}] (config input_limit)")
             }
             Error::State(m) => write!(f, "{m}"),
+            Error::InvalidArgument { what, message } => write!(f, "{what}: {message}"),
             Error::OutOfMemory { needed, limit: Some(limit) } => {
                 write!(f, "the agent needs {needed} bytes, more than config memory_limit = {limit}")
             }
