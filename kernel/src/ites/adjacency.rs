@@ -119,13 +119,22 @@ pub const PREP_CHUNK: usize = 1 << 15;
 enum RefreshStep {
     Idle,
     /// Marking trajectory `t` (past the last: clearing the buffer).
-    Mark { t: usize },
+    Mark {
+        t: usize,
+    },
     /// Building the epoch's pair list from row `i` on, `k` pairs written.
-    Build { i: usize, k: usize },
+    Build {
+        i: usize,
+        k: usize,
+    },
     /// Shuffling it (Fisher–Yates, `next` pairs still to place).
-    Permute { next: usize },
+    Permute {
+        next: usize,
+    },
     /// The epoch's minibatch starting at pair `chunk_start`.
-    Batch { chunk_start: usize },
+    Batch {
+        chunk_start: usize,
+    },
     Done,
 }
 
@@ -237,7 +246,14 @@ impl Adjacency {
             n_traj: 0,
             recording: false,
             dropped_steps: 0,
-            refresh: Refresh { step: RefreshStep::Idle, c: 0, epoch: 0, sum: 0.0, batches: 0, rep: AdjReport::default() },
+            refresh: Refresh {
+                step: RefreshStep::Idle,
+                c: 0,
+                epoch: 0,
+                sum: 0.0,
+                batches: 0,
+                rep: AdjReport::default(),
+            },
             scratch: Scratch {
                 step_cells: vec![0; cfg.trajectory_capacity],
                 perm: vec![0; max_pairs(mc)],
@@ -490,7 +506,11 @@ impl Adjacency {
                     let next = rng.shuffle_part(&mut self.scratch.perm[..np], next, PREP_CHUNK);
                     let r = &mut self.refresh;
                     (r.sum, r.batches) = (0.0, 0);
-                    r.step = if next > 1 { RefreshStep::Permute { next } } else { RefreshStep::Batch { chunk_start: 0 } };
+                    r.step = if next > 1 {
+                        RefreshStep::Permute { next }
+                    } else {
+                        RefreshStep::Batch { chunk_start: 0 }
+                    };
                 }
                 RefreshStep::Batch { chunk_start } => {
                     *budget -= 1;
@@ -510,7 +530,11 @@ impl Adjacency {
                     }
                     r.rep.last_epoch_loss = mean;
                     r.epoch += 1;
-                    r.step = if r.epoch < self.epochs { RefreshStep::Build { i: 0, k: 0 } } else { RefreshStep::Done };
+                    r.step = if r.epoch < self.epochs {
+                        RefreshStep::Build { i: 0, k: 0 }
+                    } else {
+                        RefreshStep::Done
+                    };
                 }
             }
         }
@@ -522,7 +546,8 @@ impl Adjacency {
     pub fn update_units_estimate(&self, begun: bool) -> u64 {
         let n = self.n_cells;
         let np = n * n.saturating_sub(1) / 2;
-        let per_epoch = if n < 2 { 0 } else { (2 * np.div_ceil(PREP_CHUNK) + np.div_ceil(self.batch)) as u64 };
+        let per_epoch =
+            if n < 2 { 0 } else { (2 * np.div_ceil(PREP_CHUNK) + np.div_ceil(self.batch)) as u64 };
         let all = per_epoch * self.epochs as u64;
         let r = &self.refresh;
         if !begun {
@@ -531,15 +556,13 @@ impl Adjacency {
         match r.step {
             RefreshStep::Idle | RefreshStep::Done => 0,
             RefreshStep::Mark { t } => self.n_traj.saturating_sub(t) as u64 + all,
-            RefreshStep::Build { k, .. } => (per_epoch * (self.epochs - r.epoch) as u64).saturating_sub((k / PREP_CHUNK) as u64),
-            RefreshStep::Permute { next } => {
-                (per_epoch * (self.epochs - r.epoch) as u64)
-                    .saturating_sub(((np - next) / PREP_CHUNK + np.div_ceil(PREP_CHUNK)) as u64)
+            RefreshStep::Build { k, .. } => {
+                (per_epoch * (self.epochs - r.epoch) as u64).saturating_sub((k / PREP_CHUNK) as u64)
             }
-            RefreshStep::Batch { chunk_start } => {
-                (per_epoch * (self.epochs - r.epoch) as u64)
-                    .saturating_sub((2 * np.div_ceil(PREP_CHUNK) + chunk_start / self.batch) as u64)
-            }
+            RefreshStep::Permute { next } => (per_epoch * (self.epochs - r.epoch) as u64)
+                .saturating_sub(((np - next) / PREP_CHUNK + np.div_ceil(PREP_CHUNK)) as u64),
+            RefreshStep::Batch { chunk_start } => (per_epoch * (self.epochs - r.epoch) as u64)
+                .saturating_sub((2 * np.div_ceil(PREP_CHUNK) + chunk_start / self.batch) as u64),
         }
     }
 

@@ -156,17 +156,33 @@ enum Stage {
     /// The end of a warm-up episode: its cost-model pairs.
     WarmUpEnd,
     /// Pretraining round `round`: the world-model refit (`begun`: in progress) …
-    PretrainWorld { round: usize, begun: bool },
+    PretrainWorld {
+        round: usize,
+        begun: bool,
+    },
     /// … then its cost-model iterations.
-    PretrainCost { round: usize, left: usize },
+    PretrainCost {
+        round: usize,
+        left: usize,
+    },
     /// A learning episode's end: cost-model iterations, the world-model refit when due, the
     /// controller's and the manager's iterations, the adjacency refresh when an evaluation is
     /// due, then the episode's cost-model pairs.
-    CostModel { left: usize },
-    WorldModel { begun: bool },
-    Controller { left: usize },
-    Manager { left: usize },
-    Adjacency { begun: bool },
+    CostModel {
+        left: usize,
+    },
+    WorldModel {
+        begun: bool,
+    },
+    Controller {
+        left: usize,
+    },
+    Manager {
+        left: usize,
+    },
+    Adjacency {
+        begun: bool,
+    },
     Finish,
 }
 
@@ -851,7 +867,8 @@ impl Agent {
                         let n = take(budget, left);
                         cm.train_part(n, &mut rng.cost_model, &mut p.cost_model_total);
                         if n == left {
-                            rep.cost_model_loss = per_iteration(p.cost_model_total, p.ep_steps, cm.is_empty());
+                            rep.cost_model_loss =
+                                per_iteration(p.cost_model_total, p.ep_steps, cm.is_empty());
                             rep.cost_model_iterations = p.ep_steps as u32;
                             Stage::WorldModel { begun: false }
                         } else {
@@ -983,18 +1000,30 @@ impl Agent {
             if due { self.adjacency.as_ref().map_or(0, |a| a.update_units_estimate(begun)) } else { 0 }
         };
         let freq = self.cfg.manager.train_freq;
-        let manager =
-            if self.manager.is_some() && self.counters.steps_since_manager >= freq { ep.div_ceil(freq as u64) } else { 0 };
+        let manager = if self.manager.is_some() && self.counters.steps_since_manager >= freq {
+            ep.div_ceil(freq as u64)
+        } else {
+            0
+        };
         let rounds = self.cfg.schedule.pretrain_rounds as u64;
-        let cm_it = if self.cost_model.is_some() { self.cfg.schedule.cm_pretrain_iterations as u64 } else { 0 };
+        let cm_it =
+            if self.cost_model.is_some() { self.cfg.schedule.cm_pretrain_iterations as u64 } else { 0 };
         let pretrain = |from: u64| (rounds.saturating_sub(from)) * (wm(false) + cm_it);
         match p.stage {
             Stage::Idle => 0,
             Stage::WarmUpEnd => {
-                1 + if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 { pretrain(0) } else { 0 }
+                1 + if self.counters.total_steps >= self.cfg.schedule.exploration_steps as u64 {
+                    pretrain(0)
+                } else {
+                    0
+                }
             }
             Stage::PretrainWorld { round, begun } => {
-                if round as u64 >= rounds { 0 } else { wm(begun) + cm_it + pretrain(round as u64 + 1) }
+                if round as u64 >= rounds {
+                    0
+                } else {
+                    wm(begun) + cm_it + pretrain(round as u64 + 1)
+                }
             }
             Stage::PretrainCost { round, left } => left as u64 + pretrain(round as u64 + 1),
             Stage::CostModel { left } => {

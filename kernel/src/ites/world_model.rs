@@ -574,7 +574,12 @@ impl WorldModel {
     /// scaler, one member's epoch permutation, or [`PREP_CHUNK`] elements of drawing or
     /// permuting the data set. Returns the report when the refit is finished (nothing is in
     /// progress then). However the work is split, the result is the same bits.
-    pub fn refit(&mut self, budget: &mut u64, rng_split: &mut Rng, rng_shuffle: &mut Rng) -> Option<WmReport> {
+    pub fn refit(
+        &mut self,
+        budget: &mut u64,
+        rng_split: &mut Rng,
+        rng_shuffle: &mut Rng,
+    ) -> Option<WmReport> {
         let e_n = self.sizes.members;
         while *budget > 0 {
             let r = &mut self.refit;
@@ -604,8 +609,11 @@ impl WorldModel {
                         }
                         i += 1;
                     }
-                    r.step =
-                        if chosen == n { RefitStep::Permute { next: n } } else { RefitStep::Select { i, chosen } };
+                    r.step = if chosen == n {
+                        RefitStep::Permute { next: n }
+                    } else {
+                        RefitStep::Select { i, chosen }
+                    };
                 }
                 RefitStep::Permute { next } => {
                     *budget -= 1;
@@ -696,7 +704,8 @@ impl WorldModel {
         }
         let hold = holdout_count(n, self.sizes.holdout_ratio);
         let train = n - hold;
-        let per_epoch = (self.sizes.members + train.div_ceil(self.sizes.batch) + hold.div_ceil(HOLDOUT_BATCH)) as u64;
+        let per_epoch =
+            (self.sizes.members + train.div_ceil(self.sizes.batch) + hold.div_ceil(HOLDOUT_BATCH)) as u64;
         let epochs_left = match max_epochs {
             Some(m) => m.saturating_sub(epoch),
             None => (self.sizes.max_epochs_since_update + 1).saturating_sub(since).max(1),
@@ -707,9 +716,11 @@ impl WorldModel {
             RefitStep::Select { .. } | RefitStep::Permute { .. } | RefitStep::Scaler { .. } => (prep, 0),
             RefitStep::Shuffle { member } => (0, member as u64),
             RefitStep::Batch { start } => (0, (self.sizes.members + start.div_ceil(self.sizes.batch)) as u64),
-            RefitStep::Holdout { start } => {
-                (0, (self.sizes.members + train.div_ceil(self.sizes.batch) + start.div_ceil(HOLDOUT_BATCH)) as u64)
-            }
+            RefitStep::Holdout { start } => (
+                0,
+                (self.sizes.members + train.div_ceil(self.sizes.batch) + start.div_ceil(HOLDOUT_BATCH))
+                    as u64,
+            ),
             RefitStep::Idle | RefitStep::Done => return 0,
         };
         prep + (epochs_left * per_epoch).saturating_sub(done_this_epoch)
