@@ -76,7 +76,7 @@ struct TrainArgs {
     #[arg(long, default_value = "ites")]
     algo: String,
     /// Training steps (agent steps in the environment). Default per preset: 400 000 for
-    /// safety-gym-small (about five minutes), 15 000 for small, 20 000 otherwise.
+    /// safety-gym-small (about five minutes), 25 000 for small, 20 000 otherwise.
     #[arg(long)]
     steps: Option<u64>,
     /// Root seed of the run.

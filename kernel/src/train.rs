@@ -91,12 +91,12 @@ pub fn default_preset_for_env(name: &str) -> Preset {
 }
 
 /// The step budget `ites train` uses when none is given, per preset: 400 000 for
-/// `safety-gym-small` (about five minutes on one core), 15 000 for `small` (the learning
+/// `safety-gym-small` (about five minutes on one core), 25 000 for `small` (the learning
 /// test's budget on HazardReach), 20 000 otherwise.
 pub fn default_steps(preset: Preset) -> u64 {
     match preset {
         Preset::SafetyGymSmall => 400_000,
-        Preset::Small => 15_000,
+        Preset::Small => 25_000,
         _ => 20_000,
     }
 }

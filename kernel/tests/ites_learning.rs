@@ -10,7 +10,9 @@ use ites::sim::registry;
 use ites::train::{EvalResult, Trainer, preset_for_env, task_from_spec};
 
 const ENV: &str = "HazardReach";
-const STEPS: u64 = 15_000;
+/// Past the early phase in which the manager's subgoals still swing (one evaluation at
+/// 14 000–17 000 steps can be near 0 before they settle; docs/results.md).
+const STEPS: u64 = 25_000;
 const SEED: u64 = 1;
 const EVAL_EPISODES: usize = 30;
 

@@ -472,8 +472,17 @@ fn small(c: &mut Config) {
     }
     c.manager.period = 5;
     c.manager.train_freq = 5;
-    c.manager.td3.gamma = per_step_discount(0.99, 5);
-    reference_noise(&mut c.manager.td3, 0.6);
+    // The manager looks as far ahead as the controller (0.95 per step, 0.77 per 5-step
+    // segment): at the reference's 0.99 per segment, standing still for a segment costs
+    // (1 − γ)·Q ≈ 2 against critic errors of 15–20 on HazardReach, and the manager's
+    // subgoals collapse after ~15 000 steps (docs/results.md, "The learning test's task").
+    // Its exploration is half the subgoal box and its target smoothing a fifth of it,
+    // clipped at a half (the reference's absolute numbers would be 167 %, 33 % and 83 % of
+    // a ±0.6 box).
+    c.manager.td3.gamma = 0.95;
+    c.manager.td3.expl_sigma = 0.5;
+    c.manager.td3.policy_noise = 0.2;
+    c.manager.td3.noise_clip = 0.5;
     reference_noise(&mut c.controller.td3, 1.0);
     // Scaled so that the manager's Q values, β_h·CM and β_l·S stand in the same
     // proportions as in the antmaze preset (Q ~ 10², β_h ~ 20, β_l ≪ |Q_l|).
@@ -618,6 +627,8 @@ impl Config {
                 // and manager training every 10, 1-unit adjacency cells.
                 c.manager.period = 10;
                 c.manager.train_freq = 10;
+                // The reference's manager discount and absolute noise on the ±5 subgoal box
+                // (what the PointGoal1 results in docs/results.md were measured with).
                 c.manager.td3.gamma = per_step_discount(0.99, 10);
                 reference_noise(&mut c.manager.td3, 5.0);
                 c.adjacency.discretization = 1.0;
