@@ -1,5 +1,6 @@
 //! The `ites` command: train, list environments, benchmark.
 
+mod latency;
 mod plot;
 mod png;
 
@@ -34,7 +35,8 @@ enum Command {
     /// Print single-thread timings: matrix kernels, TD3, the agent's updates, environment
     /// steps per second, and memory per preset (markdown).
     Bench {
-        /// Only these parts (comma-separated: kernels, rl, agent, envs, memory).
+        /// Only these parts (comma-separated: kernels, rl, agent, envs, memory, and latency:
+        /// per-call act/step/update-slice times, a few minutes, not in the default set).
         #[arg(long, default_value = "kernels,rl,agent,envs,memory")]
         only: String,
     },
@@ -421,6 +423,9 @@ fn bench(only: &str) {
             println!("| {name} | {:.0} |", rates[2]);
         }
         println!();
+    }
+    if want("latency") {
+        println!("{}", latency::run());
     }
     if want("memory") {
         println!("## Agent memory (`Agent::memory_bytes`, ITES)\n");

@@ -258,10 +258,10 @@ pub unsafe extern "C" fn ites_agent_create_in(
         let _ = std::thread::current();
         let (made, used) = {
             let scope = ArenaScope::enter(base, block_len);
-            let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let made = crate::status::catch(|| {
                 Agent::new_reserved(&cfg, seed)
                     .map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
-            }));
+            });
             (made, scope.used())
         };
         let made = match made {
@@ -312,7 +312,7 @@ pub unsafe extern "C" fn ites_agent_free(agent: *mut ites_agent) {
     if agent.is_null() {
         return;
     }
-    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+    let _ = crate::status::catch(|| {
         // SAFETY: a live handle from `Box::into_raw` by the caller's contract.
         let h = unsafe { Box::from_raw(agent) };
         let block = h.block;
@@ -320,7 +320,7 @@ pub unsafe extern "C" fn ites_agent_free(agent: *mut ites_agent) {
         if let Some((slot, _)) = block {
             alloc::unregister(slot);
         }
-    }));
+    });
 }
 
 /// Bytes of the caller block in use by an agent made by `ites_agent_create_in` (0 for an

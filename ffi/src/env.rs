@@ -177,7 +177,7 @@ pub unsafe extern "C" fn ites_env_free(env: *mut ites_env) {
         return;
     }
     // SAFETY: a live handle from `Box::into_raw` by the caller's contract.
-    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| drop(unsafe { Box::from_raw(env) })));
+    let _ = crate::status::catch(|| drop(unsafe { Box::from_raw(env) }));
 }
 
 /// Writes the environment's spec into `*out` (`out->size` set by the caller).

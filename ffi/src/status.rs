@@ -170,12 +170,49 @@ pub(crate) fn record_panic(payload: &(dyn core::any::Any + Send)) {
     } else {
         "(no message)"
     };
-    set_message(format_args!("panic inside libites: {what}"));
+    match PANIC_AT.with(|w| w.borrow_mut().take()) {
+        Some(at) => set_message(format_args!("panic inside libites at {at}: {what}")),
+        None => set_message(format_args!("panic inside libites: {what}")),
+    }
+}
+
+thread_local! {
+    /// Depth of libites calls on this thread inside [`catch`].
+    static INSIDE: Cell<u32> = const { Cell::new(0) };
+}
+
+/// `catch_unwind` for the ABI boundary, without the default hook's printing: a panic inside
+/// a libites call writes nothing to the host's stderr (its message, with where it happened,
+/// becomes the last error). Panics elsewhere in the process go to the hook that was installed
+/// before libites's first call.
+pub(crate) fn catch<R>(f: impl FnOnce() -> R) -> std::thread::Result<R> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if INSIDE.with(Cell::get) > 0 {
+                if let Some(l) = info.location() {
+                    PANIC_AT.with(|w| *w.borrow_mut() = Some(format!("{}:{}", l.file(), l.line())));
+                }
+            } else {
+                previous(info);
+            }
+        }));
+    });
+    INSIDE.with(|d| d.set(d.get() + 1));
+    let r = catch_unwind(AssertUnwindSafe(f));
+    INSIDE.with(|d| d.set(d.get() - 1));
+    r
+}
+
+thread_local! {
+    /// Where the last quiet panic happened.
+    static PANIC_AT: core::cell::RefCell<Option<String>> = const { core::cell::RefCell::new(None) };
 }
 
 /// The panic boundary for calls without a handle.
 pub(crate) fn guard(f: impl FnOnce() -> Result<(), Fail>) -> ites_status {
-    match catch_unwind(AssertUnwindSafe(f)) {
+    match catch(f) {
         Ok(Ok(())) => ITES_OK,
         Ok(Err(Fail(s))) => s,
         Err(payload) => {
@@ -211,7 +248,7 @@ pub(crate) unsafe fn with_handle<H: Handle>(
         set_message(format_args!("{} is poisoned by an earlier panic; free it", H::WHAT));
         return ITES_POISONED;
     }
-    match catch_unwind(AssertUnwindSafe(|| f(hr))) {
+    match catch(|| f(hr)) {
         Ok(Ok(())) => ITES_OK,
         Ok(Err(Fail(s))) => s,
         Err(payload) => {
@@ -241,7 +278,7 @@ pub(crate) unsafe fn with_handle_ref<H: Handle>(
         set_message(format_args!("{} is poisoned by an earlier panic; free it", H::WHAT));
         return ITES_POISONED;
     }
-    match catch_unwind(AssertUnwindSafe(|| f(hr))) {
+    match catch(|| f(hr)) {
         Ok(Ok(())) => ITES_OK,
         Ok(Err(Fail(s))) => s,
         Err(payload) => {

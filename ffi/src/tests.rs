@@ -239,6 +239,15 @@ fn c_enum_values_by_name_and_unknown_values() {
     unsafe {
         assert_eq!(ites_preset_from_name(c"huge".as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
         assert_eq!(ites_algo_from_name(c"sac".as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
+        // Bytes that are not UTF-8 name nothing either (and leave `out` alone).
+        let latin1 = c"ites\xe9";
+        out = 77;
+        assert_eq!(ites_algo_from_name(latin1.as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
+        assert_eq!(ites_preset_from_name(latin1.as_ptr(), &mut out), ites_status::ITES_UNKNOWN_NAME);
+        let mut env = ptr::null_mut();
+        assert_eq!(ites_env_create(latin1.as_ptr(), 1, &mut env), ites_status::ITES_UNKNOWN_NAME);
+        assert!(env.is_null() && out == 77);
+        assert_eq!(last_error(), "name is not UTF-8, so it names nothing");
     }
 
     let task = pointgoal_task();

@@ -87,7 +87,8 @@ pub(crate) unsafe fn check_size_mut<'a, T>(p: *mut T, what: &str) -> Result<&'a 
     Ok(unsafe { &mut *p })
 }
 
-/// A NUL-terminated UTF-8 string argument.
+/// A NUL-terminated name argument (of an environment, preset or algorithm). Every name is
+/// ASCII, so bytes that are not UTF-8 name nothing: `ITES_UNKNOWN_NAME`, as the header says.
 ///
 /// # Safety
 /// `p` is NULL or a NUL-terminated string.
@@ -97,7 +98,7 @@ pub(crate) unsafe fn cstr<'a>(p: *const c_char, what: &str) -> Result<&'a str, F
     }
     // SAFETY: NUL-terminated by the caller's contract.
     let c = unsafe { CStr::from_ptr(p) };
-    c.to_str().map_err(|_| fail!(ITES_INVALID_ARGUMENT, "{what} is not UTF-8"))
+    c.to_str().map_err(|_| fail!(ITES_UNKNOWN_NAME, "{what} is not UTF-8, so it names nothing"))
 }
 
 /// Writes `v` through an out-pointer.

@@ -89,6 +89,11 @@ fn run(exe: &Path) -> String {
 /// prefix) not counted as reports: a program that asks for memory the system cannot give on
 /// purpose sees AddressSanitizer's warning that it returned NULL.
 fn run_allowing(exe: &Path, allowed: &[&str]) -> String {
+    run_full(exe, allowed).0
+}
+
+/// [`run_allowing`], returning standard output and standard error.
+fn run_full(exe: &Path, allowed: &[&str]) -> (String, String) {
     let out = Command::new(exe)
         .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:halt_on_error=1")
         .env("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
@@ -104,7 +109,7 @@ fn run_allowing(exe: &Path, allowed: &[&str]) -> String {
             && !allowed.iter().any(|a| body.starts_with(a))
     });
     assert!(!report, "sanitizer report from {}:\n{stderr}", exe.display());
-    stdout
+    (stdout, stderr.into_owned())
 }
 
 /// The C11 training program, linked statically and dynamically; both train identically.
@@ -126,8 +131,10 @@ fn cpp17_training_through_ites_hpp() {
 
 #[test]
 fn c11_hostile_calls() {
-    let out = run(&build("ffi_hostile.c", false, Link::Static));
+    let (out, err) = run_full(&build("ffi_hostile.c", false, Link::Static), &[]);
     assert!(out.contains("ffi_hostile: ok"), "{out}");
+    // The panic it provokes (ites_debug_panic) is a status and a message, not stderr text.
+    assert!(!err.contains("panicked"), "libites printed to the host's stderr:\n{err}");
 }
 
 #[test]
