@@ -199,7 +199,7 @@ fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
     let nan_obs = [0.1f32, f32::NAN, 0.0, 0.0];
     assert!(matches!(
         a.begin_episode(&nan_obs, &obs[..2], &g, Mode::Train),
-        Err(Error::NonFinite { what: "obs", index: 1 })
+        Err(Error::NonFinite { what: "obs", index: Some(1) })
     ));
     assert!(matches!(
         a.begin_episode(&obs, &obs[..2], &[1.0, f32::INFINITY], Mode::Train),
@@ -215,7 +215,7 @@ fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
     let huge_obs = [0.1f32, 0.2, 1e38, 0.0];
     assert!(matches!(
         a.act(&huge_obs, &obs[..2], &g, &mut act),
-        Err(Error::OutOfRange { what: "obs", index: 2, .. })
+        Err(Error::OutOfRange { what: "obs", index: Some(2), .. })
     ));
     let mut act_b = [0.0f32; 2];
     a.act(&obs, &obs[..2], &g, &mut act).unwrap();
@@ -246,7 +246,7 @@ fn bad_input_is_an_error_and_leaves_the_agent_unchanged() {
     let huge =
         Transition { reward: 0.0, cost: 0.0, next_obs: &huge_s2, next_achieved_goal: &s2[..2], done: false };
     match a.step(&huge) {
-        Err(e @ Error::OutOfRange { what: "next_obs", index: 2, .. }) => {
+        Err(e @ Error::OutOfRange { what: "next_obs", index: Some(2), .. }) => {
             assert!(e.to_string().contains("input_limit"), "{e}")
         }
         other => panic!("expected an out-of-range error, got {other:?}"),
@@ -389,4 +389,28 @@ fn sliced_updates_equal_whole_updates() {
     assert!(slices > 100 && refused > 50, "{slices} slices, {refused} refusals: the test must slice");
     assert_eq!(h, whole_actions, "training actions");
     assert_eq!(sliced.digest(), whole.digest(), "final state");
+}
+
+/// Scalar inputs are named without an index in their errors (`reward`, not `reward[0]`).
+#[test]
+fn scalar_inputs_are_named_without_an_index() {
+    let mut a = Agent::new(&tiny(Algo::Ites), 3).unwrap();
+    let (obs, g) = ([0.0f32; 4], [1.0f32, 0.0]);
+    let mut act = [0.0f32; 2];
+    a.begin_episode(&obs, &obs[..2], &g, Mode::Train).unwrap();
+    a.act(&obs, &obs[..2], &g, &mut act).unwrap();
+    let step = |reward: f32, cost: f32| Transition {
+        reward,
+        cost,
+        next_obs: &obs,
+        next_achieved_goal: &obs[..2],
+        done: false,
+    };
+    let e = a.step(&step(f32::NAN, 0.0)).unwrap_err();
+    assert_eq!(e, Error::NonFinite { what: "reward", index: None });
+    assert_eq!(e.to_string(), "reward is not finite");
+    let e = a.step(&step(0.0, -1.0)).unwrap_err();
+    assert!(matches!(e, Error::OutOfRange { what: "cost", index: None, .. }), "{e:?}");
+    assert!(e.to_string().starts_with("cost = -1e0 is outside"), "{e}");
+    a.step(&step(0.0, 0.0)).unwrap();
 }

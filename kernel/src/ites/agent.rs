@@ -604,7 +604,7 @@ impl Agent {
                 );
             }
             if let Some(index) = self.ep.a.iter().position(|v| !v.is_finite()) {
-                return Err(Error::NonFinite { what: "action (the policy's output)", index });
+                return Err(Error::NonFinite { what: "action (the policy's output)", index: Some(index) });
             }
             action.copy_from_slice(&self.ep.a);
             self.ep.awaiting_step = true;
@@ -1052,7 +1052,7 @@ impl Agent {
                 return Err(Error::State("safety: this configuration has no cost model"));
             };
             let p = self.controller.safety(obs, subgoal, cm, self.world_model.as_mut());
-            if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: 0 }) }
+            if p.is_finite() { Ok(p) } else { Err(Error::NonFinite { what: "safety", index: None }) }
         })
     }
 

@@ -7,10 +7,11 @@ pub enum Error {
     Config { field: &'static str, message: String },
     /// A slice has the wrong length.
     WrongLength { what: &'static str, expected: usize, got: usize },
-    /// A value is NaN or infinite.
-    NonFinite { what: &'static str, index: usize },
+    /// A value is NaN or infinite: element `index` of a slice, or a scalar (`None`).
+    NonFinite { what: &'static str, index: Option<usize> },
     /// A finite value lies outside its accepted range `[lo, hi]` (see `Config::input_limit`).
-    OutOfRange { what: &'static str, index: usize, value: f32, lo: f32, hi: f32 },
+    /// (`index`: the element of a slice, `None` for a scalar.)
+    OutOfRange { what: &'static str, index: Option<usize>, value: f32, lo: f32, hi: f32 },
     /// The call is not valid in the agent's current state (e.g. `act` before `begin_episode`).
     State(&'static str),
     /// A scalar argument of the call is outside what it accepts (e.g. `update_slice(0)`).
@@ -27,9 +28,14 @@ impl core::fmt::Display for Error {
             Error::WrongLength { what, expected, got } => {
                 write!(f, "{what} has length {got}, expected {expected}")
             }
-            Error::NonFinite { what, index } => write!(f, "{what}[{index}] is not finite"),
+            Error::NonFinite { what, index: Some(i) } => write!(f, "{what}[{i}] is not finite"),
+            Error::NonFinite { what, index: None } => write!(f, "{what} is not finite"),
             Error::OutOfRange { what, index, value, lo, hi } => {
-                write!(f, "{what}[{index}] = {value:e} is outside [{lo:e}, {hi:e}] (config input_limit)")
+                match index {
+                    Some(i) => write!(f, "{what}[{i}]")?,
+                    None => write!(f, "{what}")?,
+                }
+                write!(f, " = {value:e} is outside [{lo:e}, {hi:e}] (config input_limit)")
             }
             Error::State(m) => write!(f, "{m}"),
             Error::InvalidArgument { what, message } => write!(f, "{what}: {message}"),
@@ -57,7 +63,7 @@ pub fn check_input(what: &'static str, v: &[f32], expected: usize) -> Result<(),
         return Err(Error::WrongLength { what, expected, got: v.len() });
     }
     if let Some(index) = v.iter().position(|x| !x.is_finite()) {
-        return Err(Error::NonFinite { what, index });
+        return Err(Error::NonFinite { what, index: Some(index) });
     }
     Ok(())
 }
@@ -66,7 +72,7 @@ pub fn check_input(what: &'static str, v: &[f32], expected: usize) -> Result<(),
 pub fn check_bounded(what: &'static str, v: &[f32], expected: usize, limit: f32) -> Result<(), Error> {
     check_input(what, v, expected)?;
     if let Some(index) = v.iter().position(|x| x.abs() > limit) {
-        return Err(Error::OutOfRange { what, index, value: v[index], lo: -limit, hi: limit });
+        return Err(Error::OutOfRange { what, index: Some(index), value: v[index], lo: -limit, hi: limit });
     }
     Ok(())
 }
@@ -74,10 +80,10 @@ pub fn check_bounded(what: &'static str, v: &[f32], expected: usize, limit: f32)
 /// A scalar input: finite and within `[lo, hi]`.
 pub fn check_scalar(what: &'static str, v: f32, lo: f32, hi: f32) -> Result<(), Error> {
     if !v.is_finite() {
-        return Err(Error::NonFinite { what, index: 0 });
+        return Err(Error::NonFinite { what, index: None });
     }
     if !(lo..=hi).contains(&v) {
-        return Err(Error::OutOfRange { what, index: 0, value: v, lo, hi });
+        return Err(Error::OutOfRange { what, index: None, value: v, lo, hi });
     }
     Ok(())
 }
