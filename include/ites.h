@@ -414,6 +414,10 @@ typedef struct ites_controller {
  * The cost model.
  */
 typedef struct ites_cost_model {
+  /**
+   * Hidden widths of the classifier `CM(g, s)` of whether heading for goal `g` from `s`
+   * ends unsafe; a training step counts as unsafe when its cost is at least 1.
+   */
   struct ites_layers hidden;
   float lr;
   float weight_decay;
@@ -485,10 +489,26 @@ typedef struct ites_pid {
  * The training schedule.
  */
 typedef struct ites_schedule {
+  /**
+   * Uniformly random training steps before the policies act, so that the world and cost
+   * models have data. Only variants with a world or cost model have this warm-up (ITES and
+   * its ablations, TD3-IMG); HRAC, HRAC-LAG and TD3-LAG learn from the first episode.
+   */
   uint32_t exploration_steps;
+  /**
+   * Rounds of pretraining at the end of the warm-up, each one world-model refit and
+   * `cm_pretrain_iterations` cost-model steps.
+   */
   uint32_t pretrain_rounds;
   uint32_t cm_pretrain_iterations;
+  /**
+   * Every this many training steps an update reports `eval_due` (the host should evaluate
+   * now) and refreshes the adjacency matrix and network.
+   */
   uint32_t eval_every_steps;
+  /**
+   * Episodes per evaluation, for the host's evaluation loop (the agent runs none itself).
+   */
   uint32_t eval_episodes;
 } ites_schedule;
 

@@ -205,6 +205,8 @@ pub struct ites_controller {
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct ites_cost_model {
+    /// Hidden widths of the classifier `CM(g, s)` of whether heading for goal `g` from `s`
+    /// ends unsafe; a training step counts as unsafe when its cost is at least 1.
     pub hidden: ites_layers,
     pub lr: f32,
     pub weight_decay: f32,
@@ -268,10 +270,18 @@ pub struct ites_pid {
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct ites_schedule {
+    /// Uniformly random training steps before the policies act, so that the world and cost
+    /// models have data. Only variants with a world or cost model have this warm-up (ITES and
+    /// its ablations, TD3-IMG); HRAC, HRAC-LAG and TD3-LAG learn from the first episode.
     pub exploration_steps: u32,
+    /// Rounds of pretraining at the end of the warm-up, each one world-model refit and
+    /// `cm_pretrain_iterations` cost-model steps.
     pub pretrain_rounds: u32,
     pub cm_pretrain_iterations: u32,
+    /// Every this many training steps an update reports `eval_due` (the host should evaluate
+    /// now) and refreshes the adjacency matrix and network.
     pub eval_every_steps: u32,
+    /// Episodes per evaluation, for the host's evaluation loop (the agent runs none itself).
     pub eval_episodes: u32,
 }
 
