@@ -36,6 +36,8 @@ struct Times {
     slice: Vec<f64>,
     whole: Vec<f64>,
     units: u64,
+    /// The slowest unit of each part of the update.
+    worst: Vec<(&'static str, f64)>,
 }
 
 fn measure(preset: Preset, env_name: &str) -> Times {
@@ -47,7 +49,7 @@ fn measure(preset: Preset, env_name: &str) -> Times {
     let mut agent = Agent::new(&cfg, 1).expect("preset agent");
     let mut rng = Rng::stream(1, "bench.latency");
     let mut action = vec![0.0f32; spec.action_dim];
-    let mut t = Times { act: vec![], step: vec![], slice: vec![], whole: vec![], units: 0 };
+    let mut t = Times { act: vec![], step: vec![], slice: vec![], whole: vec![], units: 0, worst: vec![] };
     let mut slice_time = 0.0;
     while t.act.len() < CALLS {
         env.reset(&mut rng, ResetMode::Train);
@@ -84,9 +86,14 @@ fn measure(preset: Preset, env_name: &str) -> Times {
         }
         let start = Instant::now();
         loop {
+            let stage = agent.update_stage().unwrap_or("(starting)");
             let t0 = Instant::now();
             let rep = agent.update_slice(1).expect("slice");
             let dt = t0.elapsed().as_secs_f64();
+            match t.worst.iter_mut().find(|(s, _)| *s == stage) {
+                Some((_, w)) => *w = w.max(dt),
+                None => t.worst.push((stage, dt)),
+            }
             t.slice.push(dt);
             slice_time += dt;
             t.units += rep.units;
@@ -112,6 +119,7 @@ pub fn run() -> String {
          within the slice cap).\n\n\
          | preset | environment | call | calls | median µs | p99 µs | max µs |\n|---|---|---|---:|---:|---:|---:|\n",
     );
+    let mut worst = Vec::new();
     for (preset, env) in [
         (Preset::AntMaze, "SafeAntMazeC"),
         (Preset::Pusher, "SafePusher"),
@@ -131,6 +139,13 @@ pub fn run() -> String {
             let _ = writeln!(s, "| {} | {env} | {name} | {n} | {m:.1} | {p:.1} | {x:.1} |", preset.name());
         }
         eprintln!("latency: {} done ({} units)", preset.name(), t.units);
+        worst.push((preset, t.worst));
+    }
+    s.push_str("\nThe slowest single unit of each part of the update (µs):\n\n| preset | part | max µs |\n|---|---|---:|\n");
+    for (preset, w) in &worst {
+        for (stage, dt) in w {
+            let _ = writeln!(s, "| {} | {stage} | {:.0} |", preset.name(), dt * 1e6);
+        }
     }
     s
 }

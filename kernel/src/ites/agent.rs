@@ -733,10 +733,12 @@ impl Agent {
     /// Works on the training due at the end of a training episode for at most `max_units`
     /// units of work, so that a real-time host can spread it over its next control ticks.
     /// A unit is one minibatch step of one network (a cost-model, controller or manager
-    /// iteration, one minibatch of every world-model member, one A-net batch) or one bounded
-    /// preparation step (a holdout batch, one input of the world model's scaler, up to 32 768
-    /// elements of a data draw or shuffle, one trajectory's adjacency marks, the cost model's
-    /// pairs of the episode); `docs/benchmarks.md` gives the worst time of a unit per preset.
+    /// iteration, one world-model member's part of a minibatch, one A-net batch) or one
+    /// bounded preparation step (one member on a holdout batch, one input of the world
+    /// model's scaler, up to 32 768 elements of a data draw or shuffle, one trajectory's
+    /// adjacency marks, the cost model's pairs of the episode); `docs/benchmarks.md` gives the
+    /// worst time of a unit per preset (a controller iteration with imagination is the
+    /// largest).
     ///
     /// However the work is split, the result is the bits of one [`Agent::update`]. The report
     /// says what has run so far (`units` in this call) and whether the update is `finished`;
@@ -773,6 +775,25 @@ impl Agent {
             rep.total_steps = self.counters.total_steps;
             rep.episodes = self.counters.episodes;
             Ok(rep)
+        })
+    }
+
+    /// The part of the unfinished update the next [`Agent::update_slice`] works on
+    /// (`None` when no update is in progress): `warm-up end`, `pretraining: world model`,
+    /// `pretraining: cost model`, `cost model`, `world model`, `controller`, `manager`,
+    /// `adjacency` or `finish`.
+    pub fn update_stage(&self) -> Option<&'static str> {
+        Some(match self.plan.stage {
+            Stage::Idle => return None,
+            Stage::WarmUpEnd => "warm-up end",
+            Stage::PretrainWorld { .. } => "pretraining: world model",
+            Stage::PretrainCost { .. } => "pretraining: cost model",
+            Stage::CostModel { .. } => "cost model",
+            Stage::WorldModel { .. } => "world model",
+            Stage::Controller { .. } => "controller",
+            Stage::Manager { .. } => "manager",
+            Stage::Adjacency { .. } => "adjacency",
+            Stage::Finish => "finish",
         })
     }
 

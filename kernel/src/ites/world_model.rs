@@ -250,10 +250,10 @@ enum RefitStep {
     Scaler { j: usize },
     /// Drawing member `member`'s permutation of the training split for the next epoch.
     Shuffle { member: usize },
-    /// The epoch's minibatch starting at training row `start`.
-    Batch { start: usize },
-    /// The holdout batch starting at holdout row `start`.
-    Holdout { start: usize },
+    /// Member `member`'s part of the epoch's minibatch starting at training row `start`.
+    Batch { start: usize, member: usize },
+    /// Member `member`'s part of the holdout batch starting at holdout row `start`.
+    Holdout { start: usize, member: usize },
     /// Finished; the next call returns the report.
     Done,
 }
@@ -269,6 +269,8 @@ struct Refit {
     n_train: usize,
     epoch: usize,
     loss: f64,
+    /// The members' loss sum of the minibatch in progress.
+    batch_loss: f64,
     batches: usize,
     /// The epoch's holdout squared-error sums per member.
     acc: [f64; MAX_MEMBERS],
@@ -288,6 +290,7 @@ impl Refit {
             n_train: 0,
             epoch: 0,
             loss: 0.0,
+            batch_loss: 0.0,
             batches: 0,
             acc: [0.0; MAX_MEMBERS],
             best: [INITIAL_BEST; MAX_MEMBERS],
@@ -556,6 +559,7 @@ impl WorldModel {
             n_train: 0,
             epoch: 0,
             loss: 0.0,
+            batch_loss: 0.0,
             batches: 0,
             acc: [0.0; MAX_MEMBERS],
             best: [INITIAL_BEST; MAX_MEMBERS],
@@ -570,8 +574,9 @@ impl WorldModel {
     }
 
     /// Works on the refit in progress for at most `budget` units, taking them from `budget`:
-    /// a unit is one minibatch step of every member, one holdout batch, one input of the
-    /// scaler, one member's epoch permutation, or [`PREP_CHUNK`] elements of drawing or
+    /// a unit is one member's part of a minibatch (its forward and backward pass; the Adam
+    /// step of all members follows the last), one member on one holdout batch, one input of
+    /// the scaler, one member's epoch permutation, or [`PREP_CHUNK`] elements of drawing or
     /// permuting the data set. Returns the report when the refit is finished (nothing is in
     /// progress then). However the work is split, the result is the same bits.
     pub fn refit(
@@ -650,31 +655,42 @@ impl WorldModel {
                     r.step = if member + 1 < e_n {
                         RefitStep::Shuffle { member: member + 1 }
                     } else {
-                        RefitStep::Batch { start: 0 }
+                        RefitStep::Batch { start: 0, member: 0 }
                     };
                 }
-                RefitStep::Batch { start } => {
+                RefitStep::Batch { start, member } => {
                     *budget -= 1;
                     let n_train = r.n_train;
                     let cnt = self.sizes.batch.min(n_train - start);
-                    let loss = self.minibatch(start, cnt, n_train);
+                    let loss = self.minibatch_member(member, start, cnt, n_train);
+                    // The members' losses of one minibatch are summed before they join the
+                    // epoch's sum (the order of one `minibatch` call).
                     let r = &mut self.refit;
-                    r.loss += loss;
+                    r.batch_loss = if member == 0 { loss } else { r.batch_loss + loss };
+                    if member + 1 < e_n {
+                        r.step = RefitStep::Batch { start, member: member + 1 };
+                        continue;
+                    }
+                    self.ens.adam_step(&self.adam);
+                    let r = &mut self.refit;
+                    r.loss += r.batch_loss;
                     r.batches += 1;
                     r.step = if start + cnt < n_train {
-                        RefitStep::Batch { start: start + cnt }
+                        RefitStep::Batch { start: start + cnt, member: 0 }
                     } else {
                         r.rep.train_loss = (r.loss / r.batches as f64) as f32;
                         r.acc = [0.0; MAX_MEMBERS];
-                        RefitStep::Holdout { start: 0 }
+                        RefitStep::Holdout { start: 0, member: 0 }
                     };
                 }
-                RefitStep::Holdout { start } => {
+                RefitStep::Holdout { start, member } => {
                     *budget -= 1;
                     let cnt = HOLDOUT_BATCH.min(self.n_hold - start);
-                    self.holdout_batch(start, cnt);
-                    if start + cnt < self.n_hold {
-                        self.refit.step = RefitStep::Holdout { start: start + cnt };
+                    self.holdout_member(member, start, cnt);
+                    if member + 1 < e_n {
+                        self.refit.step = RefitStep::Holdout { start, member: member + 1 };
+                    } else if start + cnt < self.n_hold {
+                        self.refit.step = RefitStep::Holdout { start: start + cnt, member: 0 };
                     } else {
                         self.end_epoch();
                     }
@@ -704,26 +720,26 @@ impl WorldModel {
         }
         let hold = holdout_count(n, self.sizes.holdout_ratio);
         let train = n - hold;
-        let per_epoch =
-            (self.sizes.members + train.div_ceil(self.sizes.batch) + hold.div_ceil(HOLDOUT_BATCH)) as u64;
+        let m = self.sizes.members;
+        let batches = train.div_ceil(self.sizes.batch);
+        // A unit per member: its permutation, its part of every minibatch and holdout batch.
+        let per_epoch = (m + m * batches + m * hold.div_ceil(HOLDOUT_BATCH)) as u64;
         let epochs_left = match max_epochs {
-            Some(m) => m.saturating_sub(epoch),
+            Some(cap) => cap.saturating_sub(epoch),
             None => (self.sizes.max_epochs_since_update + 1).saturating_sub(since).max(1),
         } as u64;
         let prep = (len.div_ceil(PREP_CHUNK) + n.div_ceil(PREP_CHUNK) + self.sizes.inputs()) as u64;
         let (prep, done_this_epoch) = match r.step {
             _ if !begun => (prep, 0),
             RefitStep::Select { .. } | RefitStep::Permute { .. } | RefitStep::Scaler { .. } => (prep, 0),
-            RefitStep::Shuffle { member } => (0, member as u64),
-            RefitStep::Batch { start } => (0, (self.sizes.members + start.div_ceil(self.sizes.batch)) as u64),
-            RefitStep::Holdout { start } => (
-                0,
-                (self.sizes.members + train.div_ceil(self.sizes.batch) + start.div_ceil(HOLDOUT_BATCH))
-                    as u64,
-            ),
+            RefitStep::Shuffle { member } => (0, member),
+            RefitStep::Batch { start, member } => (0, m + m * start.div_ceil(self.sizes.batch) + member),
+            RefitStep::Holdout { start, member } => {
+                (0, m + m * batches + m * start.div_ceil(HOLDOUT_BATCH) + member)
+            }
             RefitStep::Idle | RefitStep::Done => return 0,
         };
-        prep + (epochs_left * per_epoch).saturating_sub(done_this_epoch)
+        prep + (epochs_left * per_epoch).saturating_sub(done_this_epoch as u64)
     }
 
     /// The bookkeeping after an epoch's holdout evaluation: elites, early stopping, the cap.
@@ -804,52 +820,59 @@ impl WorldModel {
     /// One minibatch: rows `start .. start + cnt` of every member's permutation, a forward
     /// and backward pass through each member, one Adam step. Returns `Σ_e NLL_e`.
     fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
-        let (d, inp, e_n) = (self.sizes.obs, self.sizes.inputs(), self.sizes.members);
-        // Member by member (the bits of one routed pass over all members' rows), so that one
-        // member's activations stay in the cache from its forward to its backward pass.
-        let mut x = core::mem::take(&mut self.scratch.x);
-        let mut y = core::mem::take(&mut self.scratch.y);
         let mut loss = 0.0f64;
-        for e in 0..e_n {
-            let perm = &self.scratch.perms[e * n_train + start..e * n_train + start + cnt];
-            for (i, &k) in perm.iter().enumerate() {
-                let rec = self.data[self.n_hold + k as usize] as usize;
-                self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
-            }
-            let out = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
-            loss += crate::nn::loss::gaussian_nll(
-                out,
-                &y[..cnt * d],
-                d,
-                &self.max_lv,
-                &self.min_lv,
-                &mut self.scratch.grad[..cnt * 2 * d],
-            ) as f64;
-            self.ens.backward_member_set_grads(0, &self.scratch.grad[..cnt * 2 * d]);
+        for e in 0..self.sizes.members {
+            loss += self.minibatch_member(e, start, cnt, n_train);
         }
         self.ens.adam_step(&self.adam);
+        loss
+    }
+
+    /// Member `e`'s part of [`WorldModel::minibatch`]: its rows staged, forward, Gaussian NLL
+    /// and backward into its gradients (the Adam step follows the last member).
+    fn minibatch_member(&mut self, e: usize, start: usize, cnt: usize, n_train: usize) -> f64 {
+        let (d, inp) = (self.sizes.obs, self.sizes.inputs());
+        let mut x = core::mem::take(&mut self.scratch.x);
+        let mut y = core::mem::take(&mut self.scratch.y);
+        let perm = &self.scratch.perms[e * n_train + start..e * n_train + start + cnt];
+        for (i, &k) in perm.iter().enumerate() {
+            let rec = self.data[self.n_hold + k as usize] as usize;
+            self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
+        }
+        let out = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
+        let loss = crate::nn::loss::gaussian_nll(
+            out,
+            &y[..cnt * d],
+            d,
+            &self.max_lv,
+            &self.min_lv,
+            &mut self.scratch.grad[..cnt * 2 * d],
+        ) as f64;
+        self.ens.backward_member_set_grads(0, &self.scratch.grad[..cnt * 2 * d]);
         self.scratch.x = x;
         self.scratch.y = y;
         loss
     }
 
-    /// Adds holdout rows `start .. start + cnt` to every member's squared-error sum of its
-    /// mean (`f64` sums; the epoch's MSE is formed in [`WorldModel::end_epoch`]).
-    fn holdout_batch(&mut self, start: usize, cnt: usize) {
-        let (d, inp, e_n) = (self.sizes.obs, self.sizes.inputs(), self.sizes.members);
+    /// Adds holdout rows `start .. start + cnt` to member `e`'s squared-error sum of its mean
+    /// (`f64`; the epoch's MSE is formed in [`WorldModel::end_epoch`]). The rows are staged
+    /// for member 0 and kept for the others.
+    fn holdout_member(&mut self, e: usize, start: usize, cnt: usize) {
+        let (d, inp) = (self.sizes.obs, self.sizes.inputs());
         let mut x = core::mem::take(&mut self.scratch.x);
         let mut y = core::mem::take(&mut self.scratch.y);
-        for i in 0..cnt {
-            let rec = self.data[start + i] as usize;
-            self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
+        if e == 0 {
+            for i in 0..cnt {
+                let rec = self.data[start + i] as usize;
+                self.stage(rec, &mut x[i * inp..(i + 1) * inp], &mut y[i * d..(i + 1) * d]);
+            }
         }
-        for (e, a) in self.refit.acc.iter_mut().enumerate().take(e_n) {
-            let o = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
-            for (orow, yrow) in o.chunks_exact(2 * d).zip(y[..cnt * d].chunks_exact(d)) {
-                for (&m, &t) in orow[..d].iter().zip(yrow) {
-                    let diff = m - t;
-                    *a += (diff * diff) as f64;
-                }
+        let a = &mut self.refit.acc[e];
+        let o = self.ens.forward_member(e, 0, &x[..cnt * inp], cnt);
+        for (orow, yrow) in o.chunks_exact(2 * d).zip(y[..cnt * d].chunks_exact(d)) {
+            for (&m, &t) in orow[..d].iter().zip(yrow) {
+                let diff = m - t;
+                *a += (diff * diff) as f64;
             }
         }
         self.scratch.x = x;
