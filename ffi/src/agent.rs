@@ -519,7 +519,8 @@ pub unsafe extern "C" fn ites_agent_digest(agent: *const ites_agent, out: *mut u
 }
 
 /// Copies the current relative subgoal (`goal_dim` floats; absolute = achieved goal +
-/// subgoal) into `out`.
+/// subgoal) into `out`. A subgoal that is not finite (the manager's weights diverged) is
+/// `ITES_NON_FINITE` and nothing is written.
 ///
 /// # Safety
 /// `agent` is a live agent handle; `out` names `len` writable floats.
@@ -530,7 +531,18 @@ pub unsafe extern "C" fn ites_agent_subgoal(
     len: usize,
 ) -> ites_status {
     // SAFETY: caller's contract.
-    unsafe { with_handle_ref(agent, |h| crate::util::copy_out(out, len, h.agent.subgoal(), "out")) }
+    unsafe {
+        with_handle_ref(agent, |h| {
+            let sg = h.agent.subgoal();
+            if let Some(i) = sg.iter().position(|v| !v.is_finite()) {
+                return Err(crate::status::fail!(
+                    ITES_NON_FINITE,
+                    "subgoal[{i}] (the manager's output) is not finite"
+                ));
+            }
+            crate::util::copy_out(out, len, sg, "out")
+        })
+    }
 }
 
 /// Test hook: panics inside the panic boundary, so the agent becomes poisoned. Not for

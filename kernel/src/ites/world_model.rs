@@ -819,6 +819,7 @@ impl WorldModel {
 
     /// One minibatch: rows `start .. start + cnt` of every member's permutation, a forward
     /// and backward pass through each member, one Adam step. Returns `Σ_e NLL_e`.
+    #[cfg(feature = "bench")]
     fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
         let mut loss = 0.0f64;
         for e in 0..self.sizes.members {
