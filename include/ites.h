@@ -912,7 +912,8 @@ ites_status ites_agent_digest(const struct ites_agent *agent, uint64_t *out);
 
 /**
  * Copies the current relative subgoal (`goal_dim` floats; absolute = achieved goal +
- * subgoal) into `out`.
+ * subgoal) into `out`. A subgoal that is not finite (the manager's weights diverged) is
+ * `ITES_NON_FINITE` and nothing is written.
  *
  * # Safety
  * `agent` is a live agent handle; `out` names `len` writable floats.
