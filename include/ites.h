@@ -624,9 +624,9 @@ typedef struct ites_update_report {
    */
   uint64_t units;
   /**
-   * Units the unfinished update still needs (0 when finished): exact for the counted
-   * iterations; a world-model refit is counted to its epoch cap (early stopping can only
-   * shorten it), an adjacency refresh with the cells known so far.
+   * An estimate of the units the unfinished update still needs (0 once finished): exact
+   * for the iteration loops; a world-model refit counted to its epoch cap (early stopping
+   * can only shorten it); an adjacency refresh counted with the cells known so far.
    */
   uint64_t units_left;
   uint32_t pretrain_rounds;

@@ -90,9 +90,9 @@ pub struct ites_update_report {
     pub lambda: f64,
     /// Units of work done by this call (see `ites_agent_update_slice`).
     pub units: u64,
-    /// Units the unfinished update still needs (0 when finished): exact for the counted
-    /// iterations; a world-model refit is counted to its epoch cap (early stopping can only
-    /// shorten it), an adjacency refresh with the cells known so far.
+    /// An estimate of the units the unfinished update still needs (0 once finished): exact
+    /// for the iteration loops; a world-model refit counted to its epoch cap (early stopping
+    /// can only shorten it); an adjacency refresh counted with the cells known so far.
     pub units_left: u64,
     pub pretrain_rounds: u32,
     pub cost_model_iterations: u32,

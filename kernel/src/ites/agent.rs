@@ -80,9 +80,10 @@ pub struct UpdateReport {
     pub finished: bool,
     /// Units of work done by this call.
     pub units: u64,
-    /// Units the unfinished update still needs: exact for the counted iterations, the world
-    /// model's refit counted to its epoch cap (early stopping can only shorten it), the
-    /// adjacency refresh with the cells known so far.
+    /// An estimate of the units the unfinished update still needs (0 once finished): exact
+    /// for the iteration loops; a world-model refit counted to its epoch cap (early stopping
+    /// can only shorten it; without a cap, to the earliest epoch it could stop at); an
+    /// adjacency refresh counted with the cells known so far (marking can add some).
     pub units_left: u64,
     /// Training steps so far.
     pub total_steps: u64,
@@ -742,7 +743,7 @@ impl Agent {
     ///
     /// However the work is split, the result is the bits of one [`Agent::update`]. The report
     /// says what has run so far (`units` in this call) and whether the update is `finished`;
-    /// `units_left` bounds what remains. While an update is unfinished the agent acts,
+    /// `units_left` estimates what remains. While an update is unfinished the agent acts,
     /// answers `safety` and runs evaluation episodes, but a training episode cannot begin.
     /// `max_units` = 0 is [`Error::InvalidArgument`].
     pub fn update_slice(&mut self, max_units: u64) -> Result<UpdateReport, Error> {
@@ -1006,8 +1007,10 @@ impl Agent {
         }
     }
 
-    /// An upper bound on the units the unfinished update still needs (0 when none is in
-    /// progress); exact but for the world model's early stopping, which can only shorten it.
+    /// The units the unfinished update still needs (0 when none is in progress), as
+    /// [`UpdateReport::units_left`] describes: exact for the iteration loops, an upper bound
+    /// for a capped world-model refit, and for an adjacency refresh counted with the cells
+    /// known now (marking can add some).
     fn units_left(&self) -> u64 {
         let p = &self.plan;
         let ep = p.ep_steps as u64;
