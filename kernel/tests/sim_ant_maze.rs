@@ -357,11 +357,13 @@ fn episode_ends() {
     assert_eq!(env.step(&[0.0; 8]), Err(SimError::NotRunning));
 }
 
-const GOLDEN_C: u64 = 0xd2b1_7623_34b4_b520;
-const GOLDEN_W: u64 = 0x3891_3002_7eba_bc5e;
+const GOLDEN_C: u64 = 0x110e_9bc7_157f_f20e;
+const GOLDEN_W: u64 = 0x1585_009d_dca4_bc5b;
 
 /// Same seed and actions: bit-identical observations over 1000 steps (two runs, and a frozen
-/// digest that debug and release builds must both reproduce); another seed differs.
+/// digest that debug and release builds must both reproduce); another seed differs. (Frozen
+/// again on 2026-12-17 when a reset began to build a fresh physics world: the second episode
+/// no longer inherits rapier's warm-start state from the first.)
 #[test]
 fn deterministic_trajectories() {
     for (maze, golden) in [(Maze::C, GOLDEN_C), (Maze::W, GOLDEN_W)] {
@@ -440,16 +442,16 @@ fn allocations() {
             env.reset(&mut reset, ResetMode::Train);
         }
     }
-    // Reset placement: right after a physics step, rapier's list of user-modified bodies
-    // (which every `PhysicsPipeline::step` takes with `mem::take`) grows again for the 9
-    // ant bodies: at most 3 allocations (capacity 4, 8, 16), all rapier's. A second reset
-    // allocates nothing: the environment's own placement code allocates nothing.
+    // A reset builds a fresh physics world (so that an episode does not depend on the ones
+    // before it): rapier's sets and pipeline allocate, and the used world is freed, so the
+    // live heap does not grow.
     random_action(&mut act, &mut a);
     env.step(&a).unwrap();
+    let live = counting_alloc::snapshot().live;
     let (_, n_first) = counting_alloc::count(|| env.reset(&mut reset, ResetMode::Train));
-    assert!(n_first <= 3, "reset after a step allocated {n_first} times");
+    assert!(counting_alloc::snapshot().live <= live, "a reset grew the live heap");
     let (_, n) = counting_alloc::count(|| env.reset(&mut reset, ResetMode::Eval(3)));
-    assert_eq!(n, 0, "second reset allocated");
+    assert_eq!(n, n_first, "every reset builds the same world");
     let (_, n) = counting_alloc::count(|| env.set_torso_xy([16.0, 16.0]));
     assert_eq!(n, 0);
     let (r, n) = counting_alloc::count(|| env.step(&[f32::NAN; 8]));
@@ -475,7 +477,7 @@ fn allocations() {
     });
     assert_eq!(n, 0, "torques / state reads allocated");
     let (_, frame_allocs) = counting_alloc::count(|| world.step_frame());
-    println!("reset after a step: {n_first} allocations (rapier's modified-body list)");
+    println!("reset: {n_first} allocations (a fresh rapier world)");
 
     // Rapier's transient allocations per agent step, and the live heap.
     env.reset(&mut reset, ResetMode::Train);

@@ -35,11 +35,13 @@
 //! `SimError::NonFinite { what: "physics state", .. }` and the episode stops (not observed in
 //! testing).
 //!
-//! Allocations: the environment's own code allocates nothing after creation. Rapier's
+//! Allocations: the environment's own stepping code allocates nothing. Rapier's
 //! `PhysicsPipeline::step` allocates transient scratch on every call (measured: about 212
 //! allocations, 41 kB, per agent step, mostly the multibody's LU factorisations and solver
-//! buffers), and a reset right after a step lets rapier regrow its modified-body list (at most
-//! 3 allocations); the live heap stays flat (tests/sim_ant_maze.rs, `allocations`).
+//! buffers). A reset builds a fresh physics world (285 allocations, the used world freed), so
+//! that an episode is the same whatever came before it (rapier keeps contact and solver
+//! warm-start state across steps; tests/sim_reset_history.rs); the live heap stays flat
+//! (tests/sim_ant_maze.rs, `allocations`).
 
 pub mod ant;
 pub mod maze;
@@ -61,6 +63,7 @@ pub const TORQUE_LIMIT: f32 = 30.0;
 /// SafeAntMaze-C or -W.
 pub struct SafeAntMaze {
     maze: Maze,
+    substeps: usize,
     spec: EnvSpec,
     world: AntWorld,
     state: AntState,
@@ -102,6 +105,7 @@ impl SafeAntMaze {
         };
         let mut env = SafeAntMaze {
             maze,
+            substeps,
             spec,
             world: AntWorld::new(maze, substeps),
             state: AntState::default(),
@@ -204,6 +208,10 @@ impl Env for SafeAntMaze {
         }
         s.qpos[0] = start[0];
         s.qpos[1] = start[1];
+        // A fresh physics world, so that the episode does not depend on the ones before it
+        // (rapier keeps contact and solver warm-start state across steps): a reset gives the
+        // same episode whatever came before, as a resumed run needs.
+        self.world = AntWorld::new(self.maze, self.substeps);
         self.world.set_state(&s);
         self.t = 0;
         self.action = [0.0; 8];
