@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Long training runs that can span several sittings: every (algorithm, seed) run of a grid is
-# one `ites train` with its own output directory, skipped when its summary.json exists, so
+# one `ites train` with its own output directory, skipped once its summary reaches the budget, so
 # the script can be stopped and started again and only unfinished runs are (re)done (an
 # interrupted run starts over). At the end it prints a markdown table of the finished runs
 # (final value = mean of the last two evaluations; mean ± std over seeds) and writes it, with
@@ -25,7 +25,12 @@ mkdir -p "$out"
 for algo in $algos; do
   for seed in $seeds; do
     dir="$out/$algo-s$seed"
-    [[ -f "$dir/summary.json" ]] && continue
+    # `ites train` rewrites summary.json at every evaluation: a run is finished when its
+    # summary reaches the budget.
+    if [[ -f "$dir/summary.json" ]] && python3 -c 'import json, sys
+sys.exit(0 if json.load(open(sys.argv[1]))["steps"] >= int(sys.argv[2]) else 1)' "$dir/summary.json" "$steps"; then
+      continue
+    fi
     rm -rf "$dir"
     "$bin" train --env "$env" --algo "$algo" --seed "$seed" --steps "$steps" --quiet --out "$dir" \
       "${extra[@]}" >"$dir.log" 2>&1 &
@@ -41,7 +46,8 @@ for algo in algos:
     finals = []
     for seed in seeds:
         d = os.path.join(out, f"{algo}-s{seed}")
-        if not os.path.exists(os.path.join(d, "summary.json")):
+        p = os.path.join(d, "summary.json")
+        if not os.path.exists(p) or json.load(open(p))["steps"] < steps:
             continue
         evs = list(csv.DictReader(open(os.path.join(d, "evaluations.csv"))))
         for e in evs:
