@@ -44,7 +44,7 @@ fn run(agent: &mut Agent, t: &Task, episodes: usize) -> (bool, bool, bool, bool)
     let mut a = [0.0f32; 16];
     let (mut wm, mut adj, mut mgr, mut cm) = (false, false, false, false);
     let gd = t.goal_dim;
-    for _ in 0..episodes {
+    for episode in 0..episodes {
         for v in s[..od].iter_mut() {
             *v = rng.range_f32(-1.0, 1.0);
         }
@@ -74,7 +74,17 @@ fn run(agent: &mut Agent, t: &Task, episodes: usize) -> (bool, bool, bool, bool)
             s[..od].copy_from_slice(&s2[..od]);
             ag[..gd].copy_from_slice(&ag2[..gd]);
         }
-        let r = agent.update().unwrap();
+        // Every other update in slices of 7 units (resuming every part of it).
+        let r = if episode % 2 == 1 {
+            loop {
+                let r = agent.update_slice(7).unwrap();
+                if r.finished {
+                    break r;
+                }
+            }
+        } else {
+            agent.update().unwrap()
+        };
         wm |= r.world_model_trained;
         adj |= r.adjacency_trained;
         mgr |= r.manager_iterations > 0;
