@@ -236,6 +236,15 @@ struct Counters {
     steps_since_eval: usize,
 }
 
+impl Counters {
+    /// Whether this learning episode's update refits the world model (the first learning
+    /// episode and every `train_every_episodes`-th).
+    fn world_model_due(&self, cfg: &Config) -> bool {
+        let every = cfg.world_model.train_every_episodes as u64;
+        self.episodes == 1 || self.episodes.is_multiple_of(every)
+    }
+}
+
 /// The episode and manager segment in progress.
 #[derive(Clone, Debug)]
 struct Episode {
@@ -900,8 +909,7 @@ impl Agent {
                     _ => Stage::WorldModel { begun: false },
                 },
                 Stage::WorldModel { begun } => {
-                    let every = self.cfg.world_model.train_every_episodes as u64;
-                    let due = self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every);
+                    let due = self.counters.world_model_due(&self.cfg);
                     match &mut self.world_model {
                         Some(wm) if due => {
                             if !begun {
@@ -1014,10 +1022,7 @@ impl Agent {
     fn units_left(&self) -> u64 {
         let p = &self.plan;
         let ep = p.ep_steps as u64;
-        let wm_due = || {
-            let every = self.cfg.world_model.train_every_episodes as u64;
-            self.counters.episodes == 1 || self.counters.episodes.is_multiple_of(every)
-        };
+        let wm_due = || self.counters.world_model_due(&self.cfg);
         let wm = |begun: bool| self.world_model.as_ref().map_or(0, |w| w.refit_units_estimate(begun));
         let adj = |begun: bool| {
             let due = begun || self.counters.steps_since_eval >= self.cfg.schedule.eval_every_steps;

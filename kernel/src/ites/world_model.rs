@@ -534,38 +534,22 @@ impl WorldModel {
     pub fn begin_refit(&mut self) {
         let len = self.ring.len();
         let rep = WmReport {
-            epochs: 0,
-            train_samples: 0,
-            holdout_samples: 0,
-            train_loss: 0.0,
             l2: self.ens.l2_penalty(),
-            last_improved_epoch: None,
-            early_stopped: false,
-            members: self.sizes.members,
-            n_elites: self.sizes.n_elites,
             holdout_mse: self.holdout_mse,
             elites: self.elites,
+            ..WmReport::empty(self.sizes.members, self.sizes.n_elites)
         };
-        let (n, max_epochs) = match self.sizes.schedule {
+        let (n, max_epochs) = self.data_set(len);
+        let step = if len < 2 { RefitStep::Done } else { RefitStep::Select { i: 0, chosen: 0 } };
+        self.refit = Refit { step, len, n, max_epochs, ..Refit::idle(rep) };
+    }
+
+    /// The size of a refit's data set drawn from `len` buffered transitions, and its epoch cap.
+    fn data_set(&self, len: usize) -> (usize, Option<usize>) {
+        match self.sizes.schedule {
             WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
             WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
-        };
-        let step = if len < 2 { RefitStep::Done } else { RefitStep::Select { i: 0, chosen: 0 } };
-        self.refit = Refit {
-            step,
-            len,
-            n,
-            max_epochs,
-            n_train: 0,
-            epoch: 0,
-            loss: 0.0,
-            batch_loss: 0.0,
-            batches: 0,
-            acc: [0.0; MAX_MEMBERS],
-            best: [INITIAL_BEST; MAX_MEMBERS],
-            since: 0,
-            rep,
-        };
+        }
     }
 
     /// Whether a refit is in progress.
@@ -709,10 +693,7 @@ impl WorldModel {
             (r.len, r.n, r.max_epochs, r.epoch, r.since)
         } else {
             let len = self.ring.len();
-            let (n, cap) = match self.sizes.schedule {
-                WmSchedule::Reference { max_epochs } => (len, (max_epochs > 0).then_some(max_epochs + 1)),
-                WmSchedule::Budget { epochs, samples } => (len.min(samples), Some(epochs.max(1))),
-            };
+            let (n, cap) = self.data_set(len);
             (len, n, cap, 0, 0)
         };
         if len < 2 {
