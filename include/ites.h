@@ -257,6 +257,27 @@ enum ites_status
    * system gives (the message says how many bytes).
    */
   ITES_OUT_OF_MEMORY = 494206990,
+  /**
+   * A checkpoint or policy file is not one, is truncated, fails a CRC, or its contents do
+   * not fit the layout (the message says which section and byte).
+   */
+  ITES_BAD_CHECKPOINT = 494206991,
+  /**
+   * A checkpoint or policy file was written by another major version of the format.
+   */
+  ITES_VERSION_MISMATCH = 494206992,
+  /**
+   * A checkpoint was written by an agent of another configuration than the one loading it.
+   */
+  ITES_CONFIG_MISMATCH = 494206993,
+  /**
+   * A policy file where a checkpoint is expected, or the reverse.
+   */
+  ITES_WRONG_KIND = 494206994,
+  /**
+   * A file could not be read or written (the message names the path and the reason).
+   */
+  ITES_IO_ERROR = 494206995,
 };
 #ifndef __cplusplus
 typedef uint32_t ites_status;

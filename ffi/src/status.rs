@@ -9,7 +9,7 @@ use core::ffi::c_char;
 use core::fmt::{self, Write};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use kernel::ites::Error as AgentError;
+use kernel::ites::{CheckpointErrorKind, Error as AgentError};
 use kernel::sim::SimError;
 
 use crate::abi_enum::{AbiEnum, abi_enum};
@@ -50,6 +50,17 @@ pub enum ites_status {
     /// The agent's memory cannot be had: more than `config.memory_limit`, or more than the
     /// system gives (the message says how many bytes).
     ITES_OUT_OF_MEMORY = 0x1D75_000E,
+    /// A checkpoint or policy file is not one, is truncated, fails a CRC, or its contents do
+    /// not fit the layout (the message says which section and byte).
+    ITES_BAD_CHECKPOINT = 0x1D75_000F,
+    /// A checkpoint or policy file was written by another major version of the format.
+    ITES_VERSION_MISMATCH = 0x1D75_0010,
+    /// A checkpoint was written by an agent of another configuration than the one loading it.
+    ITES_CONFIG_MISMATCH = 0x1D75_0011,
+    /// A policy file where a checkpoint is expected, or the reverse.
+    ITES_WRONG_KIND = 0x1D75_0012,
+    /// A file could not be read or written (the message names the path and the reason).
+    ITES_IO_ERROR = 0x1D75_0013,
 }
 
 abi_enum! {
@@ -69,6 +80,11 @@ abi_enum! {
         ITES_RESOURCE_LIMIT => c"resource limit",
         ITES_OUT_OF_RANGE => c"value out of range",
         ITES_OUT_OF_MEMORY => c"out of memory",
+        ITES_BAD_CHECKPOINT => c"bad checkpoint",
+        ITES_VERSION_MISMATCH => c"format version mismatch",
+        ITES_CONFIG_MISMATCH => c"configuration mismatch",
+        ITES_WRONG_KIND => c"wrong file kind",
+        ITES_IO_ERROR => c"i/o error",
     }
 }
 
@@ -144,6 +160,14 @@ impl From<AgentError> for Fail {
             AgentError::State(_) => ITES_BAD_STATE,
             AgentError::InvalidArgument { .. } => ITES_INVALID_ARGUMENT,
             AgentError::OutOfMemory { .. } => ITES_OUT_OF_MEMORY,
+            AgentError::BufferTooSmall { .. } => ITES_BUFFER_TOO_SMALL,
+            AgentError::Checkpoint { kind, .. } => match kind {
+                CheckpointErrorKind::Corrupt => ITES_BAD_CHECKPOINT,
+                CheckpointErrorKind::Version => ITES_VERSION_MISMATCH,
+                CheckpointErrorKind::ConfigMismatch => ITES_CONFIG_MISMATCH,
+                CheckpointErrorKind::WrongKind => ITES_WRONG_KIND,
+                CheckpointErrorKind::Io => ITES_IO_ERROR,
+            },
         };
         fail_with(status, format_args!("{e}"))
     }

@@ -82,7 +82,7 @@ fn status_strings_cover_every_status() {
         assert!(seen.insert(text), "duplicate description {text}");
         assert!(s == ites_status::ITES_OK || (s as u32) >> 16 == 0x1D75, "{s:?} outside the ites range");
     }
-    for v in [1, 0x1D75_0000, 0x1D75_000F, u32::MAX] {
+    for v in [1, 0x1D75_0000, 0x1D75_0014, u32::MAX] {
         // SAFETY: a static NUL-terminated string.
         assert_eq!(unsafe { CStr::from_ptr(ites_status_str(v)) }.to_str(), Ok("unknown status"));
     }
@@ -155,6 +155,11 @@ fn every_c_enum_value_is_pinned() {
             (ITES_RESOURCE_LIMIT, 0x1D75_000C, "resource limit"),
             (ITES_OUT_OF_RANGE, 0x1D75_000D, "value out of range"),
             (ITES_OUT_OF_MEMORY, 0x1D75_000E, "out of memory"),
+            (ITES_BAD_CHECKPOINT, 0x1D75_000F, "bad checkpoint"),
+            (ITES_VERSION_MISMATCH, 0x1D75_0010, "format version mismatch"),
+            (ITES_CONFIG_MISMATCH, 0x1D75_0011, "configuration mismatch"),
+            (ITES_WRONG_KIND, 0x1D75_0012, "wrong file kind"),
+            (ITES_IO_ERROR, 0x1D75_0013, "i/o error"),
         ],
         &header,
         |s, text| {

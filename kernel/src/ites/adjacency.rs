@@ -35,6 +35,7 @@
 use super::config::AdjacencyConfig;
 use super::error::Error;
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer, slice_bytes};
 use crate::nn::optim::digest_continue;
 use crate::nn::{Activation, AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
 
@@ -788,4 +789,63 @@ fn contrastive(
         }
     }
     ((pos + neg) / nb as f64) as f32
+}
+
+/// The A-net, the cell table, the adjacency matrix and the trajectories since the last
+/// refresh. A refresh in progress is not part of it: state is saved between updates.
+impl Persist for Adjacency {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.net.save(w);
+        self.coords.save(w);
+        self.cell_x.save(w);
+        w.u64(self.n_cells as u64);
+        self.table.save(w);
+        self.adj.save(w);
+        self.traj.save(w);
+        w.u64(self.traj_len as u64);
+        w.u64(self.n_traj as u64);
+        self.starts.save(w);
+        self.recording.save(w);
+        w.u64(self.dropped_steps as u64);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let cap = self.starts.len();
+        self.net.load(r)?;
+        self.coords.load(r)?;
+        self.cell_x.load(r)?;
+        let n_cells = r.usize_at_most(self.max_cells)?;
+        r.u32s_at_most(&mut self.table, n_cells as u32)?;
+        r.u8s_at_most(&mut self.adj, 1)?;
+        self.traj.load(r)?;
+        let traj_len = r.usize_at_most(cap)?;
+        let n_traj = r.usize_at_most(cap)?;
+        // The open trajectories' starts (those after them are stale and never read).
+        r.u32s_where(&mut self.starts, |t, s| t >= n_traj || s as usize <= traj_len)?;
+        let recording = r.bool()?;
+        let dropped = r.usize()?;
+        if r.applying() {
+            (self.n_cells, self.traj_len, self.n_traj, self.recording, self.dropped_steps) =
+                (n_cells, traj_len, n_traj, recording, dropped);
+        }
+        Ok(())
+    }
+}
+
+impl Adjacency {
+    /// Bytes of the [`Persist`] form.
+    pub fn persist_bytes(cfg: &AdjacencyConfig, goal_dim: usize) -> usize {
+        let mc = cfg.max_cells;
+        let cap = cfg.trajectory_capacity;
+        Mlp::persist_bytes(net_sizes(cfg, goal_dim).param_count())
+            + 2 * slice_bytes(mc * goal_dim, 4)
+            + 8
+            + slice_bytes(table_capacity(mc), 4)
+            + slice_bytes(mc * mc, 1)
+            + slice_bytes(cap * goal_dim, 4)
+            + 8
+            + slice_bytes(cap, 4)
+            + 8
+            + 1
+            + 8
+    }
 }

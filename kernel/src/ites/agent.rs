@@ -17,6 +17,9 @@ use super::world_model::WorldModel;
 use crate::math::{AgentFpEnv, Rng};
 use crate::rl::CostWindow;
 
+mod persist;
+pub use persist::{AGENT_TAGS, HostSection};
+
 /// What an episode is for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
@@ -146,6 +149,10 @@ pub struct Agent {
     ep: Episode,
     /// The update in progress.
     plan: Plan,
+    /// Made from a policy file: acts and answers `safety`, cannot train.
+    policy_only: bool,
+    /// A policy agent's trained configuration (its own has its buffers shrunk).
+    source: Option<Box<Config>>,
     // Scratch.
     scratch: Scratch,
 }
@@ -445,6 +452,8 @@ impl Agent {
                 counters: Counters::default(),
                 ep: Episode::new(t),
                 plan: Plan::idle(),
+                policy_only: false,
+                source: None,
                 scratch: Scratch::new(t),
                 cfg: cfg.clone(),
             })
@@ -492,6 +501,11 @@ impl Agent {
     pub fn begin_episode(&mut self, obs: &[f32], ag: &[f32], g: &[f32], mode: Mode) -> Result<(), Error> {
         AgentFpEnv::run(|| -> Result<(), Error> {
             self.check_step_inputs(obs, ag, g)?;
+            if mode == Mode::Train && self.policy_only {
+                return Err(Error::State(
+                    "begin_episode: a policy agent cannot train (only evaluation episodes); load a checkpoint to resume training",
+                ));
+            }
             if mode == Mode::Train && self.plan.stage != Stage::Idle {
                 return Err(Error::State(
                     "begin_episode: an update is in progress; finish it (update, or update_slice until finished) before a training episode",
@@ -758,6 +772,11 @@ impl Agent {
     pub fn update_slice(&mut self, max_units: u64) -> Result<UpdateReport, Error> {
         if max_units == 0 {
             return Err(Error::InvalidArgument { what: "max_units", message: "must be at least 1" });
+        }
+        if self.policy_only {
+            return Err(Error::State(
+                "update: a policy agent cannot train; load a checkpoint to resume training",
+            ));
         }
         AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
             if self.plan.stage == Stage::Idle {

@@ -20,6 +20,7 @@ use super::imagination::{FirstStep, Imagination};
 use super::view::ControllerView;
 use super::world_model::WorldModel;
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 use crate::rl::record::Field;
 use crate::rl::td3::{CriticLosses, Td3Core, Td3Records, Td3Sizes, add_exploration_noise};
 
@@ -490,5 +491,33 @@ impl Controller {
     /// A digest of every network, optimiser state and the multiplier.
     pub fn digest(&self) -> u64 {
         self.td3.digest_continue(0xCBF2_9CE4_8422_2325)
+    }
+}
+
+crate::persist_fields!(Controller { td3, horizon_rng, elite_rng, safety_rng });
+
+impl Controller {
+    /// Bytes of the [`Persist`] form for `cfg` (`light`: without the transition ring).
+    pub fn persist_bytes(cfg: &Config, light: bool, ring_len: usize) -> usize {
+        Controller::td3_sizes(cfg).persist_bytes(light, ring_len) + 3 * crate::math::persist::RNG_BYTES
+    }
+
+    /// Transitions in the ring.
+    pub fn records_held(&self) -> usize {
+        self.td3.ring.len()
+    }
+}
+
+impl Controller {
+    /// Writes what acting and `safety` need: the actor's parameters and the safety stream.
+    pub fn save_policy(&self, w: &mut Writer<'_>) {
+        self.td3.actor.save_policy(w);
+        self.safety_rng.save(w);
+    }
+
+    /// Reads what [`Controller::save_policy`] wrote.
+    pub fn load_policy(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.td3.actor.load_policy(r)?;
+        self.safety_rng.load(r)
     }
 }

@@ -23,9 +23,10 @@
 use super::config::CostModelConfig;
 use super::error::Error;
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer, slice_bytes};
 use crate::nn::loss;
 use crate::nn::optim::digest_continue;
-use crate::nn::{Activation, AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
+use crate::nn::{Activation, AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct, dense_param_count};
 use crate::rl::ReplayRing;
 
 /// What [`CostModel::end_trajectory`] did.
@@ -449,5 +450,68 @@ impl CostModel {
             h = digest_continue(h, self.ring.get(i));
         }
         h
+    }
+}
+
+/// The network, the pair ring, and the episode's trajectory so far.
+impl Persist for CostModel {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.net.save(w);
+        self.ring.save(w);
+        self.traj_g.save(w);
+        self.traj_s.save(w);
+        self.traj_label.save(w);
+        w.u64(self.traj_len as u64);
+        w.u64(self.traj_dropped as u64);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.net.load(r)?;
+        self.ring.load(r)?;
+        self.traj_g.load(r)?;
+        self.traj_s.load(r)?;
+        r.u8s_at_most(&mut self.traj_label, 1)?;
+        let len = r.usize_at_most(self.t_max)?;
+        let dropped = r.usize()?;
+        r.set(&mut self.traj_len, len);
+        r.set(&mut self.traj_dropped, dropped);
+        Ok(())
+    }
+}
+
+impl CostModel {
+    /// Bytes of the [`Persist`] form (`light`: without the pair ring; `ring_len`: pairs held).
+    pub fn persist_bytes(
+        cfg: &CostModelConfig,
+        goal_dim: usize,
+        obs_dim: usize,
+        t_max: usize,
+        light: bool,
+        ring_len: usize,
+    ) -> usize {
+        let inputs = goal_dim + obs_dim;
+        let ring = if light { 0 } else { 24 + slice_bytes(ring_len * (inputs + 1), 4) };
+        Mlp::persist_bytes(dense_param_count(inputs, &cfg.hidden, 1))
+            + ring
+            + slice_bytes(t_max * goal_dim, 4)
+            + slice_bytes(t_max * obs_dim, 4)
+            + slice_bytes(t_max, 1)
+            + 16
+    }
+
+    /// Records in the pair ring.
+    pub fn pairs_held(&self) -> usize {
+        self.ring.len()
+    }
+}
+
+impl CostModel {
+    /// Writes what `safety` needs: the network's parameters.
+    pub fn save_policy(&self, w: &mut Writer<'_>) {
+        self.net.save_params(w);
+    }
+
+    /// Reads what [`CostModel::save_policy`] wrote.
+    pub fn load_policy(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.net.load_params(r)
     }
 }

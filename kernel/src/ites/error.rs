@@ -19,6 +19,25 @@ pub enum Error {
     /// The agent needs `needed` bytes: more than the configured `memory_limit` (`Some`), or
     /// more than the system could give (`None`).
     OutOfMemory { needed: usize, limit: Option<usize> },
+    /// A checkpoint or policy file could not be read or written (see the kind).
+    Checkpoint { kind: CheckpointErrorKind, message: String },
+    /// The caller's buffer holds `got` bytes; `needed` are needed.
+    BufferTooSmall { needed: usize, got: usize },
+}
+
+/// What is wrong with a checkpoint or policy file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CheckpointErrorKind {
+    /// Not a checkpoint, truncated, a CRC mismatch, or contents that do not fit the layout.
+    Corrupt,
+    /// Written by another major version of the format.
+    Version,
+    /// Written by an agent of another configuration than the one asked to load it.
+    ConfigMismatch,
+    /// A policy where a checkpoint is expected, or the reverse.
+    WrongKind,
+    /// The file could not be read or written.
+    Io,
 }
 
 impl core::fmt::Display for Error {
@@ -44,6 +63,10 @@ impl core::fmt::Display for Error {
             }
             Error::OutOfMemory { needed, limit: None } => {
                 write!(f, "the agent needs {needed} bytes and the system could not provide them")
+            }
+            Error::Checkpoint { message, .. } => write!(f, "checkpoint: {message}"),
+            Error::BufferTooSmall { needed, got } => {
+                write!(f, "the buffer holds {got} bytes, {needed} are needed")
             }
         }
     }

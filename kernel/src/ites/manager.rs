@@ -18,6 +18,7 @@ use super::adjacency::Adjacency;
 use super::config::{Config, Switches};
 use super::cost_model::CostModel;
 use crate::math::Rng;
+use crate::math::persist::{PersistError, Reader, Writer};
 use crate::rl::record::Field;
 use crate::rl::td3::core::mean;
 use crate::rl::td3::{Actor, Td3Core, Td3Records, Td3Sizes, TwinCritic, add_exploration_noise};
@@ -478,5 +479,31 @@ fn add_action_grad(du: &mut [f32], dq: &[f32], inw: usize, from: usize, w: f32) 
         for (j, v) in d.iter_mut().enumerate() {
             *v += w * dq[r * inw + from + j];
         }
+    }
+}
+
+crate::persist_fields!(Manager { td3 });
+
+impl Manager {
+    /// Bytes of the [`Persist`] form for `cfg` (`light`: without the segment ring).
+    pub fn persist_bytes(cfg: &Config, light: bool, ring_len: usize) -> usize {
+        Manager::td3_sizes(cfg).persist_bytes(light, ring_len)
+    }
+
+    /// Segments in the ring.
+    pub fn records_held(&self) -> usize {
+        self.td3.ring.len()
+    }
+}
+
+impl Manager {
+    /// Writes what acting needs: the actor's parameters.
+    pub fn save_policy(&self, w: &mut Writer<'_>) {
+        self.td3.actor.save_policy(w);
+    }
+
+    /// Reads what [`Manager::save_policy`] wrote.
+    pub fn load_policy(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.td3.actor.load_policy(r)
     }
 }

@@ -8,7 +8,9 @@ pub mod adjacency;
 pub mod agent;
 #[cfg(feature = "bench")]
 pub mod bench;
+pub mod checkpoint;
 pub mod config;
+mod config_text;
 pub mod controller;
 pub mod cost_model;
 pub mod error;
@@ -19,4 +21,4 @@ pub mod world_model;
 
 pub use agent::{ActInfo, Agent, Mode, Transition, UpdateReport};
 pub use config::{Algo, Config, Preset, Task};
-pub use error::Error;
+pub use error::{CheckpointErrorKind, Error};

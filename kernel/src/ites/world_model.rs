@@ -32,6 +32,7 @@
 use super::config::{WmSchedule, WorldModelConfig};
 use super::error::{Error, check_input};
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer, slice_bytes};
 use crate::nn::optim::digest_continue;
 use crate::nn::{Activation, AdamConfig, Ensemble, Init, MlpSizes, MlpSpec, OutAct};
 use crate::rl::ReplayRing;
@@ -1028,4 +1029,100 @@ pub fn bench_minibatch(cfg: &WorldModelConfig, obs_dim: usize, action_dim: usize
     }
     times.sort_by(f64::total_cmp);
     (times[times.len() / 2], times[0])
+}
+
+/// The ensemble, the transition ring, the scaler, the last refit's data split, elites and
+/// holdout errors. The refit in progress is not part of it: state is saved between updates.
+impl Persist for WorldModel {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.ens.save(w);
+        self.ring.save(w);
+        self.mu.save(w);
+        self.sd.save(w);
+        self.data.save(w);
+        w.u64(self.n_data as u64);
+        w.u64(self.n_hold as u64);
+        self.elites.save(w);
+        self.holdout_mse.save(w);
+        self.trained.save(w);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.ens.load(r)?;
+        self.ring.load(r)?;
+        self.mu.load(r)?;
+        self.sd.load(r)?;
+        r.u32s_at_most(&mut self.data, (self.ring.capacity() - 1) as u32)?;
+        let n_data = r.usize_at_most(self.sizes.data_max)?;
+        let n_hold = r.usize_at_most(n_data)?;
+        let mut elites = [0u8; MAX_MEMBERS];
+        r.local(&mut elites)?;
+        if elites.iter().take(self.sizes.n_elites).any(|&e| e as usize >= self.sizes.members) {
+            return Err(r.error("an elite is not a member of this ensemble"));
+        }
+        let mut mse = [0f32; MAX_MEMBERS];
+        r.local(&mut mse)?;
+        let trained = r.bool()?;
+        if r.applying() {
+            (self.n_data, self.n_hold, self.elites, self.holdout_mse, self.trained) =
+                (n_data, n_hold, elites, mse, trained);
+        }
+        Ok(())
+    }
+}
+
+impl WorldModel {
+    /// Bytes of the [`Persist`] form (`light`: without the transition ring; `ring_len`:
+    /// transitions held).
+    pub fn persist_bytes(
+        cfg: &WorldModelConfig,
+        obs_dim: usize,
+        action_dim: usize,
+        light: bool,
+        ring_len: usize,
+    ) -> usize {
+        let z = Sizes::new(cfg, obs_dim, action_dim, 0, 0);
+        let net = z.net_sizes(&cfg.hidden).param_count() * cfg.members;
+        let ring = if light { 0 } else { 24 + slice_bytes(ring_len * (2 * obs_dim + action_dim), 4) };
+        slice_bytes(3 * net, 4)
+            + 8
+            + ring
+            + 2 * slice_bytes(z.inputs(), 4)
+            + slice_bytes(z.data_max, 4)
+            + 16
+            + MAX_MEMBERS * 5
+            + 1
+    }
+
+    /// Transitions in the ring.
+    pub fn transitions_held(&self) -> usize {
+        self.ring.len()
+    }
+}
+
+impl WorldModel {
+    /// Writes what imagined rollouts need: the members' parameters, the scaler, the elites and
+    /// whether the model is trained.
+    pub fn save_policy(&self, w: &mut Writer<'_>) {
+        self.ens.save_params(w);
+        self.mu.save(w);
+        self.sd.save(w);
+        self.elites.save(w);
+        self.trained.save(w);
+    }
+
+    /// Reads what [`WorldModel::save_policy`] wrote.
+    pub fn load_policy(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.ens.load_params(r)?;
+        self.mu.load(r)?;
+        self.sd.load(r)?;
+        let mut elites = [0u8; MAX_MEMBERS];
+        r.local(&mut elites)?;
+        if elites.iter().take(self.sizes.n_elites).any(|&e| e as usize >= self.sizes.members) {
+            return Err(r.error("an elite is not a member of this ensemble"));
+        }
+        let trained = r.bool()?;
+        r.set(&mut self.elites, elites);
+        r.set(&mut self.trained, trained);
+        Ok(())
+    }
 }

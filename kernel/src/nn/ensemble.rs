@@ -8,6 +8,7 @@ use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
 use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 
 /// How a backward pass treats the parameter gradients.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -634,5 +635,33 @@ impl Ensemble {
     /// FNV-1a digest of every member's parameter bits, in order.
     pub fn digest(&self) -> u64 {
         digest(self.params())
+    }
+}
+
+/// The persistent state: every member's parameters and Adam moments, and the step count.
+impl Persist for Ensemble {
+    fn save(&self, w: &mut Writer<'_>) {
+        w.f32s(self.state());
+        w.u64(self.steps);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let np = self.shape.n_params * self.members;
+        r.f32s(if r.applying() { self.state_mut() } else { &mut self.arena[..3 * np] })?;
+        let steps = r.u64()?;
+        r.set(&mut self.steps, steps);
+        Ok(())
+    }
+}
+
+impl Ensemble {
+    /// Writes every member's parameters only (a policy for deployment).
+    pub fn save_params(&self, w: &mut Writer<'_>) {
+        w.f32s(self.params());
+    }
+
+    /// Reads what [`Ensemble::save_params`] wrote.
+    pub fn load_params(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let np = self.shape.n_params * self.members;
+        r.f32s(if r.applying() { self.params_mut() } else { &mut self.arena[..np] })
     }
 }

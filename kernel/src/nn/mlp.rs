@@ -7,6 +7,7 @@ use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
 use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer, slice_bytes};
 
 /// Row capacity and arena offset of one activation slot; `rows` is the batch of the last
 /// forward pass (`NO_ROWS` before the first).
@@ -457,5 +458,43 @@ impl Mlp {
     /// FNV-1a digest of the parameter bits, in parameter order.
     pub fn digest(&self) -> u64 {
         digest(self.params())
+    }
+}
+
+/// The persistent state: parameters, Adam moments ([`Mlp::state`]) and the step count.
+impl Persist for Mlp {
+    fn save(&self, w: &mut Writer<'_>) {
+        w.f32s(self.state());
+        w.u64(self.steps);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let np = self.shape.n_params;
+        r.f32s(if r.applying() { self.state_mut() } else { &mut self.arena[..3 * np] })?;
+        let steps = r.u64()?;
+        r.set(&mut self.steps, steps);
+        Ok(())
+    }
+}
+
+impl Mlp {
+    /// Bytes the [`Persist`] form of a network with `n_params` parameters takes.
+    pub const fn persist_bytes(n_params: usize) -> usize {
+        slice_bytes(3 * n_params, 4) + 8
+    }
+
+    /// Bytes [`Mlp::save_params`] writes for `n_params` parameters.
+    pub const fn params_persist_bytes(n_params: usize) -> usize {
+        slice_bytes(n_params, 4)
+    }
+
+    /// Writes the parameters only (a target network, or a policy for deployment).
+    pub fn save_params(&self, w: &mut Writer<'_>) {
+        w.f32s(self.params());
+    }
+
+    /// Reads what [`Mlp::save_params`] wrote.
+    pub fn load_params(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let np = self.shape.n_params;
+        r.f32s(if r.applying() { self.params_mut() } else { &mut self.arena[..np] })
     }
 }

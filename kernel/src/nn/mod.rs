@@ -67,7 +67,7 @@ pub use activation::{Activation, OutAct};
 pub use ensemble::Ensemble;
 pub use mlp::Mlp;
 pub use optim::AdamConfig;
-pub use spec::{Init, MlpSizes, MlpSpec, SpecError};
+pub use spec::{Init, MlpSizes, MlpSpec, SpecError, dense_param_count};
 
 #[cfg(test)]
 mod tests;

@@ -156,13 +156,7 @@ impl MlpSizes<'_> {
 
     /// Number of parameters.
     pub fn param_count(&self) -> usize {
-        let mut prev = self.inputs;
-        let mut n = 0;
-        for &h in self.hidden {
-            n += prev * h + h;
-            prev = h;
-        }
-        n + prev * self.outputs + self.outputs
+        dense_param_count(self.inputs, self.hidden, self.outputs)
     }
 
     /// The widest of inputs, hidden widths and outputs.
@@ -310,4 +304,17 @@ pub(crate) fn init_params(spec: &MlpSpec, shape: &Shape, params: &mut [f32], rng
             }
         }
     }
+}
+
+/// Parameters of a dense network `inputs → hidden… → outputs` (weights and biases).
+pub const fn dense_param_count(inputs: usize, hidden: &[usize], outputs: usize) -> usize {
+    let mut prev = inputs;
+    let mut n = 0;
+    let mut i = 0;
+    while i < hidden.len() {
+        n += prev * hidden[i] + hidden[i];
+        prev = hidden[i];
+        i += 1;
+    }
+    n + prev * outputs + outputs
 }

@@ -13,6 +13,8 @@
 //! ```
 
 /// Gains and constants of the PID Lagrangian.
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PidConfig {
     pub kp: f64,
@@ -148,6 +150,64 @@ impl CostWindow {
             s += self.vals[(start + i) % self.cap];
         }
         s / self.len as f64
+    }
+}
+
+impl PidLagrangian {
+    /// Bytes of the [`Persist`] form.
+    pub const PERSIST_BYTES: usize = 4 * 8 + MAX_D_DELAY * 8 + 2 * 8;
+}
+
+/// The controller's terms and its D-term history.
+impl Persist for PidLagrangian {
+    fn save(&self, w: &mut Writer<'_>) {
+        for v in [self.integral, self.p_ema, self.d_ema, self.lambda] {
+            w.u64(v.to_bits());
+        }
+        self.hist.save(w);
+        w.u64(self.hist_len as u64);
+        w.u64(self.hist_start as u64);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let mut terms = [0.0f64; 4];
+        for t in &mut terms {
+            *t = f64::from_bits(r.u64()?);
+        }
+        let mut hist = [0.0; MAX_D_DELAY];
+        r.local(&mut hist)?;
+        let delay = self.cfg.d_delay;
+        let len = r.usize_at_most(delay)?;
+        let start = r.usize_at_most(delay - 1)?;
+        if len == 0 || (len < delay && start != 0) {
+            return Err(r.error("the PID history's cursor does not match its length"));
+        }
+        if r.applying() {
+            [self.integral, self.p_ema, self.d_ema, self.lambda] = terms;
+            (self.hist, self.hist_len, self.hist_start) = (hist, len, start);
+        }
+        Ok(())
+    }
+}
+
+/// The episode costs held and the cursor.
+impl Persist for CostWindow {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.vals.save(w);
+        w.u64(self.len as u64);
+        w.u64(self.next as u64);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        let mut vals = [0.0; MAX_D_DELAY];
+        r.local(&mut vals)?;
+        let len = r.usize_at_most(self.cap)?;
+        let next = r.usize_at_most(self.cap - 1)?;
+        if len < self.cap && next != len {
+            return Err(r.error("the cost window's cursor does not match its length"));
+        }
+        if r.applying() {
+            (self.vals, self.len, self.next) = (vals, len, next);
+        }
+        Ok(())
     }
 }
 

@@ -8,6 +8,7 @@
 //! otherwise `B` indices are drawn uniformly **with** replacement.
 
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 
 /// A FIFO ring of `capacity` records of `width` floats.
 #[derive(Clone, Debug)]
@@ -131,6 +132,38 @@ impl ReplayRing {
     /// The raw storage and cursors, for checkpoints and digests.
     pub fn raw(&self) -> (&[f32], usize, usize, u64) {
         (&self.data, self.len, self.head, self.pushed)
+    }
+}
+
+/// The records held (in slot order), the cursor and the counts. A light writer (the update
+/// guard's snapshot, which an update cannot change) leaves the ring out.
+impl Persist for ReplayRing {
+    fn save(&self, w: &mut Writer<'_>) {
+        if w.light() {
+            return;
+        }
+        w.u64(self.len as u64);
+        w.u64(self.head as u64);
+        w.u64(self.pushed);
+        w.f32s(&self.data[..self.len * self.width]);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        if r.light() {
+            return Ok(());
+        }
+        let len = r.usize_at_most(self.capacity)?;
+        let head = r.usize_at_most(self.capacity - 1)?;
+        let pushed = r.u64()?;
+        if (len < self.capacity && head != len) || pushed < len as u64 {
+            return Err(r.error("a replay ring's cursor does not match its fill level"));
+        }
+        let n = len * self.width;
+        r.f32s(&mut self.data[..n])?;
+        if r.applying() {
+            self.data[n..].fill(0.0);
+            (self.len, self.head, self.pushed) = (len, head, pushed);
+        }
+        Ok(())
     }
 }
 

@@ -1,6 +1,7 @@
 //! The deterministic TD3 actor: an online and a target `scale ⊙ tanh` MLP with Adam.
 
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 use crate::nn::optim::digest_continue;
 use crate::nn::{AdamConfig, Mlp, MlpSizes, MlpSpec, OutAct};
 
@@ -322,5 +323,43 @@ pub fn add_exploration_noise(actions: &mut [f32], scale: &[f32], sigma: f64, rng
         for (a, &s) in row.iter_mut().zip(scale) {
             *a = (*a + of_range(sigma, s) * rng.normal_f32()).clamp(-s, s);
         }
+    }
+}
+
+/// The online network's state and the target's parameters.
+impl Persist for Actor {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.online.save(w);
+        self.target.save_params(w);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.online.load(r)?;
+        self.target.load_params(r)
+    }
+}
+
+impl Actor {
+    /// Bytes of the [`Persist`] form of an actor of `n_params` parameters.
+    pub const fn persist_bytes(n_params: usize) -> usize {
+        Mlp::persist_bytes(n_params) + Mlp::params_persist_bytes(n_params)
+    }
+
+    /// The online network alone (what acting needs; a policy for deployment).
+    pub fn policy(&self) -> &Mlp {
+        &self.online
+    }
+
+    /// Writes the online parameters (a policy for deployment).
+    pub fn save_policy(&self, w: &mut Writer<'_>) {
+        self.online.save_params(w);
+    }
+
+    /// Reads what [`Actor::save_policy`] wrote (the target gets the same parameters).
+    pub fn load_policy(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.online.load_params(r)?;
+        if r.applying() {
+            self.target.copy_params_from(&self.online);
+        }
+        Ok(())
     }
 }

@@ -18,6 +18,7 @@
 use super::{Actor, Reduce, Td3Config, TwinCritic};
 use crate::math::Rng;
 use crate::nn::AdamConfig;
+use crate::nn::dense_param_count;
 use crate::nn::optim::digest_continue;
 use crate::rl::record::Field;
 use crate::rl::{PidConfig, PidLagrangian, ReplayRing};
@@ -445,4 +446,26 @@ pub(crate) fn mean(v: &[f32]) -> f32 {
         return 0.0;
     }
     (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32
+}
+
+crate::persist_fields!(impl[R] Td3Core<R> { ring, actor, critic, cost_critic, pid, critic_steps });
+
+impl Td3Sizes<'_> {
+    /// Bytes of the [`Persist`] form of a core of these sizes; `light`: without the ring (the
+    /// update guard's snapshot); `ring_len`: records held.
+    pub fn persist_bytes(&self, light: bool, ring_len: usize) -> usize {
+        let actor = dense_param_count(self.policy_inputs, self.hidden, self.actions);
+        let critics = TwinCritic::persist_bytes(dense_param_count(self.critic_inputs(), self.hidden, 1));
+        let ring = if light {
+            0
+        } else {
+            3 * 8 + crate::math::persist::slice_bytes(ring_len * self.record_width, 4)
+        };
+        ring + Actor::persist_bytes(actor)
+            + critics
+            + 1
+            + if self.cost_critic { critics } else { 0 }
+            + PidLagrangian::PERSIST_BYTES
+            + 8
+    }
 }

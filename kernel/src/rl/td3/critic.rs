@@ -2,6 +2,7 @@
 
 use super::actor::digest_steps;
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 use crate::nn::loss::huber;
 use crate::nn::optim::digest_continue;
 use crate::nn::{AdamConfig, Mlp, MlpSizes, MlpSpec};
@@ -243,5 +244,28 @@ impl TwinCritic {
         let h = digest_continue(h, self.q1t.params());
         let h = digest_continue(h, self.q2t.params());
         digest_steps(h, self.q1.adam_steps())
+    }
+}
+
+/// Both online networks' state and both targets' parameters.
+impl Persist for TwinCritic {
+    fn save(&self, w: &mut Writer<'_>) {
+        self.q1.save(w);
+        self.q2.save(w);
+        self.q1t.save_params(w);
+        self.q2t.save_params(w);
+    }
+    fn load(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.q1.load(r)?;
+        self.q2.load(r)?;
+        self.q1t.load_params(r)?;
+        self.q2t.load_params(r)
+    }
+}
+
+impl TwinCritic {
+    /// Bytes of the [`Persist`] form of twin critics of `n_params` parameters each.
+    pub const fn persist_bytes(n_params: usize) -> usize {
+        2 * (Mlp::persist_bytes(n_params) + Mlp::params_persist_bytes(n_params))
     }
 }
