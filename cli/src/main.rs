@@ -11,7 +11,8 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use ites::ites::{Algo, Config, Preset};
+use ites::ites::checkpoint::{self, Kind};
+use ites::ites::{Agent, Algo, Config, Preset};
 use ites::sim::registry;
 use ites::train::{
     EvalResult, Trainer, default_preset_for_env, default_steps, primary_metric, task_from_spec,
@@ -43,6 +44,9 @@ enum Command {
     /// Train several algorithms over several seeds on one environment and write a markdown
     /// table and a plot of the final evaluations.
     Sweep(SweepArgs),
+    /// Evaluate a checkpoint or a policy: deterministic episodes, the evaluation table, a
+    /// trajectory picture and eval.json.
+    Eval(EvalArgs),
 }
 
 #[derive(clap::Args, Clone)]
@@ -109,6 +113,37 @@ struct TrainArgs {
     /// (repeatable; the names are those of validation errors).
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     set: Vec<String>,
+    /// Write a checkpoint (`OUT/checkpoints/step-*.ckpt`) every this many steps; 0: none.
+    /// Default: at every evaluation and at the end.
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Checkpoints kept (the newest).
+    #[arg(long, default_value_t = 2)]
+    keep_checkpoints: usize,
+    /// Continue the run in this directory from its newest readable checkpoint (the run's
+    /// settings come from the checkpoint; `--steps` may raise its budget). Progress, CSV,
+    /// plots and summary carry on, and the result is the bits of an uninterrupted run.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Clone)]
+struct EvalArgs {
+    /// A checkpoint (`*.ckpt`) or a policy (`policy.itp`).
+    file: PathBuf,
+    /// Evaluation episodes (default: the configuration's).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Environment (default: the one a checkpoint of `ites train` names; required for a policy).
+    #[arg(long)]
+    env: Option<String>,
+    /// Seed of the evaluation resets (default: a checkpoint's own evaluation stream, so the
+    /// episodes are those the run would have evaluated next; 0 for a policy).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output directory (default: runs/eval-<env>-<file stem>).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 fn main() {
@@ -123,6 +158,13 @@ fn main() {
             0
         }
         Command::Sweep(a) => match sweep(&a) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {e}");
+                1
+            }
+        },
+        Command::Eval(a) => match eval(&a) {
             Ok(()) => 0,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -196,19 +238,237 @@ fn run_config(a: &TrainArgs) -> Result<(Config, u64, Preset), String> {
     Ok((cfg, steps, preset))
 }
 
+/// What `ites train` keeps of its own loop in a checkpoint (section `CLIS`, text): the run's
+/// settings and every evaluation so far.
+const CLI_STATE: [u8; 4] = *b"CLIS";
+
+/// The run's settings and history: written into every checkpoint, read back by `--resume`.
+#[derive(Clone, Debug, Default)]
+struct RunState {
+    env: String,
+    preset: String,
+    seed: u64,
+    steps: u64,
+    /// Seconds of training before this process (a resumed run adds them up).
+    seconds: f64,
+    /// Seconds spent writing checkpoints.
+    checkpoint_seconds: f64,
+    /// Evaluations so far, each with the training episodes run at that time and λ.
+    evals: Vec<(EvalResult, u64, f64)>,
+}
+
+impl RunState {
+    fn to_text(&self) -> String {
+        let mut t = format!(
+            "env={}\npreset={}\nseed={}\nsteps={}\nseconds={}\ncheckpoint_seconds={}\n",
+            self.env, self.preset, self.seed, self.steps, self.seconds, self.checkpoint_seconds
+        );
+        for (r, ep, lambda) in &self.evals {
+            let _ = writeln!(
+                t,
+                "eval={},{},{},{},{},{},{},{},{},{}",
+                r.step,
+                r.episodes,
+                ep,
+                r.success_rate,
+                r.goals_per_episode,
+                r.mean_cost,
+                r.mean_reward,
+                r.cost_rate,
+                r.mean_steps,
+                lambda
+            );
+        }
+        t
+    }
+
+    fn from_text(text: &str) -> Result<RunState, String> {
+        let mut st = RunState::default();
+        let bad = |line: &str| format!("the run state in the checkpoint is unreadable at `{line}`");
+        for line in text.lines() {
+            let (k, v) = line.split_once('=').ok_or_else(|| bad(line))?;
+            match k {
+                "env" => st.env = v.to_string(),
+                "preset" => st.preset = v.to_string(),
+                "seed" => st.seed = v.parse().map_err(|_| bad(line))?,
+                "steps" => st.steps = v.parse().map_err(|_| bad(line))?,
+                "seconds" => st.seconds = v.parse().map_err(|_| bad(line))?,
+                "checkpoint_seconds" => st.checkpoint_seconds = v.parse().map_err(|_| bad(line))?,
+                "eval" => {
+                    let f: Vec<&str> = v.split(',').collect();
+                    if f.len() != 10 {
+                        return Err(bad(line));
+                    }
+                    let u = |i: usize| f[i].parse::<u64>().map_err(|_| bad(line));
+                    let x = |i: usize| f[i].parse::<f64>().map_err(|_| bad(line));
+                    let r = EvalResult {
+                        step: u(0)?,
+                        episodes: u(1)? as usize,
+                        success_rate: x(3)?,
+                        goals_per_episode: x(4)?,
+                        mean_cost: x(5)?,
+                        mean_reward: x(6)?,
+                        cost_rate: x(7)?,
+                        mean_steps: x(8)?,
+                    };
+                    st.evals.push((r, u(2)?, x(9)?));
+                }
+                _ => return Err(bad(line)),
+            }
+        }
+        Ok(st)
+    }
+
+    /// `evaluations.csv` of the evaluations so far.
+    fn csv(&self) -> String {
+        let mut csv = String::from(
+            "step,episodes,success_rate,goals_per_episode,mean_cost,mean_reward,cost_rate,mean_steps\n",
+        );
+        for (r, ep, _) in &self.evals {
+            let _ = writeln!(
+                csv,
+                "{},{},{},{},{},{},{},{}",
+                r.step,
+                ep,
+                r.success_rate,
+                r.goals_per_episode,
+                r.mean_cost,
+                r.mean_reward,
+                r.cost_rate,
+                r.mean_steps
+            );
+        }
+        csv
+    }
+}
+
+/// The checkpoints of a run directory, oldest first.
+fn checkpoints_in(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("checkpoints"))
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "ckpt"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The newest checkpoint of `dir` that reads back whole: the run, its state, and the file.
+fn latest_checkpoint(dir: &Path) -> Result<(Trainer, RunState, PathBuf), String> {
+    let all = checkpoints_in(dir);
+    if all.is_empty() {
+        return Err(format!("{}: no checkpoints/*.ckpt to resume from", dir.display()));
+    }
+    let mut why = Vec::new();
+    for path in all.iter().rev() {
+        let attempt = || -> Result<(Trainer, RunState), String> {
+            let bytes = checkpoint::read(path).map_err(|e| e.to_string())?;
+            let file = checkpoint::parse(&bytes).map_err(|e| e.to_string())?;
+            let text = file.section(CLI_STATE).ok_or("no CLIS section: not written by `ites train`")?;
+            let st = RunState::from_text(core::str::from_utf8(text).map_err(|e| e.to_string())?)?;
+            let tr = Trainer::from_checkpoint(&st.env, &bytes).map_err(|e| e.to_string())?;
+            Ok((tr, st))
+        };
+        match attempt() {
+            Ok((tr, st)) => return Ok((tr, st, path.clone())),
+            Err(e) => {
+                eprintln!("warning: skipping {}: {e}", path.display());
+                why.push(format!("{}: {e}", path.display()));
+            }
+        }
+    }
+    Err(format!("no checkpoint of {} could be read:\n  {}", dir.display(), why.join("\n  ")))
+}
+
+/// Writes a checkpoint of the run under `out/checkpoints/` (atomically) and keeps the newest
+/// `keep` of them; returns the seconds it took.
+fn write_checkpoint(
+    out: &Path,
+    tr: &Trainer,
+    st: &RunState,
+    keep: usize,
+) -> Result<f64, Box<dyn std::error::Error>> {
+    let t0 = Instant::now();
+    let dir = out.join("checkpoints");
+    std::fs::create_dir_all(&dir)?;
+    let text = st.to_text();
+    let bytes = tr.save_checkpoint(&[(CLI_STATE, text.as_bytes())])?;
+    let path = dir.join(format!("step-{:010}.ckpt", tr.agent.total_steps()));
+    checkpoint::save(&path, &bytes)?;
+    let all = checkpoints_in(out);
+    for old in &all[..all.len().saturating_sub(keep.max(1))] {
+        let _ = std::fs::remove_file(old);
+    }
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+/// One evaluation row of the table `ites train` and `ites eval` print.
+fn eval_row(r: &EvalResult, episodes: u64, lambda: f64) -> String {
+    format!(
+        "{:>9} {:>8} {:>8.3} {:>8.2} {:>9.2} {:>9.2} {:>9.4} {:>8.4}",
+        r.step,
+        episodes,
+        r.success_rate,
+        r.goals_per_episode,
+        r.mean_cost,
+        r.mean_reward,
+        r.cost_rate,
+        lambda
+    )
+}
+
+const EVAL_HEADER: &str = "     step episodes  success    goals      cost    reward cost rate   lambda";
+
 fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let (cfg, steps, preset) = run_config(a)?;
-    let out =
-        a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-s{}", a.env, a.algo, a.seed)));
-    std::fs::create_dir_all(&out)?;
-    let mut tr = Trainer::with_config(&a.env, cfg.clone(), a.seed)?;
+    let (mut tr, mut st, out, cfg, preset) = match &a.resume {
+        Some(dir) => {
+            let (tr, mut st, path) = latest_checkpoint(dir)?;
+            if let Some(s) = a.steps {
+                st.steps = s;
+            }
+            let cfg = tr.agent.config().clone();
+            let preset = Preset::parse(&st.preset).ok_or("the checkpoint names an unknown preset")?;
+            println!(
+                "ites train: resuming {} at step {} of {} from {}",
+                dir.display(),
+                tr.agent.total_steps(),
+                st.steps,
+                path.display()
+            );
+            (tr, st, dir.clone(), cfg, preset)
+        }
+        None => {
+            let (cfg, steps, preset) = run_config(a)?;
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-s{}", a.env, a.algo, a.seed)));
+            std::fs::create_dir_all(&out)?;
+            // A fresh run starts without the checkpoints of an earlier one in its folder.
+            for old in checkpoints_in(&out) {
+                std::fs::remove_file(old)?;
+            }
+            let tr = Trainer::with_config(&a.env, cfg.clone(), a.seed)?;
+            let st = RunState {
+                env: a.env.clone(),
+                preset: preset.name().to_string(),
+                seed: a.seed,
+                steps,
+                ..Default::default()
+            };
+            (tr, st, out, cfg, preset)
+        }
+    };
+    let steps = st.steps;
     let cost_limit = cfg.task.cost_limit as f64;
     println!(
         "ites train: {} on {} ({} steps, seed {}, preset {}), cost limit {}, out {}",
         cfg.algo.name(),
-        a.env,
+        st.env,
         steps,
-        a.seed,
+        st.seed,
         preset.name(),
         cost_limit,
         out.display()
@@ -218,84 +478,72 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps {per_sec} | {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    bar.set_position(tr.agent.total_steps().min(steps));
     let started = Instant::now();
-    let mut evals: Vec<EvalResult> = Vec::new();
-    let mut csv = String::from(
-        "step,episodes,success_rate,goals_per_episode,mean_cost,mean_reward,cost_rate,mean_steps\n",
-    );
-    let header = format!(
-        "{:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8}",
-        "step", "episodes", "success", "goals", "cost", "reward", "cost rate", "lambda"
-    );
+    let seconds_before = st.seconds;
     let say = |bar: &ProgressBar, line: String| {
         if bar.is_hidden() { println!("{line}") } else { bar.println(line) }
     };
-    say(&bar, header);
+    say(&bar, EVAL_HEADER.to_string());
+    for (r, ep, lambda) in &st.evals {
+        say(&bar, eval_row(r, *ep, *lambda));
+    }
     let mut last_eval_msg = String::from("no evaluation yet");
     let eval_episodes = cfg.schedule.eval_episodes;
     let eval_now = |tr: &mut Trainer,
-                    evals: &mut Vec<EvalResult>,
-                    csv: &mut String,
+                    st: &mut RunState,
                     bar: &ProgressBar|
      -> Result<String, Box<dyn std::error::Error>> {
         let r = tr.evaluate(eval_episodes)?;
-        let row = format!(
-            "{:>9} {:>8} {:>8.3} {:>8.2} {:>9.2} {:>9.2} {:>9.4} {:>8.4}",
-            r.step,
-            tr.train_episodes,
-            r.success_rate,
-            r.goals_per_episode,
-            r.mean_cost,
-            r.mean_reward,
-            r.cost_rate,
-            tr.agent.lambda()
-        );
+        let row = eval_row(&r, tr.train_episodes, tr.agent.lambda());
         if bar.is_hidden() {
             println!("{row}");
         } else {
             bar.println(row);
         }
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{}",
-            r.step,
-            tr.train_episodes,
-            r.success_rate,
-            r.goals_per_episode,
-            r.mean_cost,
-            r.mean_reward,
-            r.cost_rate,
-            r.mean_steps
-        );
-        evals.push(r);
+        st.evals.push((r, tr.train_episodes, tr.agent.lambda()));
         Ok(format!(
             "eval@{}: success {:.2} goals {:.2} cost {:.1}",
             r.step, r.success_rate, r.goals_per_episode, r.mean_cost
         ))
     };
+    // Checkpoints: every `--checkpoint-every` steps, or (by default) at every evaluation.
+    let every = a.checkpoint_every;
+    let mut next_ckpt = match every {
+        Some(n) if n > 0 => (tr.agent.total_steps() / n + 1) * n,
+        _ => u64::MAX,
+    };
     while tr.agent.total_steps() < steps {
         let (_, rep) = tr.train_episode()?;
         bar.set_position(tr.agent.total_steps().min(steps));
+        let mut save = false;
         if rep.eval_due {
-            last_eval_msg = eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
-            write_outputs(
-                &out,
-                a,
-                &cfg,
-                preset,
-                &evals,
-                &csv,
-                started.elapsed().as_secs_f64(),
-                tr.agent.total_steps(),
-            )?;
+            last_eval_msg = eval_now(&mut tr, &mut st, &bar)?;
+            st.seconds = seconds_before + started.elapsed().as_secs_f64();
+            write_outputs(&out, &cfg, preset, &st, tr.agent.digest())?;
+            save = every.is_none();
+        }
+        if tr.agent.total_steps() >= next_ckpt {
+            save = true;
+            next_ckpt = (tr.agent.total_steps() / every.unwrap_or(1).max(1) + 1) * every.unwrap_or(1).max(1);
+        }
+        if save {
+            st.seconds = seconds_before + started.elapsed().as_secs_f64();
+            st.checkpoint_seconds += write_checkpoint(&out, &tr, &st, a.keep_checkpoints)?;
         }
         let warm = if rep.warm_up { "warm-up | " } else { "" };
         bar.set_message(format!("{warm}{} episodes | {last_eval_msg}", tr.train_episodes));
     }
-    if evals.last().map(|e| e.step) != Some(tr.agent.total_steps()) {
-        eval_now(&mut tr, &mut evals, &mut csv, &bar)?;
+    if st.evals.last().map(|e| e.0.step) != Some(tr.agent.total_steps()) {
+        eval_now(&mut tr, &mut st, &bar)?;
     }
     bar.finish_and_clear();
+    st.seconds = seconds_before + started.elapsed().as_secs_f64();
+    if every != Some(0) {
+        st.checkpoint_seconds += write_checkpoint(&out, &tr, &st, a.keep_checkpoints)?;
+    }
+    // The policy for deployment (what `ites eval` and a C controller load).
+    checkpoint::save(&out.join("policy.itp"), &tr.agent.save_policy()?)?;
     // A picture of one deterministic evaluation episode (top-down, trajectory drawn).
     let mut traj = Vec::new();
     let (ep, scene) = tr.eval_trajectory(0, &mut traj)?;
@@ -304,8 +552,8 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         "evaluation episode drawn in trajectory.png: {} steps, reward {:.2}, cost {:.1}, success {}",
         ep.steps, ep.reward, ep.cost, ep.success
     );
-    let secs = started.elapsed().as_secs_f64();
-    write_outputs(&out, a, &cfg, preset, &evals, &csv, secs, tr.agent.total_steps())?;
+    write_outputs(&out, &cfg, preset, &st, tr.agent.digest())?;
+    let secs = st.seconds;
     println!(
         "done: {} steps in {:.0} s ({:.0} steps/s); results in {}",
         tr.agent.total_steps(),
@@ -316,30 +564,95 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// `ites eval`: deterministic evaluation episodes of a checkpoint or a policy.
+fn eval(a: &EvalArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let bytes = checkpoint::read(&a.file)?;
+    let file = checkpoint::parse(&bytes)?;
+    let run_state = match file.section(CLI_STATE) {
+        Some(t) => Some(RunState::from_text(core::str::from_utf8(t)?)?),
+        None => None,
+    };
+    let env = match (&a.env, &run_state) {
+        (Some(e), _) => e.clone(),
+        (None, Some(st)) => st.env.clone(),
+        (None, None) => return Err("this file does not name its environment: give --env".into()),
+    };
+    let mut tr = match file.kind {
+        Kind::Checkpoint if file.section(*b"TRNR").is_some() && a.seed.is_none() => {
+            Trainer::from_checkpoint(&env, &bytes)?
+        }
+        Kind::Checkpoint => Trainer::with_agent(&env, Agent::from_checkpoint(&bytes)?, a.seed.unwrap_or(0))?,
+        Kind::Policy => Trainer::with_agent(&env, Agent::from_policy(&bytes)?, a.seed.unwrap_or(0))?,
+    };
+    let episodes = a.episodes.unwrap_or(tr.agent.config().schedule.eval_episodes);
+    let out = a.out.clone().unwrap_or_else(|| {
+        let stem = a.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        PathBuf::from(format!("runs/eval-{env}-{stem}"))
+    });
+    std::fs::create_dir_all(&out)?;
+    println!(
+        "ites eval: {} ({}, {} at step {}) on {env}, {episodes} episodes, out {}",
+        a.file.display(),
+        file.kind.name(),
+        tr.agent.source_config().algo.name(),
+        tr.agent.total_steps(),
+        out.display()
+    );
+    let r = tr.evaluate(episodes)?;
+    println!("{EVAL_HEADER}");
+    println!("{}", eval_row(&r, tr.train_episodes, tr.agent.lambda()));
+    let mut traj = Vec::new();
+    let (ep, scene) = tr.eval_trajectory(0, &mut traj)?;
+    std::fs::write(out.join("trajectory.png"), ites::sim::render::render_png(&scene, &traj, 600))?;
+    let j = format!(
+        "{{\n  \"file\": \"{}\",\n  \"kind\": \"{}\",\n  \"env\": \"{env}\",\n  \"algo\": \"{}\",\n  \"trained_steps\": {},\n  \"episodes\": {episodes},\n  \"success_rate\": {},\n  \"goals_per_episode\": {},\n  \"mean_cost\": {},\n  \"mean_reward\": {},\n  \"mean_steps\": {},\n  \"digest\": \"{:016x}\"\n}}\n",
+        a.file.display().to_string().replace('\\', "/").replace('"', "'"),
+        file.kind.name(),
+        tr.agent.source_config().algo.name(),
+        tr.agent.total_steps(),
+        r.success_rate,
+        r.goals_per_episode,
+        r.mean_cost,
+        r.mean_reward,
+        r.mean_steps,
+        tr.agent.digest()
+    );
+    std::fs::write(out.join("eval.json"), j)?;
+    println!(
+        "trajectory.png: {} steps, reward {:.2}, cost {:.1}, success {}; eval.json in {}",
+        ep.steps,
+        ep.reward,
+        ep.cost,
+        ep.success,
+        out.display()
+    );
+    Ok(())
+}
+
 fn write_outputs(
     out: &Path,
-    a: &TrainArgs,
     cfg: &Config,
     preset: Preset,
-    evals: &[EvalResult],
-    csv: &str,
-    secs: f64,
-    steps: u64,
+    st: &RunState,
+    digest: u64,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    std::fs::write(out.join("evaluations.csv"), csv)?;
+    std::fs::write(out.join("evaluations.csv"), st.csv())?;
+    let evals: Vec<EvalResult> = st.evals.iter().map(|e| e.0).collect();
     let last = evals.last().copied().unwrap_or_default();
+    let steps = last.step;
+    let secs = st.seconds;
     let mut j = String::new();
     let _ = write!(
         j,
-        "{{\n  \"env\": \"{}\",\n  \"algo\": \"{}\",\n  \"preset\": \"{}\",\n  \"seed\": {},\n  \"steps\": {},\n  \"seconds\": {:.1},\n  \"steps_per_second\": {:.1},\n  \"cost_limit\": {},\n  \"evaluations\": {},\n  \"final\": {{\"success_rate\": {}, \"goals_per_episode\": {}, \"mean_cost\": {}, \"mean_reward\": {}, \"cost_rate\": {}}},\n  \"memory_bytes\": {}\n}}\n",
-        a.env,
+        "{{\n  \"env\": \"{}\",\n  \"algo\": \"{}\",\n  \"preset\": \"{}\",\n  \"seed\": {},\n  \"steps\": {},\n  \"seconds\": {:.1},\n  \"steps_per_second\": {:.1},\n  \"checkpoint_seconds\": {:.2},\n  \"cost_limit\": {},\n  \"evaluations\": {},\n  \"final\": {{\"success_rate\": {}, \"goals_per_episode\": {}, \"mean_cost\": {}, \"mean_reward\": {}, \"cost_rate\": {}}},\n  \"memory_bytes\": {},\n  \"digest\": \"{:016x}\"\n}}\n",
+        st.env,
         cfg.algo.name(),
         preset.name(),
-        a.seed,
+        st.seed,
         steps,
         secs,
         steps as f64 / secs.max(1e-9),
+        st.checkpoint_seconds,
         cfg.task.cost_limit,
         evals.len(),
         last.success_rate,
@@ -347,10 +660,11 @@ fn write_outputs(
         last.mean_cost,
         last.mean_reward,
         last.cost_rate,
-        cfg.memory_bytes()
+        cfg.memory_bytes(),
+        digest
     );
     std::fs::write(out.join("summary.json"), j)?;
-    let metric = primary_metric(&a.env);
+    let metric = primary_metric(&st.env);
     let perf: Vec<(f64, f64)> = evals.iter().map(|e| (e.step as f64, metric.of(e))).collect();
     let cost: Vec<(f64, f64)> = evals.iter().map(|e| (e.step as f64, e.mean_cost)).collect();
     let mut c = plot::Canvas::new(900, 360);
@@ -467,6 +781,9 @@ fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<Ev
         eval_episodes: None,
         quiet: true,
         set: Vec::new(),
+        checkpoint_every: Some(0),
+        keep_checkpoints: 2,
+        resume: None,
     };
     let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

@@ -4,9 +4,11 @@
 //! environments; it is what `ites train`, the learning tests and the sweeps run. It sits
 //! beside `ites` and `sim` and is the only place that joins them.
 
-use crate::ites::agent::{Agent, Mode, Transition};
-use crate::ites::{Algo, Config, Error as AgentError, Preset, Task};
+use crate::ites::agent::{Agent, HostSection, Mode, Transition};
+use crate::ites::checkpoint;
+use crate::ites::{Algo, CheckpointErrorKind, Config, Error as AgentError, Preset, Task};
 use crate::math::Rng;
+use crate::math::persist::{Persist, PersistError, Reader, Writer};
 use crate::sim::registry::{self, Family};
 use crate::sim::{Env, EnvSpec, ResetMode, SimError};
 
@@ -188,24 +190,7 @@ impl Trainer {
 
     /// A run with an explicit configuration (its task must match the environment).
     pub fn with_config(env_name: &str, cfg: Config, seed: u64) -> Result<Trainer, TrainError> {
-        let env = registry::make(env_name)?;
-        let eval_env = registry::make(env_name)?;
-        let spec = env.spec().clone();
-        let agent = Agent::new(&cfg, seed)?;
-        Ok(Trainer {
-            agent,
-            env,
-            eval_env,
-            reset_rng: Rng::stream(seed, "train.reset"),
-            eval_rng: Rng::stream(seed, "eval.reset"),
-            obs: vec![0.0; spec.obs_dim],
-            ag: vec![0.0; spec.goal_dim],
-            g: vec![0.0; spec.goal_dim],
-            action: vec![0.0; spec.action_dim],
-            train_cost: 0.0,
-            train_episodes: 0,
-            eval_task: 0,
-        })
+        Trainer::with_agent(env_name, Agent::new(&cfg, seed)?, seed)
     }
 
     pub fn spec(&self) -> &EnvSpec {
@@ -323,5 +308,90 @@ impl Trainer {
             |ag| traj.push([ag[0], ag.get(1).copied().unwrap_or(0.0)]),
         )?;
         Ok((st, self.eval_env.scene()))
+    }
+}
+
+/// The training loop's own state in a checkpoint (beside the agent's sections).
+const TRAINER: crate::ites::checkpoint::Tag = *b"TRNR";
+
+impl Trainer {
+    /// The loop's state: the reset streams, the training cost and episodes, the next
+    /// evaluation task. (The built-in environments reset without history, so a checkpoint
+    /// taken between episodes needs nothing else of them.)
+    fn save_loop(&self, w: &mut Writer<'_>) {
+        self.reset_rng.save(w);
+        self.eval_rng.save(w);
+        self.train_cost.save(w);
+        self.train_episodes.save(w);
+        self.eval_task.save(w);
+    }
+
+    fn load_loop(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.reset_rng.load(r)?;
+        self.eval_rng.load(r)?;
+        self.train_cost.load(r)?;
+        self.train_episodes.load(r)?;
+        self.eval_task.load(r)
+    }
+
+    /// A checkpoint of the whole run between episodes: the agent, the loop's state, and the
+    /// host's `extra` sections.
+    pub fn save_checkpoint(&self, extra: &[HostSection<'_>]) -> Result<Vec<u8>, TrainError> {
+        let mut c = Writer::counter();
+        self.save_loop(&mut c);
+        let mut buf = vec![0u8; c.len()];
+        self.save_loop(&mut Writer::new(&mut buf));
+        let mut all: Vec<HostSection<'_>> = vec![(TRAINER, &buf)];
+        all.extend_from_slice(extra);
+        Ok(self.agent.save_checkpoint(&all)?)
+    }
+
+    /// Resumes a run on `env_name` from a checkpoint written by [`Trainer::save_checkpoint`].
+    pub fn from_checkpoint(env_name: &str, bytes: &[u8]) -> Result<Trainer, TrainError> {
+        let agent = Agent::from_checkpoint(bytes)?;
+        let mut tr = Trainer::with_agent(env_name, agent, 0)?;
+        let file = checkpoint::parse(bytes)?;
+        let data = file.section(TRAINER).ok_or_else(|| AgentError::Checkpoint {
+            kind: CheckpointErrorKind::Corrupt,
+            message: "no TRNR section (not a run's checkpoint)".into(),
+        })?;
+        let bad = |e: PersistError| AgentError::Checkpoint {
+            kind: CheckpointErrorKind::Corrupt,
+            message: format!("section TRNR: {e}"),
+        };
+        let mut r = Reader::check(data);
+        tr.load_loop(&mut r).and_then(|_| r.finish()).map_err(bad)?;
+        let mut r = Reader::apply(data);
+        tr.load_loop(&mut r).and_then(|_| r.finish()).map_err(bad)?;
+        Ok(tr)
+    }
+
+    /// A run around an existing agent (from a checkpoint or a policy; `seed` seeds the
+    /// reset streams).
+    pub fn with_agent(env_name: &str, agent: Agent, seed: u64) -> Result<Trainer, TrainError> {
+        let env = registry::make(env_name)?;
+        let eval_env = registry::make(env_name)?;
+        let spec = env.spec().clone();
+        let t = &agent.config().task;
+        if (t.obs_dim, t.goal_dim, t.action_dim) != (spec.obs_dim, spec.goal_dim, spec.action_dim) {
+            return Err(TrainError::Agent(AgentError::InvalidArgument {
+                what: "env",
+                message: "the agent was trained on an environment of other sizes",
+            }));
+        }
+        Ok(Trainer {
+            agent,
+            env,
+            eval_env,
+            reset_rng: Rng::stream(seed, "train.reset"),
+            eval_rng: Rng::stream(seed, "eval.reset"),
+            obs: vec![0.0; spec.obs_dim],
+            ag: vec![0.0; spec.goal_dim],
+            g: vec![0.0; spec.goal_dim],
+            action: vec![0.0; spec.action_dim],
+            train_cost: 0.0,
+            train_episodes: 0,
+            eval_task: 0,
+        })
     }
 }
