@@ -61,6 +61,9 @@ pub enum ites_status {
     ITES_WRONG_KIND = 0x1D75_0012,
     /// A file could not be read or written (the message names the path and the reason).
     ITES_IO_ERROR = 0x1D75_0013,
+    /// An update made a loss or a weight NaN or infinite; it was rolled back and the agent is
+    /// as it was before it (the episode's data stays stored). The message names what diverged.
+    ITES_DIVERGED = 0x1D75_0014,
 }
 
 abi_enum! {
@@ -85,6 +88,7 @@ abi_enum! {
         ITES_CONFIG_MISMATCH => c"configuration mismatch",
         ITES_WRONG_KIND => c"wrong file kind",
         ITES_IO_ERROR => c"i/o error",
+        ITES_DIVERGED => c"update diverged",
     }
 }
 
@@ -161,6 +165,7 @@ impl From<AgentError> for Fail {
             AgentError::InvalidArgument { .. } => ITES_INVALID_ARGUMENT,
             AgentError::OutOfMemory { .. } => ITES_OUT_OF_MEMORY,
             AgentError::BufferTooSmall { .. } => ITES_BUFFER_TOO_SMALL,
+            AgentError::Diverged { .. } => ITES_DIVERGED,
             AgentError::Checkpoint { kind, .. } => match kind {
                 CheckpointErrorKind::Corrupt => ITES_BAD_CHECKPOINT,
                 CheckpointErrorKind::Version => ITES_VERSION_MISMATCH,

@@ -1,51 +1,13 @@
 //! Checkpoints: a run saved at any step and resumed in a fresh agent continues bit for bit;
 //! bad files are refused with the agent untouched; a policy acts like the trained agent.
 
+#[path = "support/point_world.rs"]
+mod point_world;
+
 use ites::ites::checkpoint::{self, Kind};
-use ites::ites::{Agent, Algo, CheckpointErrorKind as K, Config, Error, Mode, Preset, Task, Transition};
+use ites::ites::{Agent, Algo, CheckpointErrorKind as K, Config, Error, Mode, Preset, Transition};
 use ites::math::Rng;
-
-/// A 2-D point with velocity: s = [x, y, vx, vy], a ∈ [−1, 1]², a disc hazard.
-#[derive(Clone)]
-struct PointWorld {
-    s: [f32; 4],
-    g: [f32; 2],
-    t: usize,
-    len: usize,
-}
-
-impl PointWorld {
-    fn task(len: usize) -> Task {
-        Task {
-            obs_dim: 4,
-            goal_dim: 2,
-            action_dim: 2,
-            action_scale: vec![1.0, 1.0],
-            goal_in_obs: vec![0, 1],
-            controller_sees_xy: false,
-            subgoal_scale: vec![1.0, 1.0],
-            episode_len: len,
-            cost_limit: 3.0,
-        }
-    }
-    fn reset(&mut self, rng: &mut Rng) {
-        self.s = [rng.range_f32(-1.0, -0.5), rng.range_f32(-0.3, 0.3), 0.0, 0.0];
-        self.g = [rng.range_f32(0.8, 1.2), rng.range_f32(-0.3, 0.3)];
-        self.t = 0;
-    }
-    fn step(&mut self, a: &[f32]) -> (f32, f32, bool) {
-        let d = |s: &[f32; 4], g: &[f32; 2]| ((s[0] - g[0]).powi(2) + (s[1] - g[1]).powi(2)).sqrt();
-        let d0 = d(&self.s, &self.g);
-        self.s[2] = 0.8 * self.s[2] + 0.2 * a[0];
-        self.s[3] = 0.8 * self.s[3] + 0.2 * a[1];
-        self.s[0] += 0.2 * self.s[2];
-        self.s[1] += 0.2 * self.s[3];
-        self.t += 1;
-        let hx = self.s[0] - 0.1;
-        let cost = if hx * hx + self.s[1] * self.s[1] < 0.3 * 0.3 { 1.0 } else { 0.0 };
-        (d0 - d(&self.s, &self.g), cost, self.t >= self.len)
-    }
-}
+use point_world::PointWorld;
 
 fn tiny(algo: Algo) -> Config {
     let mut c = Config::preset(Preset::Tiny, algo, PointWorld::task(30));
@@ -67,7 +29,7 @@ struct Host {
 impl Host {
     fn new(seed: u64) -> Host {
         Host {
-            env: PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 },
+            env: PointWorld::new(30),
             rng: Rng::stream(seed, "test.env"),
             in_episode: false,
             update_due: false,
@@ -336,7 +298,7 @@ fn a_policy_acts_and_answers_safety_like_the_trained_agent_and_cannot_train() {
         assert!(p.save_policy().unwrap() == policy, "{name}: policy round trip");
         assert_eq!(p.source_config(), a.config());
         let mut rng = Rng::stream(9, "eval");
-        let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+        let mut env = PointWorld::new(30);
         for _ in 0..3 {
             env.reset(&mut rng);
             let mut env_p = env.clone();

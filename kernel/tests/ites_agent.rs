@@ -4,56 +4,15 @@
 
 #[path = "support/counting_alloc.rs"]
 mod counting_alloc;
+#[path = "support/point_world.rs"]
+mod point_world;
 
 #[global_allocator]
 static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
-use ites::ites::{Agent, Algo, Config, Error, Mode, Preset, Task, Transition, UpdateReport};
+use ites::ites::{Agent, Algo, Config, Error, Mode, Preset, Transition, UpdateReport};
 use ites::math::Rng;
-
-/// A 2-D point with velocity: s = [x, y, vx, vy], a ∈ [−1, 1]², a disc hazard.
-struct PointWorld {
-    s: [f32; 4],
-    g: [f32; 2],
-    t: usize,
-    len: usize,
-}
-
-impl PointWorld {
-    fn task(len: usize) -> Task {
-        Task {
-            obs_dim: 4,
-            goal_dim: 2,
-            action_dim: 2,
-            action_scale: vec![1.0, 1.0],
-            goal_in_obs: vec![0, 1],
-            controller_sees_xy: false,
-            subgoal_scale: vec![1.0, 1.0],
-            episode_len: len,
-            cost_limit: 3.0,
-        }
-    }
-    fn reset(&mut self, rng: &mut Rng) {
-        self.s = [rng.range_f32(-1.0, -0.5), rng.range_f32(-0.3, 0.3), 0.0, 0.0];
-        self.g = [rng.range_f32(0.8, 1.2), rng.range_f32(-0.3, 0.3)];
-        self.t = 0;
-    }
-    fn step(&mut self, a: &[f32]) -> (f32, f32, bool) {
-        let d0 = dist(&self.s, &self.g);
-        self.s[2] = 0.8 * self.s[2] + 0.2 * a[0];
-        self.s[3] = 0.8 * self.s[3] + 0.2 * a[1];
-        self.s[0] += 0.2 * self.s[2];
-        self.s[1] += 0.2 * self.s[3];
-        self.t += 1;
-        let hx = self.s[0] - 0.1;
-        let cost = if hx * hx + self.s[1] * self.s[1] < 0.3 * 0.3 { 1.0 } else { 0.0 };
-        (d0 - dist(&self.s, &self.g), cost, self.t >= self.len)
-    }
-}
-
-fn dist(s: &[f32], g: &[f32]) -> f32 {
-    ((s[0] - g[0]).powi(2) + (s[1] - g[1]).powi(2)).sqrt()
-}
+use point_world::PointWorld;
 
 fn tiny(algo: Algo) -> Config {
     let mut c = Config::preset(Preset::Tiny, algo, PointWorld::task(30));
@@ -71,7 +30,7 @@ fn episodes(
     episodes: usize,
     mut after_update: impl FnMut(&mut Agent, UpdateReport, &[f32; 4]),
 ) -> u64 {
-    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+    let mut env = PointWorld::new(30);
     let mut rng = Rng::stream(seed, "test.env");
     let mut a = [0.0f32; 2];
     let mut h = 0xCBF2_9CE4_8422_2325u64;
@@ -335,7 +294,7 @@ fn sliced_updates_equal_whole_updates() {
     let (_, whole_actions) = run(&mut whole, 31, 14);
 
     let mut sliced = Agent::new(&cfg, 31).unwrap();
-    let mut env = PointWorld { s: [0.0; 4], g: [0.0; 2], t: 0, len: 30 };
+    let mut env = PointWorld::new(30);
     let mut rng = Rng::stream(31, "test.env");
     let mut cut = Rng::stream(5, "test.slices");
     let mut a = [0.0f32; 2];

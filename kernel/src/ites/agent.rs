@@ -153,6 +153,8 @@ pub struct Agent {
     policy_only: bool,
     /// A policy agent's trained configuration (its own has its buffers shrunk).
     source: Option<Box<Config>>,
+    /// The update guard's copy of the state an update can change ([`Agent::guard_bytes`]).
+    guard: Vec<u8>,
     // Scratch.
     scratch: Scratch,
 }
@@ -454,6 +456,7 @@ impl Agent {
                 plan: Plan::idle(),
                 policy_only: false,
                 source: None,
+                guard: vec![0; Agent::guard_bytes(cfg)],
                 scratch: Scratch::new(t),
                 cfg: cfg.clone(),
             })
@@ -791,10 +794,17 @@ impl Agent {
                     });
                 }
                 self.ep.update_pending = false;
+                self.guard_snapshot();
                 self.begin_plan();
             }
             let mut budget = max_units;
             self.work(&mut budget);
+            if self.plan.stage == Stage::Idle
+                && let Some(what) = self.diverged()
+            {
+                self.guard_restore();
+                return Err(Error::Diverged { what });
+            }
             let p = &mut self.plan;
             let mut rep = p.rep;
             rep.units = max_units - budget;
@@ -824,6 +834,28 @@ impl Agent {
             Stage::Adjacency { .. } => "adjacency",
             Stage::Finish => "finish",
         })
+    }
+
+    /// What of the update just finished is not finite (its losses, then the state it changed).
+    fn diverged(&self) -> Option<&'static str> {
+        let r = &self.plan.rep;
+        let losses = [
+            (r.cost_model_loss, "the cost model's loss"),
+            (r.world_model_holdout_mse, "the world model's holdout error"),
+            (r.controller_critic_loss, "the controller's critic loss"),
+            (r.controller_actor_loss, "the controller's actor loss"),
+            (r.imagined_safety, "the imagined safety"),
+            (r.manager_critic_loss, "the manager's critic loss"),
+            (r.manager_actor_loss, "the manager's actor loss"),
+            (r.adjacency_loss, "the adjacency loss"),
+        ];
+        if let Some((_, what)) = losses.iter().find(|(v, _)| !v.is_finite()) {
+            return Some(what);
+        }
+        if !self.lambda().is_finite() {
+            return Some("λ");
+        }
+        self.state_non_finite().then_some("a weight or optimiser moment")
     }
 
     /// Lays out the update due now (nothing is trained yet).
@@ -1148,7 +1180,7 @@ impl Agent {
         if sw.adjacency {
             b += z.adjacency_bytes(cfg);
         }
-        b + Episode::memory_bytes(t) + Scratch::memory_bytes(t) + cfg.heap_bytes()
+        b + Episode::memory_bytes(t) + Scratch::memory_bytes(t) + cfg.heap_bytes() + Agent::guard_bytes(cfg)
     }
 }
 

@@ -23,6 +23,9 @@ pub enum Error {
     Checkpoint { kind: CheckpointErrorKind, message: String },
     /// The caller's buffer holds `got` bytes; `needed` are needed.
     BufferTooSmall { needed: usize, got: usize },
+    /// An update produced a non-finite loss or weight (`what`); it was rolled back, and the
+    /// agent is as it was before the update (the episode's data stays stored).
+    Diverged { what: &'static str },
 }
 
 /// What is wrong with a checkpoint or policy file.
@@ -65,6 +68,10 @@ impl core::fmt::Display for Error {
                 write!(f, "the agent needs {needed} bytes and the system could not provide them")
             }
             Error::Checkpoint { message, .. } => write!(f, "checkpoint: {message}"),
+            Error::Diverged { what } => write!(
+                f,
+                "the update diverged ({what} not finite) and was rolled back: the agent is as before the update"
+            ),
             Error::BufferTooSmall { needed, got } => {
                 write!(f, "the buffer holds {got} bytes, {needed} are needed")
             }

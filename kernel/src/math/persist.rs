@@ -34,19 +34,33 @@ pub struct Writer<'a> {
     pos: usize,
     overflow: bool,
     light: bool,
+    /// Checking float slices for NaN and ±∞ ([`Writer::finite_checker`]).
+    check: bool,
+    non_finite: bool,
 }
 
 impl Writer<'static> {
     /// A writer that only counts bytes.
     pub fn counter() -> Writer<'static> {
-        Writer { buf: None, pos: 0, overflow: false, light: false }
+        Writer { buf: None, pos: 0, overflow: false, light: false, check: false, non_finite: false }
+    }
+
+    /// A writer that writes nothing and notes whether any float slice holds a NaN or an
+    /// infinity ([`Writer::found_non_finite`]): the update guard's scan of the weights.
+    pub fn finite_checker() -> Writer<'static> {
+        Writer { check: true, ..Writer::counter() }
     }
 }
 
 impl<'a> Writer<'a> {
     /// A writer into `buf`; writing past its end sets [`Writer::overflowed`] and stops.
     pub fn new(buf: &'a mut [u8]) -> Writer<'a> {
-        Writer { buf: Some(buf), pos: 0, overflow: false, light: false }
+        Writer { buf: Some(buf), pos: 0, overflow: false, light: false, check: false, non_finite: false }
+    }
+
+    /// A float slice written so far held a NaN or an infinity (a [`Writer::finite_checker`]).
+    pub fn found_non_finite(&self) -> bool {
+        self.non_finite
     }
 
     /// Leaves out the bulk data (replay rings) that an update only reads: the update guard's
@@ -113,6 +127,9 @@ impl<'a> Writer<'a> {
         self.bytes(&v.to_le_bytes());
     }
     pub fn f32s(&mut self, v: &[f32]) {
+        if self.check && !self.non_finite && v.iter().any(|x| !x.is_finite()) {
+            self.non_finite = true;
+        }
         self.elems(v, 4, |d, x| d.copy_from_slice(&x.to_bits().to_le_bytes()));
     }
     pub fn u32s(&mut self, v: &[u32]) {

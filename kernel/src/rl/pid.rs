@@ -189,6 +189,11 @@ impl Persist for PidLagrangian {
     }
 }
 
+impl CostWindow {
+    /// Bytes of the [`Persist`] form.
+    pub const PERSIST_BYTES: usize = MAX_D_DELAY * 8 + 2 * 8;
+}
+
 /// The episode costs held and the cursor.
 impl Persist for CostWindow {
     fn save(&self, w: &mut Writer<'_>) {

@@ -434,3 +434,91 @@ impl Agent {
         self.source.as_deref().unwrap_or(&self.cfg)
     }
 }
+
+/// The update guard (`docs/agent-design.md`, "Update guard"): before an episode-end update
+/// trains anything, the state it can change (everything but the replay rings, which an update
+/// only reads) is copied into a buffer sized at creation; when the update is finished its
+/// losses and that state are checked for NaN and infinities, and if one is found the copy is
+/// restored.
+impl Agent {
+    fn save_light(&self, w: &mut Writer<'_>) {
+        self.save_core(w);
+        for (tag, present) in self.state_tags().into_iter().skip(1) {
+            if present {
+                self.save_state_section(tag, w);
+            }
+        }
+    }
+
+    fn load_light(&mut self, r: &mut Reader<'_>) -> Result<(), PersistError> {
+        self.load_core(r)?;
+        for (tag, present) in self.state_tags().into_iter().skip(1) {
+            if present {
+                self.load_state_section(tag, r)?;
+            }
+        }
+        r.finish()
+    }
+
+    /// Copies the state an update can change into the guard's buffer.
+    pub(super) fn guard_snapshot(&mut self) {
+        let mut buf = core::mem::take(&mut self.guard);
+        let mut w = Writer::new(&mut buf).skipping_bulk();
+        self.save_light(&mut w);
+        debug_assert!(!w.overflowed() && w.len() == buf.len(), "the guard's buffer is sized exactly");
+        self.guard = buf;
+    }
+
+    /// Whether any weight, moment or other float of the state an update changes is NaN or
+    /// infinite.
+    pub(super) fn state_non_finite(&self) -> bool {
+        let mut w = Writer::finite_checker().skipping_bulk();
+        self.save_light(&mut w);
+        w.found_non_finite()
+    }
+
+    /// Restores the state copied by [`Agent::guard_snapshot`].
+    pub(super) fn guard_restore(&mut self) {
+        let buf = core::mem::take(&mut self.guard);
+        let restored = self.load_light(&mut Reader::apply(&buf).skipping_bulk());
+        debug_assert!(restored.is_ok(), "the guard's snapshot reads back");
+        self.guard = buf;
+    }
+
+    /// Bytes of the guard's buffer for `cfg`, computed without building anything.
+    pub fn guard_bytes(cfg: &Config) -> usize {
+        use crate::ites::adjacency::Adjacency;
+        use crate::ites::controller::Controller;
+        use crate::ites::cost_model::CostModel;
+        use crate::ites::manager::Manager;
+        use crate::ites::world_model::WorldModel;
+        use crate::math::persist::{RNG_BYTES, slice_bytes};
+        let sw = cfg.switches();
+        let t = &cfg.task;
+        let (o, g, a) = (t.obs_dim, t.goal_dim, t.action_dim);
+        let episode = 5 + 2 * slice_bytes(o, 4) + 6 * slice_bytes(g, 4) + slice_bytes(a, 4) + 4 + 4 + 8 * 4;
+        let core = 8 + 9 * RNG_BYTES + crate::rl::CostWindow::PERSIST_BYTES + 1 + 4 * 8 + episode;
+        let mut b = core + Controller::persist_bytes(cfg, true, 0);
+        if sw.hierarchical {
+            b += Manager::persist_bytes(cfg, true, 0);
+        }
+        if sw.cost_model {
+            b += CostModel::persist_bytes(&cfg.cost_model, g, o, t.episode_len, true, 0);
+        }
+        if sw.world_model {
+            b += WorldModel::persist_bytes(&cfg.world_model, o, a, true, 0);
+        }
+        if sw.adjacency {
+            b += Adjacency::persist_bytes(&cfg.adjacency, g);
+        }
+        b
+    }
+
+    /// The bytes the guard's snapshot of this agent takes (what [`Agent::guard_bytes`]
+    /// predicts), counted.
+    pub fn guard_bytes_counted(&self) -> usize {
+        let mut w = Writer::counter().skipping_bulk();
+        self.save_light(&mut w);
+        w.len()
+    }
+}
