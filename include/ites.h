@@ -278,6 +278,11 @@ enum ites_status
    * A file could not be read or written (the message names the path and the reason).
    */
   ITES_IO_ERROR = 494206995,
+  /**
+   * An update made a loss or a weight NaN or infinite; it was rolled back and the agent is
+   * as it was before it (the episode's data stays stored). The message names what diverged.
+   */
+  ITES_DIVERGED = 494206996,
 };
 #ifndef __cplusplus
 typedef uint32_t ites_status;
@@ -305,8 +310,9 @@ typedef uint32_t ites_wm_schedule;
 #endif // __cplusplus
 
 /**
- * An ITES agent. Opaque; created by `ites_agent_create` or `ites_agent_create_in`, freed by
- * `ites_agent_free`. One thread at a time per agent.
+ * An ITES agent. Opaque; created by `ites_agent_create` or `ites_agent_create_in` (or from
+ * a checkpoint or policy: `ites_agent_create_from_*`), freed by `ites_agent_free`. One
+ * thread at a time per agent.
  */
 typedef struct ites_agent ites_agent;
 
@@ -956,6 +962,186 @@ ites_status ites_debug_panic(struct ites_agent *agent);
  * whether the calls in between allocated.
  */
 uint64_t ites_debug_alloc_count(void);
+
+/**
+ * The size in bytes of the agent's checkpoint (what `ites_agent_save_checkpoint` writes).
+ * Not while a sliced update is unfinished (`ITES_BAD_STATE`), nor for an agent made from a
+ * policy (`ITES_BAD_STATE`: it holds only what acting needs).
+ *
+ * # Safety
+ * `agent` is a live agent handle; `bytes` points to a writable `size_t`.
+ */
+ites_status ites_agent_checkpoint_size(const struct ites_agent *agent, size_t *bytes);
+
+/**
+ * Writes the agent's checkpoint (the whole agent: configuration, weights, optimiser state,
+ * replay buffers, random streams, counters, the episode in progress) into `buf`. Training
+ * resumes from it bit for bit (`ites_agent_load_checkpoint`,
+ * `ites_agent_create_from_checkpoint`).
+ *
+ * The size convention: `written` is required. `len == 0` only asks the size: `*written`
+ * receives it and the call returns `ITES_OK` (`buf` may be NULL then). A buffer smaller
+ * than the checkpoint receives nothing: `*written` receives the size needed, the status is
+ * `ITES_BUFFER_TOO_SMALL` and the message names the size too. On success `*written` receives
+ * the bytes written (the checkpoint's size; the rest of `buf` is untouched).
+ *
+ * Not while a sliced update is unfinished, nor for an agent made from a policy:
+ * `ITES_BAD_STATE`. Saving changes nothing in the agent; it allocates short-lived
+ * temporaries (the configuration's text), not a copy of the checkpoint.
+ *
+ * # Safety
+ * `agent` is a live agent handle; `buf` names `len` writable bytes (or is NULL with
+ * `len == 0`); `written` points to a writable `size_t`.
+ */
+ites_status ites_agent_save_checkpoint(const struct ites_agent *agent,
+                                       void *buf,
+                                       size_t len,
+                                       size_t *written);
+
+/**
+ * Writes the agent's checkpoint to the file `path`, crash-safely: into a temporary file in
+ * the same folder, flushed to disk, renamed over `path`, and the folder synced, so a crash
+ * at any moment leaves the old file or the new one. A file that cannot be written is
+ * `ITES_IO_ERROR` (the message names the path and the reason); otherwise as
+ * `ites_agent_save_checkpoint`. The checkpoint is built in memory first (as many bytes as
+ * `ites_agent_checkpoint_size` says).
+ *
+ * # Safety
+ * `agent` is a live agent handle; `path` is a NUL-terminated string (on Unix, any bytes).
+ */
+ites_status ites_agent_save_checkpoint_file(const struct ites_agent *agent, const char *path);
+
+/**
+ * Loads a checkpoint into `agent`, which must have the configuration the checkpoint was
+ * written with (`ITES_CONFIG_MISMATCH` otherwise, also for an agent made from a policy); the
+ * agent then continues exactly as the saved one would have, from the point it was saved
+ * (mid-episode included). Every check runs before anything changes, so on any error the
+ * agent is as it was: `ITES_BAD_CHECKPOINT` (not a checkpoint, truncated, a CRC mismatch,
+ * contents that do not fit), `ITES_VERSION_MISMATCH` (another major version of the format),
+ * `ITES_WRONG_KIND` (a policy file), `ITES_BAD_STATE` (a sliced update is unfinished).
+ * Loading allocates only short-lived temporaries (the configuration's text, parsed).
+ *
+ * # Safety
+ * `agent` is a live agent handle; `buf` names `len` readable bytes.
+ */
+ites_status ites_agent_load_checkpoint(struct ites_agent *agent, const void *buf, size_t len);
+
+/**
+ * `ites_agent_load_checkpoint` from the file `path` (read whole into memory first). A file
+ * that cannot be read is `ITES_IO_ERROR`.
+ *
+ * # Safety
+ * `agent` is a live agent handle; `path` is a NUL-terminated string.
+ */
+ites_status ites_agent_load_checkpoint_file(struct ites_agent *agent, const char *path);
+
+/**
+ * Creates an agent on the heap from a checkpoint, with the checkpoint's configuration: it
+ * continues exactly as the saved agent would have. Statuses as `ites_agent_load_checkpoint`
+ * (but no configuration to mismatch), and as `ites_agent_create` for the memory. On failure
+ * `*out` is left unchanged.
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `out` points to a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_checkpoint(const void *buf, size_t len, struct ites_agent **out);
+
+/**
+ * `ites_agent_create_from_checkpoint` from the file `path`. A file that cannot be read is
+ * `ITES_IO_ERROR`.
+ *
+ * # Safety
+ * `path` is a NUL-terminated string; `out` points to a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_checkpoint_file(const char *path, struct ites_agent **out);
+
+/**
+ * The size of the block `ites_agent_create_from_checkpoint_in` needs for the checkpoint in
+ * `buf`: the `ites_agent_memory_size` of the checkpoint's configuration. The whole file is
+ * verified (format, CRCs, kind: a policy is `ITES_WRONG_KIND`), so a checkpoint this accepts
+ * fails to load only if its contents do not fit the configuration.
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `bytes` points to a writable `size_t`.
+ */
+ites_status ites_checkpoint_memory_size(const void *buf, size_t len, size_t *bytes);
+
+/**
+ * `ites_agent_create_from_checkpoint` into the caller's block `[block, block + block_len)`,
+ * as `ites_agent_create_in` does for a configuration: nothing is taken from the heap; ask
+ * `ites_checkpoint_memory_size` for the size; the same rules and statuses for the block
+ * (too small: `ITES_BUFFER_TOO_SMALL` naming the bytes needed). `buf` must not lie inside
+ * the block. The file is verified before the block is touched. On failure `*out` is left
+ * unchanged.
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `block` points to `block_len` writable bytes; `out` to
+ * a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_checkpoint_in(const void *buf,
+                                                 size_t len,
+                                                 void *block,
+                                                 size_t block_len,
+                                                 struct ites_agent **out);
+
+/**
+ * Writes the agent's policy into `buf`: what acting and `ites_agent_safety` need (the
+ * controller's and manager's actors, the cost model, the world model) with the configuration
+ * the agent was trained with; no replay buffers, critics or optimiser state, so it is much
+ * smaller than a checkpoint. An agent made from it (`ites_agent_create_from_policy`) acts in
+ * evaluation episodes and answers `ites_agent_safety` bit for bit as this one does now, and
+ * cannot train. The size convention of `ites_agent_save_checkpoint` (`len == 0` asks the
+ * size). The policy is built in memory first.
+ *
+ * # Safety
+ * `agent` is a live agent handle; `buf` names `len` writable bytes (or is NULL with
+ * `len == 0`); `written` points to a writable `size_t`.
+ */
+ites_status ites_agent_save_policy(const struct ites_agent *agent,
+                                   void *buf,
+                                   size_t len,
+                                   size_t *written);
+
+/**
+ * Writes the agent's policy (`ites_agent_save_policy`) to the file `path`, crash-safely as
+ * `ites_agent_save_checkpoint_file` does. A file that cannot be written is `ITES_IO_ERROR`.
+ *
+ * # Safety
+ * `agent` is a live agent handle; `path` is a NUL-terminated string.
+ */
+ites_status ites_agent_save_policy_file(const struct ites_agent *agent, const char *path);
+
+/**
+ * Creates an agent on the heap from a policy (`ites_agent_save_policy`), for deployment:
+ * it runs evaluation episodes and answers `ites_agent_safety` bit for bit as the agent that
+ * saved it, with that agent's configuration (its replay buffers shrunk to nothing); a
+ * training episode (`ites_agent_begin_episode` with `ITES_MODE_TRAIN`), `ites_agent_update`
+ * and `ites_agent_update_slice` are `ITES_BAD_STATE`, and it cannot be checkpointed. A
+ * checkpoint file is `ITES_WRONG_KIND`; otherwise statuses as
+ * `ites_agent_create_from_checkpoint`. On failure `*out` is left unchanged.
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `out` points to a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_policy(const void *buf, size_t len, struct ites_agent **out);
+
+/**
+ * `ites_agent_create_from_policy` from the file `path`. A file that cannot be read is
+ * `ITES_IO_ERROR`.
+ *
+ * # Safety
+ * `path` is a NUL-terminated string; `out` points to a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_policy_file(const char *path, struct ites_agent **out);
+
+/**
+ * `*out` = whether the agent was made from a policy (it then cannot train or be
+ * checkpointed).
+ *
+ * # Safety
+ * `agent` is a live agent handle; `out` points to a writable `bool`.
+ */
+ites_status ites_agent_is_policy(const struct ites_agent *agent, bool *out);
 
 /**
  * Fills `*out` with the defaults of `preset` for `algo` on `task`.

@@ -1,5 +1,6 @@
 //! The `ites` command: train, list environments, benchmark.
 
+mod ckpt_bench;
 mod latency;
 mod plot;
 mod png;
@@ -36,8 +37,9 @@ enum Command {
     /// Print single-thread timings: matrix kernels, TD3, the agent's updates, environment
     /// steps per second, and memory per preset (markdown).
     Bench {
-        /// Only these parts (comma-separated: kernels, rl, agent, envs, memory, and latency:
-        /// per-call act/step/update-slice times, a few minutes, not in the default set).
+        /// Only these parts (comma-separated: kernels, rl, agent, envs, memory; and, not in the
+        /// default set, latency: per-call act/step/update-slice times, a few minutes, and
+        /// checkpoint: checkpoint sizes and save/load times per preset).
         #[arg(long, default_value = "kernels,rl,agent,envs,memory")]
         only: String,
     },
@@ -741,9 +743,14 @@ fn bench(only: &str) {
     if want("latency") {
         println!("{}", latency::run());
     }
+    if want("checkpoint") {
+        println!("{}", ckpt_bench::run());
+    }
     if want("memory") {
         println!("## Agent memory (`Agent::memory_bytes`, ITES)\n");
-        println!("| preset | environment sizes | MiB |\n|---|---|---|");
+        println!(
+            "| preset | environment sizes | MiB | of which the update guard's snapshot, MiB |\n|---|---|---|---|"
+        );
         for (preset, env) in [
             (Preset::AntMaze, "SafeAntMazeC"),
             (Preset::Pusher, "SafePusher"),
@@ -755,9 +762,10 @@ fn bench(only: &str) {
             if let Ok(e) = registry::make(env) {
                 let cfg = Config::preset(preset, Algo::Ites, task_from_spec(e.spec()));
                 println!(
-                    "| {} | {env} | {:.1} |",
+                    "| {} | {env} | {:.1} | {:.2} |",
                     preset.name(),
-                    cfg.memory_bytes() as f64 / (1 << 20) as f64
+                    cfg.memory_bytes() as f64 / (1 << 20) as f64,
+                    Agent::guard_bytes(&cfg) as f64 / (1 << 20) as f64
                 );
             }
         }

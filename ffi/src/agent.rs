@@ -12,13 +12,14 @@ use crate::config::{ites_config, read_config};
 use crate::status::{Fail, Handle, fail, guard, ites_status, ites_status::*, with_handle, with_handle_ref};
 use crate::util::{check_size, check_size_mut, floats, floats_mut, write_out};
 
-/// An ITES agent. Opaque; created by `ites_agent_create` or `ites_agent_create_in`, freed by
-/// `ites_agent_free`. One thread at a time per agent.
+/// An ITES agent. Opaque; created by `ites_agent_create` or `ites_agent_create_in` (or from
+/// a checkpoint or policy: `ites_agent_create_from_*`), freed by `ites_agent_free`. One
+/// thread at a time per agent.
 pub struct ites_agent {
-    agent: Agent,
-    poisoned: Cell<bool>,
+    pub(crate) agent: Agent,
+    pub(crate) poisoned: Cell<bool>,
     /// The caller block's registry slot and the bytes used from it (`ites_agent_create_in`).
-    block: Option<(usize, usize)>,
+    pub(crate) block: Option<(usize, usize)>,
 }
 
 impl Handle for ites_agent {
@@ -232,74 +233,103 @@ pub unsafe extern "C" fn ites_agent_create_in(
         let lower = cfg.memory_bytes();
         // The size that always suffices (what `ites_agent_memory_size` reports).
         let enough = alloc::arena_bytes_for(lower) + ITES_BLOCK_ALIGN;
-        if block_len < lower {
-            return Err(fail!(
-                ITES_BUFFER_TOO_SMALL,
-                "memory block of {block_len} bytes is too small: {enough} bytes are enough \
-                 (ites_agent_memory_size), the agent's parts alone take {lower}"
-            ));
-        }
-        let base = block as usize;
-        if base.checked_add(block_len).is_none() {
-            return Err(fail!(ITES_INVALID_ARGUMENT, "block + block_len overflows the address space"));
-        }
-        let slot = alloc::register(base, block_len).map_err(|e| match e {
-            RegisterError::Full => fail!(
+        let sizes = BlockSizes { lower, enough, query: "ites_agent_memory_size" };
+        // SAFETY: caller's contract.
+        unsafe { create_in_block(block, block_len, sizes, out, || Agent::new_reserved(&cfg, seed)) }
+    })
+}
+
+/// What a creation in a caller block needs: the agent's parts alone (`lower`), the size that
+/// always suffices (`enough`), and the function that reports it (`query`, for messages).
+pub(crate) struct BlockSizes {
+    pub lower: usize,
+    pub enough: usize,
+    pub query: &'static str,
+}
+
+/// The machinery of `ites_agent_create_in` (also used by the creations from checkpoints):
+/// registers `[block, block + block_len)`, runs `build` while the calling thread's
+/// allocations come from the block, and writes the handle to `*out`. The caller has checked
+/// `block` and `out` for NULL and done, before the arena is active, every step whose heap
+/// temporaries should not use block space.
+///
+/// # Safety
+/// `block` points to `block_len` writable bytes; `out` to a writable `ites_agent*`.
+pub(crate) unsafe fn create_in_block(
+    block: *mut c_void,
+    block_len: usize,
+    sizes: BlockSizes,
+    out: *mut *mut ites_agent,
+    build: impl FnOnce() -> Result<Agent, kernel::ites::Error>,
+) -> Result<(), Fail> {
+    let BlockSizes { lower, enough, query } = sizes;
+    if block_len < lower {
+        return Err(fail!(
+            ITES_BUFFER_TOO_SMALL,
+            "memory block of {block_len} bytes is too small: {enough} bytes are enough \
+             ({query}), the agent's parts alone take {lower}"
+        ));
+    }
+    let base = block as usize;
+    if base.checked_add(block_len).is_none() {
+        return Err(fail!(ITES_INVALID_ARGUMENT, "block + block_len overflows the address space"));
+    }
+    let slot = alloc::register(base, block_len).map_err(|e| match e {
+        RegisterError::Full => {
+            fail!(
                 ITES_RESOURCE_LIMIT,
                 "{} agents already live in caller blocks",
                 alloc::ITES_MAX_BLOCK_AGENTS
-            ),
-            RegisterError::Overlaps => {
-                fail!(ITES_INVALID_ARGUMENT, "block overlaps the block of a live agent")
-            }
-        })?;
-        // Lazily created per-thread state of std (the thread handle) must not land in the
-        // block, which the caller may free after the agent.
-        let _ = std::thread::current();
-        let (made, used) = {
-            let scope = ArenaScope::enter(base, block_len);
-            let made = crate::status::catch(|| {
-                Agent::new_reserved(&cfg, seed)
-                    .map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
-            });
-            (made, scope.used())
-        };
-        let made = match made {
-            Ok(m) => m,
-            Err(payload) => {
-                // The payload may live in the block: drop it while the block is registered.
-                crate::status::record_panic(payload.as_ref());
-                drop(payload);
-                alloc::unregister(slot);
-                return Err(Fail(ITES_PANIC));
-            }
-        };
-        match made {
-            Ok(mut h) if used <= block_len => {
-                h.block = Some((slot, used));
-                // SAFETY: checked non-NULL; writable by contract.
-                unsafe { write_out(out, Box::into_raw(h), "out") }
-            }
-            Ok(h) => {
-                // Parts overflowed to the heap: give everything back, then refuse.
-                drop(h);
-                alloc::unregister(slot);
-                Err(fail!(
-                    ITES_BUFFER_TOO_SMALL,
-                    "memory block of {block_len} bytes is too small: {} bytes are enough \
-                     (ites_agent_memory_size)",
-                    enough.max(used)
-                ))
-            }
-            Err(e) => {
-                // Convert (and so drop) the error while the block is registered: its message
-                // may live in the block.
-                let f = Fail::from(e);
-                alloc::unregister(slot);
-                Err(f)
-            }
+            )
         }
-    })
+        RegisterError::Overlaps => {
+            fail!(ITES_INVALID_ARGUMENT, "block overlaps the block of a live agent")
+        }
+    })?;
+    // Lazily created per-thread state of std (the thread handle) must not land in the
+    // block, which the caller may free after the agent.
+    let _ = std::thread::current();
+    let (made, used) = {
+        let scope = ArenaScope::enter(base, block_len);
+        let made = crate::status::catch(|| {
+            build().map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
+        });
+        (made, scope.used())
+    };
+    let made = match made {
+        Ok(m) => m,
+        Err(payload) => {
+            // The payload may live in the block: drop it while the block is registered.
+            crate::status::record_panic(payload.as_ref());
+            drop(payload);
+            alloc::unregister(slot);
+            return Err(Fail(ITES_PANIC));
+        }
+    };
+    match made {
+        Ok(mut h) if used <= block_len => {
+            h.block = Some((slot, used));
+            // SAFETY: checked non-NULL; writable by contract.
+            unsafe { write_out(out, Box::into_raw(h), "out") }
+        }
+        Ok(h) => {
+            // Parts overflowed to the heap: give everything back, then refuse.
+            drop(h);
+            alloc::unregister(slot);
+            Err(fail!(
+                ITES_BUFFER_TOO_SMALL,
+                "memory block of {block_len} bytes is too small: {} bytes are enough ({query})",
+                enough.max(used)
+            ))
+        }
+        Err(e) => {
+            // Convert (and so drop) the error while the block is registered: its message
+            // may live in the block.
+            let f = Fail::from(e);
+            alloc::unregister(slot);
+            Err(f)
+        }
+    }
 }
 
 /// Frees an agent (NULL is allowed and does nothing). A poisoned agent can be freed. For an

@@ -26,12 +26,14 @@
 mod abi_enum;
 mod agent;
 mod alloc;
+mod checkpoint;
 mod config;
 mod env;
 mod status;
 mod util;
 
 pub use agent::*;
+pub use checkpoint::*;
 pub use config::*;
 pub use env::*;
 pub use status::{ITES_ERROR_MESSAGE_MAX, ites_last_error, ites_status, ites_status_str};

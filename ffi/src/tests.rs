@@ -82,7 +82,7 @@ fn status_strings_cover_every_status() {
         assert!(seen.insert(text), "duplicate description {text}");
         assert!(s == ites_status::ITES_OK || (s as u32) >> 16 == 0x1D75, "{s:?} outside the ites range");
     }
-    for v in [1, 0x1D75_0000, 0x1D75_0014, u32::MAX] {
+    for v in [1, 0x1D75_0000, 0x1D75_0015, u32::MAX] {
         // SAFETY: a static NUL-terminated string.
         assert_eq!(unsafe { CStr::from_ptr(ites_status_str(v)) }.to_str(), Ok("unknown status"));
     }
@@ -160,6 +160,7 @@ fn every_c_enum_value_is_pinned() {
             (ITES_CONFIG_MISMATCH, 0x1D75_0011, "configuration mismatch"),
             (ITES_WRONG_KIND, 0x1D75_0012, "wrong file kind"),
             (ITES_IO_ERROR, 0x1D75_0013, "i/o error"),
+            (ITES_DIVERGED, 0x1D75_0014, "update diverged"),
         ],
         &header,
         |s, text| {
@@ -520,4 +521,713 @@ fn schedule_for_steps_is_the_cli_schedule() {
     // SAFETY: as above.
     assert_eq!(unsafe { ites_config_schedule_for_steps(&mut c, 100) }, ites_status::ITES_INVALID_CONFIG);
     assert_eq!(format!("{copy:?}"), format!("{c:?}"));
+}
+
+// --- Checkpoints and policies ---------------------------------------------------------------
+
+const EVAL: u32 = ites_mode::ITES_MODE_EVAL as u32;
+
+/// A built-in PointGoal1 and its state buffers, driven through the C ABI.
+struct Sim {
+    env: *mut ites_env,
+    obs: [f32; 30],
+    ag: [f32; 2],
+    g: [f32; 2],
+}
+
+impl Sim {
+    fn new(seed: u64) -> Sim {
+        let mut env = ptr::null_mut();
+        // SAFETY: valid arguments; freed in Drop.
+        assert_eq!(unsafe { ites_env_create(c"PointGoal1".as_ptr(), seed, &mut env) }, ites_status::ITES_OK);
+        Sim { env, obs: [0.0; 30], ag: [0.0; 2], g: [0.0; 2] }
+    }
+
+    /// Runs one episode of `steps` steps of `agent` (training: then its update); returns the
+    /// action bytes.
+    fn episode(&mut self, agent: *mut ites_agent, mode: u32, steps: usize) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        // SAFETY: valid pointers and lengths; a live agent.
+        unsafe {
+            let (o, a, g) = (self.obs.as_mut_ptr(), self.ag.as_mut_ptr(), self.g.as_mut_ptr());
+            assert_eq!(ites_env_reset(self.env, mode, 0, o, 30, a, 2, g, 2), ites_status::ITES_OK);
+            let st = ites_agent_begin_episode(agent, o, 30, a, 2, g, 2, mode);
+            assert_eq!(st, ites_status::ITES_OK, "{}", last_error());
+            for i in 0..steps {
+                let mut act = [0f32; 2];
+                let (o, a, g) = (self.obs.as_ptr(), self.ag.as_ptr(), self.g.as_ptr());
+                let st = ites_agent_act(agent, o, 30, a, 2, g, 2, act.as_mut_ptr(), 2, ptr::null_mut());
+                assert_eq!(st, ites_status::ITES_OK, "{}", last_error());
+                act.iter().for_each(|v| bytes.extend_from_slice(&v.to_bits().to_le_bytes()));
+                let mut r = sized::<ites_env_step_result>();
+                let (o, a, g) = (self.obs.as_mut_ptr(), self.ag.as_mut_ptr(), self.g.as_mut_ptr());
+                let st = ites_env_step(self.env, act.as_ptr(), 2, &mut r, o, 30, a, 2, g, 2);
+                assert_eq!(st, ites_status::ITES_OK);
+                let mut tr = sized::<ites_transition>();
+                tr.reward = r.reward;
+                tr.cost = r.cost;
+                tr.next_obs = self.obs.as_ptr();
+                tr.next_obs_len = 30;
+                tr.next_achieved_goal = self.ag.as_ptr();
+                tr.next_achieved_goal_len = 2;
+                tr.done = (i + 1 == steps) as u8;
+                assert_eq!(ites_agent_step(agent, &tr), ites_status::ITES_OK, "{}", last_error());
+            }
+            if mode == TRAIN {
+                let mut rep = sized::<ites_update_report>();
+                assert_eq!(ites_agent_update(agent, &mut rep), ites_status::ITES_OK);
+            }
+        }
+        bytes
+    }
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        // SAFETY: the env from `new`.
+        unsafe { ites_env_free(self.env) };
+    }
+}
+
+/// The tiny ITES configuration of these tests: a short warm-up, so two episodes train.
+fn ckpt_config() -> ites_config {
+    let mut c = default_config(ITES_PRESET_TINY as u32, ITES_ALGO_ITES as u32, &pointgoal_task());
+    c.schedule.exploration_steps = 40;
+    c
+}
+
+fn new_agent(cfg: &ites_config, seed: u64) -> *mut ites_agent {
+    let mut a = ptr::null_mut();
+    // SAFETY: valid pointers.
+    assert_eq!(unsafe { ites_agent_create(cfg, seed, &mut a) }, ites_status::ITES_OK);
+    a
+}
+
+/// An agent trained for two episodes of 60 steps (warm-up, then learning).
+fn trained_agent(seed: u64) -> *mut ites_agent {
+    let a = new_agent(&ckpt_config(), seed);
+    let mut sim = Sim::new(seed);
+    sim.episode(a, TRAIN, 60);
+    sim.episode(a, TRAIN, 60);
+    a
+}
+
+fn digest(a: *const ites_agent) -> u64 {
+    let mut d = 0;
+    // SAFETY: a live agent.
+    assert_eq!(unsafe { ites_agent_digest(a, &mut d) }, ites_status::ITES_OK);
+    d
+}
+
+/// The agent's checkpoint through the buffer API (asking the size first).
+fn checkpoint_of(a: *const ites_agent) -> Vec<u8> {
+    let mut n = 0;
+    // SAFETY: a live agent; a buffer of the size asked.
+    unsafe {
+        assert_eq!(ites_agent_save_checkpoint(a, ptr::null_mut(), 0, &mut n), ites_status::ITES_OK);
+        let mut buf = vec![0u8; n];
+        let mut w = 0;
+        let st = ites_agent_save_checkpoint(a, buf.as_mut_ptr().cast(), n, &mut w);
+        assert_eq!(st, ites_status::ITES_OK, "{}", last_error());
+        assert_eq!(w, n);
+        buf
+    }
+}
+
+fn policy_of(a: *const ites_agent) -> Vec<u8> {
+    let mut n = 0;
+    // SAFETY: as above.
+    unsafe {
+        assert_eq!(ites_agent_save_policy(a, ptr::null_mut(), 0, &mut n), ites_status::ITES_OK);
+        let mut buf = vec![0u8; n];
+        let mut w = 0;
+        assert_eq!(ites_agent_save_policy(a, buf.as_mut_ptr().cast(), n, &mut w), ites_status::ITES_OK);
+        assert_eq!(w, n);
+        buf
+    }
+}
+
+fn scratch_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("ites-ffi-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn c_path(p: &std::path::Path) -> std::ffi::CString {
+    use std::os::unix::ffi::OsStrExt;
+    std::ffi::CString::new(p.as_os_str().as_bytes()).unwrap()
+}
+
+/// A sentinel for out-pointers that must stay untouched.
+fn sentinel() -> *mut ites_agent {
+    ptr::NonNull::<ites_agent>::dangling().as_ptr()
+}
+
+/// Steps every agent of `agents` with the same inputs (the environment follows the first
+/// one's action); checks that their actions are the same bits; at the episode's end, updates
+/// them all.
+fn lockstep(agents: &[*mut ites_agent], sim: &mut Sim, done: bool) {
+    // SAFETY: valid pointers and lengths; live agents.
+    unsafe {
+        let mut first = [0f32; 2];
+        for (k, &x) in agents.iter().enumerate() {
+            let mut act = [0f32; 2];
+            let (o, ag, g) = (sim.obs.as_ptr(), sim.ag.as_ptr(), sim.g.as_ptr());
+            let st = ites_agent_act(x, o, 30, ag, 2, g, 2, act.as_mut_ptr(), 2, ptr::null_mut());
+            assert_eq!(st, ites_status::ITES_OK, "{}", last_error());
+            if k == 0 {
+                first = act;
+            }
+            assert_eq!(act.map(f32::to_bits), first.map(f32::to_bits), "agent {k} acts differently");
+        }
+        let mut r = sized::<ites_env_step_result>();
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(
+            ites_env_step(sim.env, first.as_ptr(), 2, &mut r, o, 30, ag, 2, g, 2),
+            ites_status::ITES_OK
+        );
+        let mut tr = sized::<ites_transition>();
+        tr.reward = r.reward;
+        tr.cost = r.cost;
+        tr.next_obs = sim.obs.as_ptr();
+        tr.next_obs_len = 30;
+        tr.next_achieved_goal = sim.ag.as_ptr();
+        tr.next_achieved_goal_len = 2;
+        tr.done = done as u8;
+        for &x in agents {
+            assert_eq!(ites_agent_step(x, &tr), ites_status::ITES_OK);
+            if done {
+                let mut rep = sized::<ites_update_report>();
+                assert_eq!(ites_agent_update(x, &mut rep), ites_status::ITES_OK);
+                assert!(rep.ran);
+            }
+        }
+    }
+}
+
+/// A checkpoint taken mid-episode comes back through buffers and files, on the heap and by
+/// loading into an agent of the same configuration (made with another seed): the same bytes,
+/// and training continues with the same actions and digests as the agent that was saved.
+#[test]
+fn checkpoints_round_trip_and_training_continues_bit_for_bit() {
+    let cfg = ckpt_config();
+    let a = new_agent(&cfg, 3);
+    let mut sim = Sim::new(3);
+    sim.episode(a, TRAIN, 60);
+    sim.episode(a, TRAIN, 60);
+    // SAFETY: valid pointers and lengths.
+    unsafe {
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ites_status::ITES_OK);
+        assert_eq!(ites_agent_begin_episode(a, o, 30, ag, 2, g, 2, TRAIN), ites_status::ITES_OK);
+    }
+    // Saved 25 steps into the third episode.
+    for _ in 0..25 {
+        lockstep(&[a], &mut sim, false);
+    }
+    let (bytes, saved) = (checkpoint_of(a), digest(a));
+    let mut size = 0;
+    // SAFETY: valid pointers.
+    assert_eq!(unsafe { ites_agent_checkpoint_size(a, &mut size) }, ites_status::ITES_OK);
+    assert_eq!(size, bytes.len());
+    assert_eq!(checkpoint_of(a), bytes, "saving is deterministic and changes nothing");
+    assert_eq!(digest(a), saved);
+
+    let dir = scratch_dir("roundtrip");
+    let file = c_path(&dir.join("a.ckpt"));
+    let (mut b, mut c, d) = (ptr::null_mut(), ptr::null_mut(), new_agent(&cfg, 99));
+    // SAFETY: valid pointers; the handles are freed at the end.
+    unsafe {
+        assert_eq!(ites_agent_save_checkpoint_file(a, file.as_ptr()), ites_status::ITES_OK);
+        assert_eq!(std::fs::read(dir.join("a.ckpt")).unwrap(), bytes, "the file holds the buffer's bytes");
+        let st = ites_agent_create_from_checkpoint(bytes.as_ptr().cast(), bytes.len(), &mut b);
+        assert_eq!(st, ites_status::ITES_OK, "{}", last_error());
+        assert_eq!(ites_agent_create_from_checkpoint_file(file.as_ptr(), &mut c), ites_status::ITES_OK);
+        assert_ne!(digest(d), digest(a));
+        assert_eq!(ites_agent_load_checkpoint_file(d, file.as_ptr()), ites_status::ITES_OK);
+        let mut is_policy = true;
+        assert_eq!(ites_agent_is_policy(b, &mut is_policy), ites_status::ITES_OK);
+        assert!(!is_policy);
+    }
+    for x in [b, c, d] {
+        assert_eq!(digest(x), digest(a));
+        assert_eq!(checkpoint_of(x), bytes, "the loaded agent saves the same bytes");
+    }
+    // The rest of the episode (its end trains) and one more episode, in lockstep.
+    let all = [a, b, c, d];
+    for i in 0..35 {
+        lockstep(&all, &mut sim, i == 34);
+    }
+    // SAFETY: valid pointers and lengths.
+    unsafe {
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ites_status::ITES_OK);
+        for x in all {
+            assert_eq!(ites_agent_begin_episode(x, o, 30, ag, 2, g, 2, TRAIN), ites_status::ITES_OK);
+        }
+    }
+    for i in 0..60 {
+        lockstep(&all, &mut sim, i == 59);
+    }
+    let d0 = digest(a);
+    assert_ne!(d0, saved, "the continuation trained");
+    for x in all {
+        assert_eq!(digest(x), d0);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    // SAFETY: live handles, not used again.
+    unsafe {
+        for x in all {
+            ites_agent_free(x);
+        }
+    }
+}
+
+/// The size convention of the image writers: `len == 0` asks the size; a buffer one byte too
+/// small gets nothing and `*written` the size needed; NULLs and misaligned out-pointers are
+/// refused with `*written` untouched.
+#[test]
+fn checkpoint_and_policy_buffers_follow_the_size_convention() {
+    let a = trained_agent(4);
+    type Save =
+        unsafe extern "C" fn(*const ites_agent, *mut core::ffi::c_void, usize, *mut usize) -> ites_status;
+    for (what, save) in
+        [("checkpoint", ites_agent_save_checkpoint as Save), ("policy", ites_agent_save_policy)]
+    {
+        // SAFETY: valid pointers and lengths, except the deliberately bad ones.
+        unsafe {
+            let mut n = 0;
+            assert_eq!(save(a, ptr::null_mut(), 0, &mut n), ites_status::ITES_OK);
+            assert!(n > 64, "{what}: {n} bytes");
+            let mut buf = vec![0xA5u8; n + 7];
+            let mut w = 0;
+            assert_eq!(save(a, buf.as_mut_ptr().cast(), n - 1, &mut w), ites_status::ITES_BUFFER_TOO_SMALL);
+            assert_eq!(w, n, "{what}: *written is the size needed");
+            assert!(buf.iter().all(|&b| b == 0xA5), "{what}: nothing written into a small buffer");
+            assert!(last_error().contains(&format!("needs {n}")), "{what}: {}", last_error());
+            w = 77;
+            assert_eq!(save(a, buf.as_mut_ptr().cast(), n, ptr::null_mut()), ites_status::ITES_NULL_ARGUMENT);
+            assert_eq!(save(a, ptr::null_mut(), n, &mut w), ites_status::ITES_NULL_ARGUMENT);
+            assert_eq!(last_error(), "buf is NULL");
+            assert_eq!(
+                save(ptr::null(), buf.as_mut_ptr().cast(), n, &mut w),
+                ites_status::ITES_NULL_ARGUMENT
+            );
+            assert_eq!(last_error(), "agent is NULL");
+            let mut words = [0usize; 2];
+            let bad = words.as_mut_ptr().cast::<u8>().add(1).cast::<usize>();
+            assert_eq!(save(a, buf.as_mut_ptr().cast(), n, bad), ites_status::ITES_INVALID_ARGUMENT);
+            assert_eq!(words, [0, 0]);
+            assert!(buf.iter().all(|&b| b == 0xA5), "{what}: nothing written on a refused call");
+            assert_eq!(w, 77, "{what}: *written untouched on the other failures");
+            // A larger buffer: the image at its start, the rest untouched.
+            assert_eq!(save(a, buf.as_mut_ptr().cast(), n + 7, &mut w), ites_status::ITES_OK);
+            assert_eq!(w, n);
+            assert_eq!(&buf[..8], b"ITESCKPT");
+            assert!(buf[n..].iter().all(|&b| b == 0xA5));
+        }
+    }
+    // SAFETY: NULL arguments only.
+    unsafe {
+        let mut n = 5usize;
+        assert_eq!(ites_agent_checkpoint_size(a, ptr::null_mut()), ites_status::ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_checkpoint_size(ptr::null(), &mut n), ites_status::ITES_NULL_ARGUMENT);
+        assert_eq!(n, 5);
+        let mut b = false;
+        assert_eq!(ites_agent_is_policy(ptr::null(), &mut b), ites_status::ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_is_policy(a, ptr::null_mut()), ites_status::ITES_NULL_ARGUMENT);
+        ites_agent_free(a);
+    }
+}
+
+/// Truncated, flipped, foreign and mistyped files get their documented statuses, the agent
+/// they were loaded into is unchanged (digest and checkpoint bytes), and a failed creation
+/// leaves `*out` alone.
+#[test]
+fn hostile_checkpoints_get_their_statuses_and_change_nothing() {
+    use ites_status::*;
+    let a = trained_agent(5);
+    let good = checkpoint_of(a);
+    let policy = policy_of(a);
+    let target = new_agent(&ckpt_config(), 6);
+    let (before, before_bytes) = (digest(target), checkpoint_of(target));
+    // Another configuration: a longer warm-up.
+    let mut other_cfg = ckpt_config();
+    other_cfg.schedule.exploration_steps = 41;
+    let other = new_agent(&other_cfg, 5);
+    let foreign = checkpoint_of(other);
+
+    let load = |bytes: &[u8]| -> ites_status {
+        // SAFETY: a live agent and a readable buffer.
+        unsafe { ites_agent_load_checkpoint(target, bytes.as_ptr().cast(), bytes.len()) }
+    };
+    let create = |bytes: &[u8]| -> ites_status {
+        let mut out = sentinel();
+        // SAFETY: a readable buffer and a writable out.
+        let st = unsafe { ites_agent_create_from_checkpoint(bytes.as_ptr().cast(), bytes.len(), &mut out) };
+        assert_eq!(out, sentinel(), "*out written on failure");
+        st
+    };
+    let mut cuts = vec![0, 1, 8, 63, 64, 65, good.len() / 2, good.len() - 1];
+    cuts.extend((0..good.len()).step_by(good.len() / 37 + 1));
+    for cut in cuts {
+        assert_eq!(load(&good[..cut]), ITES_BAD_CHECKPOINT, "cut at {cut}");
+        assert!(last_error().starts_with("checkpoint: "), "{}", last_error());
+    }
+    assert_eq!(create(&good[..good.len() - 1]), ITES_BAD_CHECKPOINT);
+    assert!(last_error().contains("truncated"), "{}", last_error());
+    let mut flips: Vec<usize> = (0..200).collect();
+    flips.extend((200..good.len()).step_by(good.len() / 101 + 1));
+    flips.push(good.len() - 1);
+    for i in flips {
+        let mut b = good.clone();
+        b[i] ^= 0x10;
+        let want = if i == 8 || i == 9 { ITES_VERSION_MISMATCH } else { ITES_BAD_CHECKPOINT };
+        assert_eq!(load(&b), want, "flipped byte {i}: {}", last_error());
+        if i % 50 == 0 {
+            assert_eq!(create(&b), want, "flipped byte {i}");
+        }
+    }
+    assert_eq!(load(&foreign), ITES_CONFIG_MISMATCH);
+    assert!(last_error().contains("another configuration"), "{}", last_error());
+    assert_eq!(load(&policy), ITES_WRONG_KIND);
+    assert_eq!(last_error(), "checkpoint: the file is a policy, not a checkpoint");
+    assert_eq!(create(&policy), ITES_WRONG_KIND);
+    let mut out = sentinel();
+    // SAFETY: readable buffers, writable outs, NUL-terminated paths; NULLs on purpose.
+    unsafe {
+        assert_eq!(
+            ites_agent_create_from_policy(good.as_ptr().cast(), good.len(), &mut out),
+            ITES_WRONG_KIND
+        );
+        assert_eq!(last_error(), "checkpoint: the file is a checkpoint, not a policy");
+        assert_eq!(ites_agent_create_from_policy(policy.as_ptr().cast(), 10, &mut out), ITES_BAD_CHECKPOINT);
+        assert_eq!(ites_agent_load_checkpoint(target, ptr::null(), 0), ITES_NULL_ARGUMENT);
+        assert_eq!(
+            ites_agent_load_checkpoint(ptr::null_mut(), good.as_ptr().cast(), good.len()),
+            ITES_NULL_ARGUMENT
+        );
+        assert_eq!(ites_agent_create_from_checkpoint(ptr::null(), 0, &mut out), ITES_NULL_ARGUMENT);
+        assert_eq!(
+            ites_agent_create_from_checkpoint(good.as_ptr().cast(), good.len(), ptr::null_mut()),
+            ITES_NULL_ARGUMENT
+        );
+        assert_eq!(ites_agent_create_from_policy(ptr::null(), 0, &mut out), ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_create_from_checkpoint_file(ptr::null(), &mut out), ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_create_from_policy_file(ptr::null(), &mut out), ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_load_checkpoint_file(target, ptr::null()), ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_save_checkpoint_file(a, ptr::null()), ITES_NULL_ARGUMENT);
+        assert_eq!(ites_agent_save_policy_file(a, ptr::null()), ITES_NULL_ARGUMENT);
+        // Files: missing, a folder, a folder that does not exist.
+        let dir = scratch_dir("hostile");
+        let missing = c_path(&dir.join("missing.ckpt"));
+        assert_eq!(ites_agent_load_checkpoint_file(target, missing.as_ptr()), ITES_IO_ERROR);
+        assert!(last_error().contains("missing.ckpt"), "{}", last_error());
+        assert_eq!(ites_agent_create_from_checkpoint_file(missing.as_ptr(), &mut out), ITES_IO_ERROR);
+        assert_eq!(ites_agent_create_from_policy_file(missing.as_ptr(), &mut out), ITES_IO_ERROR);
+        let folder = c_path(&dir);
+        assert_eq!(ites_agent_load_checkpoint_file(target, folder.as_ptr()), ITES_IO_ERROR);
+        let nowhere = c_path(&dir.join("no/such/folder/a.ckpt"));
+        assert_eq!(ites_agent_save_checkpoint_file(a, nowhere.as_ptr()), ITES_IO_ERROR);
+        assert_eq!(ites_agent_save_policy_file(a, nowhere.as_ptr()), ITES_IO_ERROR);
+        // A truncated file and a policy file through the file functions.
+        std::fs::write(dir.join("cut.ckpt"), &good[..good.len() / 3]).unwrap();
+        let cut = c_path(&dir.join("cut.ckpt"));
+        assert_eq!(ites_agent_load_checkpoint_file(target, cut.as_ptr()), ITES_BAD_CHECKPOINT);
+        let pol = c_path(&dir.join("a.policy"));
+        assert_eq!(ites_agent_save_policy_file(a, pol.as_ptr()), ITES_OK);
+        assert_eq!(std::fs::read(dir.join("a.policy")).unwrap(), policy);
+        assert_eq!(ites_agent_load_checkpoint_file(target, pol.as_ptr()), ITES_WRONG_KIND);
+        assert_eq!(ites_agent_create_from_checkpoint_file(pol.as_ptr(), &mut out), ITES_WRONG_KIND);
+        assert_eq!(out, sentinel());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    assert_eq!(digest(target), before, "the refused loads changed the agent");
+    assert_eq!(checkpoint_of(target), before_bytes, "the refused loads changed the agent's state");
+    // And the good checkpoint still loads.
+    assert_eq!(load(&good), ITES_OK);
+    assert_eq!(checkpoint_of(target), good);
+    // SAFETY: live handles, not used again.
+    unsafe {
+        ites_agent_free(a);
+        ites_agent_free(target);
+        ites_agent_free(other);
+    }
+}
+
+/// An agent from a policy acts in evaluation episodes and answers `safety` with the bits of
+/// the agent that saved it, refuses training and checkpoints, and saves the same policy.
+#[test]
+fn policy_agents_act_like_the_trained_agent_and_refuse_training() {
+    use ites_status::*;
+    let a = trained_agent(7);
+    let policy = policy_of(a);
+    let ckpt = checkpoint_of(a);
+    assert!(policy.len() < ckpt.len() / 4, "policy {} bytes, checkpoint {}", policy.len(), ckpt.len());
+    let dir = scratch_dir("policy");
+    let file = c_path(&dir.join("a.policy"));
+    let (mut p, mut q) = (ptr::null_mut(), ptr::null_mut());
+    // SAFETY: valid pointers; handles freed at the end.
+    unsafe {
+        assert_eq!(ites_agent_create_from_policy(policy.as_ptr().cast(), policy.len(), &mut p), ITES_OK);
+        assert_eq!(ites_agent_save_policy_file(a, file.as_ptr()), ITES_OK);
+        assert_eq!(ites_agent_create_from_policy_file(file.as_ptr(), &mut q), ITES_OK);
+        let mut is_policy = false;
+        assert_eq!(ites_agent_is_policy(p, &mut is_policy), ITES_OK);
+        assert!(is_policy);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(policy_of(p), policy, "a policy agent saves the policy it was made from");
+    // Evaluation episodes: the same action bytes, each agent in a replica of the env.
+    for x in [p, q] {
+        let (mut s1, mut s2) = (Sim::new(70), Sim::new(70));
+        for _ in 0..2 {
+            assert_eq!(s1.episode(a, EVAL, 50), s2.episode(x, EVAL, 50));
+        }
+    }
+    // Safety: bit-identical answers.
+    let obs: Vec<f32> = (0..30).map(|i| (i as f32 * 0.37).sin()).collect();
+    for sg in [[0.5f32, -1.0], [2.0, 2.0], [-3.0, 0.25]] {
+        let (mut u, mut v) = (0f32, 1f32);
+        // SAFETY: valid pointers and lengths.
+        unsafe {
+            assert_eq!(ites_agent_safety(a, obs.as_ptr(), 30, sg.as_ptr(), 2, &mut u), ITES_OK);
+            assert_eq!(ites_agent_safety(p, obs.as_ptr(), 30, sg.as_ptr(), 2, &mut v), ITES_OK);
+        }
+        assert_eq!(u.to_bits(), v.to_bits());
+    }
+    // No training, no checkpoints.
+    let before = digest(p);
+    let mut sim = Sim::new(71);
+    // SAFETY: valid pointers and lengths.
+    unsafe {
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ITES_OK);
+        assert_eq!(ites_agent_begin_episode(p, o, 30, ag, 2, g, 2, TRAIN), ITES_BAD_STATE);
+        assert!(last_error().contains("policy agent cannot train"), "{}", last_error());
+        let mut rep = sized::<ites_update_report>();
+        rep.total_steps = 12345;
+        assert_eq!(ites_agent_update(p, &mut rep), ITES_BAD_STATE);
+        assert_eq!(ites_agent_update_slice(p, 8, &mut rep), ITES_BAD_STATE);
+        assert_eq!(rep.total_steps, 12345);
+        let mut n = 3usize;
+        assert_eq!(ites_agent_checkpoint_size(p, &mut n), ITES_BAD_STATE);
+        let mut buf = vec![0u8; ckpt.len()];
+        assert_eq!(ites_agent_save_checkpoint(p, buf.as_mut_ptr().cast(), buf.len(), &mut n), ITES_BAD_STATE);
+        assert_eq!(ites_agent_save_checkpoint(p, ptr::null_mut(), 0, &mut n), ITES_BAD_STATE);
+        assert_eq!(n, 3);
+        assert_eq!(ites_agent_load_checkpoint(p, ckpt.as_ptr().cast(), ckpt.len()), ITES_CONFIG_MISMATCH);
+    }
+    assert_eq!(digest(p), before);
+    // SAFETY: live handles, not used again.
+    unsafe {
+        ites_agent_free(a);
+        ites_agent_free(p);
+        ites_agent_free(q);
+    }
+}
+
+/// While a sliced update is unfinished, checkpoints are refused both ways; once it finishes
+/// they work. A poisoned agent refuses every checkpoint call.
+#[test]
+fn unfinished_updates_and_poisoned_agents_refuse_checkpoints() {
+    use ites_status::*;
+    let a = new_agent(&ckpt_config(), 8);
+    let mut sim = Sim::new(8);
+    sim.episode(a, TRAIN, 60);
+    let good = checkpoint_of(a);
+    // A training episode whose update is then left unfinished.
+    // SAFETY: valid pointers and lengths.
+    unsafe {
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ITES_OK);
+        assert_eq!(ites_agent_begin_episode(a, o, 30, ag, 2, g, 2, TRAIN), ITES_OK);
+    }
+    for i in 0..60 {
+        // The episode's end (done) trains through `lockstep`'s update; stop before it.
+        if i == 59 {
+            break;
+        }
+        lockstep(&[a], &mut sim, false);
+    }
+    // SAFETY: valid pointers and lengths.
+    unsafe {
+        let mut act = [0f32; 2];
+        let (o, ag, g) = (sim.obs.as_ptr(), sim.ag.as_ptr(), sim.g.as_ptr());
+        assert_eq!(ites_agent_act(a, o, 30, ag, 2, g, 2, act.as_mut_ptr(), 2, ptr::null_mut()), ITES_OK);
+        let mut tr = sized::<ites_transition>();
+        tr.next_obs = sim.obs.as_ptr();
+        tr.next_obs_len = 30;
+        tr.next_achieved_goal = sim.ag.as_ptr();
+        tr.next_achieved_goal_len = 2;
+        tr.done = 1;
+        assert_eq!(ites_agent_step(a, &tr), ITES_OK);
+        let mut rep = sized::<ites_update_report>();
+        assert_eq!(ites_agent_update_slice(a, 1, &mut rep), ITES_OK);
+        assert!(!rep.finished);
+        let before = digest(a);
+        let mut n = 1usize;
+        assert_eq!(ites_agent_checkpoint_size(a, &mut n), ITES_BAD_STATE);
+        assert!(last_error().contains("update is in progress"), "{}", last_error());
+        let mut buf = vec![0u8; good.len() * 2];
+        assert_eq!(ites_agent_save_checkpoint(a, buf.as_mut_ptr().cast(), buf.len(), &mut n), ITES_BAD_STATE);
+        assert_eq!(n, 1);
+        assert_eq!(ites_agent_load_checkpoint(a, good.as_ptr().cast(), good.len()), ITES_BAD_STATE);
+        assert_eq!(digest(a), before);
+        while !rep.finished {
+            assert_eq!(ites_agent_update_slice(a, 64, &mut rep), ITES_OK);
+        }
+        assert_eq!(ites_agent_save_checkpoint(a, buf.as_mut_ptr().cast(), buf.len(), &mut n), ITES_OK);
+        assert_eq!(ites_agent_load_checkpoint(a, good.as_ptr().cast(), good.len()), ITES_OK);
+        assert_eq!(checkpoint_of(a), good);
+
+        // Poisoned.
+        assert_eq!(ites_debug_panic(a), ITES_PANIC);
+        let dir = scratch_dir("poisoned");
+        let file = c_path(&dir.join("a.ckpt"));
+        let mut b = false;
+        assert_eq!(ites_agent_checkpoint_size(a, &mut n), ITES_POISONED);
+        assert_eq!(ites_agent_save_checkpoint(a, buf.as_mut_ptr().cast(), buf.len(), &mut n), ITES_POISONED);
+        assert_eq!(ites_agent_save_checkpoint_file(a, file.as_ptr()), ITES_POISONED);
+        assert_eq!(ites_agent_save_policy(a, buf.as_mut_ptr().cast(), buf.len(), &mut n), ITES_POISONED);
+        assert_eq!(ites_agent_save_policy_file(a, file.as_ptr()), ITES_POISONED);
+        assert_eq!(ites_agent_load_checkpoint(a, good.as_ptr().cast(), good.len()), ITES_POISONED);
+        assert_eq!(ites_agent_load_checkpoint_file(a, file.as_ptr()), ITES_POISONED);
+        assert_eq!(ites_agent_is_policy(a, &mut b), ITES_POISONED);
+        assert!(!dir.join("a.ckpt").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+        ites_agent_free(a);
+    }
+}
+
+/// An agent from a checkpoint inside a caller block: the size query, the tight bound, the
+/// checks before the block is touched, and the same state as the heap agent.
+#[test]
+fn checkpoints_load_into_caller_blocks() {
+    use ites_status::*;
+    let cfg = ckpt_config();
+    let a = trained_agent(9);
+    let good = checkpoint_of(a);
+    let policy = policy_of(a);
+    // SAFETY: valid pointers and lengths; the blocks outlive the agents.
+    unsafe {
+        let (mut need, mut need_cfg) = (0usize, 0usize);
+        assert_eq!(ites_checkpoint_memory_size(good.as_ptr().cast(), good.len(), &mut need), ITES_OK);
+        assert_eq!(ites_agent_memory_size(&cfg, &mut need_cfg), ITES_OK);
+        assert_eq!(need, need_cfg);
+        let mut n = 7usize;
+        assert_eq!(
+            ites_checkpoint_memory_size(policy.as_ptr().cast(), policy.len(), &mut n),
+            ITES_WRONG_KIND
+        );
+        assert_eq!(ites_checkpoint_memory_size(good.as_ptr().cast(), 100, &mut n), ITES_BAD_CHECKPOINT);
+        assert_eq!(ites_checkpoint_memory_size(ptr::null(), 0, &mut n), ITES_NULL_ARGUMENT);
+        assert_eq!(
+            ites_checkpoint_memory_size(good.as_ptr().cast(), good.len(), ptr::null_mut()),
+            ITES_NULL_ARGUMENT
+        );
+        assert_eq!(n, 7);
+
+        let mut block = vec![0u64; need.div_ceil(8)];
+        let base = block.as_mut_ptr().cast::<core::ffi::c_void>();
+        let mut out = sentinel();
+        // Refused before the block is touched.
+        for (bytes, want) in [(&policy[..], ITES_WRONG_KIND), (&good[..good.len() - 3], ITES_BAD_CHECKPOINT)]
+        {
+            let st = ites_agent_create_from_checkpoint_in(
+                bytes.as_ptr().cast(),
+                bytes.len(),
+                base,
+                need,
+                &mut out,
+            );
+            assert_eq!(st, want);
+            assert_eq!(out, sentinel());
+            assert!(block.iter().all(|&w| w == 0));
+        }
+        let st = ites_agent_create_from_checkpoint_in(
+            good.as_ptr().cast(),
+            good.len(),
+            ptr::null_mut(),
+            need,
+            &mut out,
+        );
+        assert_eq!(st, ITES_NULL_ARGUMENT);
+        let st = ites_agent_create_from_checkpoint_in(good.as_ptr().cast(), good.len(), base, 1000, &mut out);
+        assert_eq!(st, ITES_BUFFER_TOO_SMALL);
+        assert!(last_error().contains("(ites_checkpoint_memory_size)"), "{}", last_error());
+
+        let mut b = ptr::null_mut();
+        let st = ites_agent_create_from_checkpoint_in(good.as_ptr().cast(), good.len(), base, need, &mut b);
+        assert_eq!(st, ITES_OK, "{}", last_error());
+        let mut used = 0;
+        assert_eq!(ites_agent_block_used(b, &mut used), ITES_OK);
+        assert!(used > cfg_memory(&cfg) && used <= need, "used {used} of {need}");
+        assert_eq!(digest(b), digest(a));
+        assert_eq!(checkpoint_of(b), good);
+        // The block is tight: one byte less than used is refused (with `out` untouched), exactly
+        // `used` works.
+        let mut block2 = vec![0u64; need.div_ceil(8)];
+        let base2 = block2.as_mut_ptr().cast::<core::ffi::c_void>();
+        let st =
+            ites_agent_create_from_checkpoint_in(good.as_ptr().cast(), good.len(), base2, used - 1, &mut out);
+        assert_eq!(st, ITES_BUFFER_TOO_SMALL);
+        assert_eq!(out, sentinel());
+        let mut c = ptr::null_mut();
+        let st = ites_agent_create_from_checkpoint_in(good.as_ptr().cast(), good.len(), base2, used, &mut c);
+        assert_eq!(st, ITES_OK, "{}", last_error());
+        assert_eq!(checkpoint_of(c), good);
+        // Both continue like the heap agent.
+        let mut sims = [Sim::new(90), Sim::new(90), Sim::new(90)];
+        let eps: Vec<Vec<u8>> =
+            [a, b, c].iter().zip(sims.iter_mut()).map(|(&x, s)| s.episode(x, TRAIN, 60)).collect();
+        assert!(eps[0] == eps[1] && eps[1] == eps[2]);
+        assert!(digest(a) == digest(b) && digest(b) == digest(c));
+        ites_agent_free(b);
+        ites_agent_free(c);
+        ites_agent_free(a);
+    }
+}
+
+fn cfg_memory(c: &ites_config) -> usize {
+    testing::config_of(c).unwrap().memory_bytes()
+}
+
+/// The block `ites_checkpoint_memory_size` reports covers loading a checkpoint, for the tiny
+/// preset with every algorithm and the small one with ITES.
+#[test]
+fn checkpoint_block_bound_holds_for_every_algorithm() {
+    let task = pointgoal_task();
+    let cases = Algo::ALL.iter().map(|&a| (ITES_PRESET_TINY, a)).chain([(ITES_PRESET_SMALL, Algo::Ites)]);
+    for (preset, algo) in cases {
+        let c = default_config(preset as u32, ites_algo::from_kernel(algo) as u32, &task);
+        let a = new_agent(&c, 1);
+        let bytes = checkpoint_of(a);
+        let (mut need, mut fresh) = (0usize, 0usize);
+        // SAFETY: valid pointers and lengths.
+        unsafe {
+            assert_eq!(
+                ites_checkpoint_memory_size(bytes.as_ptr().cast(), bytes.len(), &mut need),
+                ites_status::ITES_OK
+            );
+            let mut block = vec![0u64; need.div_ceil(8)];
+            let base = block.as_mut_ptr().cast::<core::ffi::c_void>();
+            let mut b = ptr::null_mut();
+            let st =
+                ites_agent_create_from_checkpoint_in(bytes.as_ptr().cast(), bytes.len(), base, need, &mut b);
+            assert_eq!(st, ites_status::ITES_OK, "{}: {}", algo.name(), last_error());
+            assert_eq!(ites_agent_block_used(b, &mut fresh), ites_status::ITES_OK);
+            let created = testing::measure_block_bytes(&testing::config_of(&c).unwrap(), 1).unwrap();
+            eprintln!(
+                "{} {}: create {created}, from checkpoint {fresh}, bound {need}",
+                preset as u32,
+                algo.name()
+            );
+            assert!(fresh <= need);
+            // Loading adds only the configuration's parse to a creation's needs.
+            assert!(fresh <= created + 64 * 1024, "loading took {} bytes more", fresh - created);
+            ites_agent_free(b);
+            ites_agent_free(a);
+        }
+    }
 }

@@ -11,7 +11,11 @@
 //!   memory request is a status, huge finite inputs are refused and change nothing, the
 //!   episode-end update in slices gives the bits of whole updates;
 //! - `ffi_fpenv.c`: a host in each rounding mode and with exceptions unmasked gets the same
-//!   actions and digest, and keeps its own mode; sanitizers, static.
+//!   actions and digest, and keeps its own mode; sanitizers, static;
+//! - `ffi_checkpoint.c`: a checkpoint saved mid-episode by one process resumes training in
+//!   another bit for bit (three ways: from the file, loaded into an agent, in a caller block),
+//!   a policy acts as the agent that saved it, hostile files are refused and change nothing;
+//!   sanitizers, static and dynamic.
 //!
 //! The sanitizers instrument the C/C++ side (every buffer libites reads or writes belongs to
 //! it); libites itself is plain Rust. Static linking with ASan works with gcc 12: the program
@@ -94,7 +98,13 @@ fn run_allowing(exe: &Path, allowed: &[&str]) -> String {
 
 /// [`run_allowing`], returning standard output and standard error.
 fn run_full(exe: &Path, allowed: &[&str]) -> (String, String) {
+    run_with_args(exe, &[], allowed)
+}
+
+/// [`run_full`] with command-line arguments.
+fn run_with_args(exe: &Path, args: &[&std::ffi::OsStr], allowed: &[&str]) -> (String, String) {
     let out = Command::new(exe)
+        .args(args)
         .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:halt_on_error=1")
         .env("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
         .env("RUST_BACKTRACE", "0")
@@ -162,4 +172,36 @@ fn c11_realtime_host_memory_huge_inputs_and_sliced_updates() {
         &["WARNING: AddressSanitizer failed to allocate"],
     );
     assert!(out.contains("ffi_realtime: ok"), "{out}");
+}
+
+/// The same program in three processes: one trains without saving, one saves a checkpoint
+/// mid-episode (and a policy at the end) while training on, and one (run twice, linked
+/// dynamically and statically) loads the files and continues. All print the same digests, the
+/// same hash of every action byte and the same evaluation of the trained agent and its policy.
+#[test]
+fn c11_checkpoints_resume_in_another_process() {
+    let stat = build("ffi_checkpoint.c", false, Link::Static);
+    let dynamic = build("ffi_checkpoint.c", false, Link::Dynamic);
+    let dir = out_dir().join("ffi_checkpoint-files");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create the checkpoint folder");
+    let run_mode = |exe: &Path, args: &[&std::ffi::OsStr]| {
+        let out = run_with_args(exe, args, &[]).0;
+        assert!(out.contains("ffi_checkpoint: ok"), "{out}");
+        let results: Vec<String> =
+            out.lines().filter(|l| l.starts_with("result ")).map(str::to_owned).collect();
+        assert_eq!(results.len(), 5, "{out}");
+        results
+    };
+    let plain = run_mode(&stat, &["plain".as_ref()]);
+    let saved = run_mode(&stat, &["save".as_ref(), dir.as_os_str()]);
+    let loaded = run_mode(&dynamic, &["load".as_ref(), dir.as_os_str()]);
+    let loaded_static = run_mode(&stat, &["load".as_ref(), dir.as_os_str()]);
+    assert_eq!(plain, saved, "saving changed the run");
+    assert_eq!(saved, loaded, "the loaded checkpoint continued differently");
+    assert_eq!(loaded, loaded_static);
+    let value = |name: &str| plain.iter().find(|l| l.starts_with(name)).cloned().unwrap();
+    let hex = |l: String| l.rsplit(' ').next().unwrap().to_owned();
+    assert_eq!(hex(value("result eval ")), hex(value("result policy-eval ")));
+    assert_ne!(hex(value("result digest-k ")), hex(value("result digest-n ")));
 }
