@@ -1135,6 +1135,31 @@ ites_status ites_agent_create_from_policy(const void *buf, size_t len, struct it
 ites_status ites_agent_create_from_policy_file(const char *path, struct ites_agent **out);
 
 /**
+ * The size of the block `ites_agent_create_from_policy_in` needs for the policy in `buf`
+ * (verified whole first: a checkpoint is `ITES_WRONG_KIND`).
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `bytes` points to a writable `size_t`.
+ */
+ites_status ites_policy_memory_size(const void *buf, size_t len, size_t *bytes);
+
+/**
+ * `ites_agent_create_from_policy` into the caller's block `[block, block + block_len)`, as
+ * `ites_agent_create_from_checkpoint_in` does for a checkpoint: nothing is taken from the
+ * heap (a robot controller's static memory); ask `ites_policy_memory_size` for the size.
+ * On failure `*out` is left unchanged.
+ *
+ * # Safety
+ * `buf` names `len` readable bytes; `block` points to `block_len` writable bytes; `out` to
+ * a writable `ites_agent*`.
+ */
+ites_status ites_agent_create_from_policy_in(const void *buf,
+                                             size_t len,
+                                             void *block,
+                                             size_t block_len,
+                                             struct ites_agent **out);
+
+/**
  * `*out` = whether the agent was made from a policy (it then cannot train or be
  * checkpointed).
  *

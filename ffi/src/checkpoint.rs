@@ -365,11 +365,7 @@ pub unsafe extern "C" fn ites_agent_create_from_checkpoint_in(
         let cfg = checkpoint_config(bytes)?;
         let sizes = checkpoint_block_sizes(&cfg);
         // The seed is the checkpoint's: loading overwrites every state the seed made.
-        let build = || {
-            let mut agent = Agent::new_reserved(&cfg, 0)?;
-            agent.load_checkpoint(bytes)?;
-            Ok(agent)
-        };
+        let build = || Agent::from_checkpoint_reserved(bytes);
         // SAFETY: caller's contract.
         unsafe { create_in_block(block, block_len, sizes, out, build) }
     })
@@ -482,6 +478,77 @@ pub unsafe extern "C" fn ites_agent_create_from_policy_file(
         // SAFETY: checked; writable by contract.
         unsafe { hand_out(agent, out) }
     })
+}
+
+/// The size of the block `ites_agent_create_from_policy_in` needs for the policy in `buf`
+/// (verified whole first: a checkpoint is `ITES_WRONG_KIND`).
+///
+/// # Safety
+/// `buf` names `len` readable bytes; `bytes` points to a writable `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_policy_memory_size(
+    buf: *const c_void,
+    len: usize,
+    bytes: *mut usize,
+) -> ites_status {
+    guard(|| {
+        check_out(bytes, "bytes")?;
+        // SAFETY: caller's contract.
+        let file = unsafe { bytes_in(buf, len, "buf")? };
+        let cfg = policy_config(file)?;
+        // SAFETY: checked; writable by contract.
+        unsafe { write_out(bytes, policy_block_sizes(&cfg).enough, "bytes") }
+    })
+}
+
+/// `ites_agent_create_from_policy` into the caller's block `[block, block + block_len)`, as
+/// `ites_agent_create_from_checkpoint_in` does for a checkpoint: nothing is taken from the
+/// heap (a robot controller's static memory); ask `ites_policy_memory_size` for the size.
+/// On failure `*out` is left unchanged.
+///
+/// # Safety
+/// `buf` names `len` readable bytes; `block` points to `block_len` writable bytes; `out` to
+/// a writable `ites_agent*`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_create_from_policy_in(
+    buf: *const c_void,
+    len: usize,
+    block: *mut c_void,
+    block_len: usize,
+    out: *mut *mut ites_agent,
+) -> ites_status {
+    guard(|| {
+        check_out(out, "out")?;
+        if block.is_null() {
+            return Err(fail!(ITES_NULL_ARGUMENT, "block is NULL"));
+        }
+        // SAFETY: caller's contract.
+        let bytes = unsafe { bytes_in(buf, len, "buf")? };
+        let cfg = policy_config(bytes)?;
+        let sizes = policy_block_sizes(&cfg);
+        let build = || Agent::from_policy_reserved(bytes);
+        // SAFETY: caller's contract.
+        unsafe { create_in_block(block, block_len, sizes, out, build) }
+    })
+}
+
+/// The trained configuration of a verified policy file.
+fn policy_config(bytes: &[u8]) -> Result<Config, Error> {
+    let file = checkpoint::parse(bytes)?;
+    file.expect(Kind::Policy)?;
+    let cfg = file.config()?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// The block an agent made from a policy of `source` needs.
+fn policy_block_sizes(source: &Config) -> BlockSizes {
+    let lower = Agent::policy_memory_bytes(source);
+    BlockSizes {
+        lower,
+        enough: alloc::arena_bytes_for(lower) + ITES_BLOCK_ALIGN,
+        query: "ites_policy_memory_size",
+    }
 }
 
 /// `*out` = whether the agent was made from a policy (it then cannot train or be

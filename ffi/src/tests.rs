@@ -1231,3 +1231,50 @@ fn checkpoint_block_bound_holds_for_every_algorithm() {
         }
     }
 }
+
+/// A policy agent inside a caller block (a robot controller's static memory): the size query,
+/// refusals before the block is touched, and evaluation actions equal to the trained agent's.
+#[test]
+fn policies_load_into_caller_blocks() {
+    use ites_status::*;
+    let a = trained_agent(11);
+    let policy = policy_of(a);
+    let good = checkpoint_of(a);
+    // SAFETY: valid pointers and lengths; the block outlives the agent.
+    unsafe {
+        let mut need = 0usize;
+        assert_eq!(ites_policy_memory_size(policy.as_ptr().cast(), policy.len(), &mut need), ITES_OK);
+        let mut full = 0usize;
+        assert_eq!(ites_checkpoint_memory_size(good.as_ptr().cast(), good.len(), &mut full), ITES_OK);
+        assert!(need < full, "a policy agent needs less than the trained one ({need} vs {full})");
+        let mut n = 5usize;
+        assert_eq!(ites_policy_memory_size(good.as_ptr().cast(), good.len(), &mut n), ITES_WRONG_KIND);
+        assert_eq!(n, 5);
+        let mut block = vec![0u64; need.div_ceil(8)];
+        let base = block.as_mut_ptr().cast::<core::ffi::c_void>();
+        let mut out = sentinel();
+        for (bytes, want) in
+            [(&good[..], ITES_WRONG_KIND), (&policy[..policy.len() - 1], ITES_BAD_CHECKPOINT)]
+        {
+            let st =
+                ites_agent_create_from_policy_in(bytes.as_ptr().cast(), bytes.len(), base, need, &mut out);
+            assert_eq!(st, want);
+            assert_eq!(out, sentinel());
+            assert!(block.iter().all(|&w| w == 0));
+        }
+        let st = ites_agent_create_from_policy_in(policy.as_ptr().cast(), policy.len(), base, 1000, &mut out);
+        assert_eq!(st, ITES_BUFFER_TOO_SMALL);
+        let mut p = ptr::null_mut();
+        let st = ites_agent_create_from_policy_in(policy.as_ptr().cast(), policy.len(), base, need, &mut p);
+        assert_eq!(st, ITES_OK, "{}", last_error());
+        let mut is_policy = false;
+        assert_eq!(ites_agent_is_policy(p, &mut is_policy), ITES_OK);
+        assert!(is_policy);
+        let (mut s1, mut s2) = (Sim::new(72), Sim::new(72));
+        for _ in 0..2 {
+            assert_eq!(s1.episode(a, EVAL, 50), s2.episode(p, EVAL, 50));
+        }
+        ites_agent_free(p);
+        ites_agent_free(a);
+    }
+}

@@ -305,10 +305,23 @@ impl Agent {
 
     /// A new agent from a checkpoint (its configuration is the file's).
     pub fn from_checkpoint(bytes: &[u8]) -> Result<Agent, Error> {
+        Agent::from_checkpoint_with(bytes, Agent::new)
+    }
+
+    /// [`Agent::from_checkpoint`] without the memory reservation of [`Agent::new`] (for an
+    /// agent built inside a caller-provided block, as [`Agent::new_reserved`]).
+    pub fn from_checkpoint_reserved(bytes: &[u8]) -> Result<Agent, Error> {
+        Agent::from_checkpoint_with(bytes, Agent::new_reserved)
+    }
+
+    fn from_checkpoint_with(
+        bytes: &[u8],
+        make: fn(&Config, u64) -> Result<Agent, Error>,
+    ) -> Result<Agent, Error> {
         let file = checkpoint::parse(bytes)?;
         file.expect(Kind::Checkpoint)?;
         let cfg = file.config()?;
-        let mut agent = Agent::new(&cfg, 0)?;
+        let mut agent = make(&cfg, 0)?;
         agent.load_state(&file)?;
         Ok(agent)
     }
@@ -390,10 +403,28 @@ impl Agent {
     /// An agent from a policy file ([`Agent::save_policy`]): it runs evaluation episodes and
     /// answers [`Agent::safety`]; training episodes and updates are refused.
     pub fn from_policy(bytes: &[u8]) -> Result<Agent, Error> {
+        Agent::from_policy_with(bytes, Agent::new)
+    }
+
+    /// [`Agent::from_policy`] without the memory reservation of [`Agent::new`] (for an agent
+    /// built inside a caller-provided block; it needs [`Agent::policy_memory_bytes`]).
+    pub fn from_policy_reserved(bytes: &[u8]) -> Result<Agent, Error> {
+        Agent::from_policy_with(bytes, Agent::new_reserved)
+    }
+
+    /// Heap bytes an agent made from a policy of the trained configuration `source` holds.
+    pub fn policy_memory_bytes(source: &Config) -> usize {
+        Agent::memory_bytes(&Agent::policy_config(source)) + size_of::<Config>() + source.heap_bytes()
+    }
+
+    fn from_policy_with(
+        bytes: &[u8],
+        make: fn(&Config, u64) -> Result<Agent, Error>,
+    ) -> Result<Agent, Error> {
         let file = checkpoint::parse(bytes)?;
         file.expect(Kind::Policy)?;
         let source = file.config()?;
-        let mut agent = Agent::new(&Agent::policy_config(&source), 0)?;
+        let mut agent = make(&Agent::policy_config(&source), 0)?;
         agent.load_policy_sections(&file)?;
         agent.policy_only = true;
         agent.source = Some(Box::new(source));
