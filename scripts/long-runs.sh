@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Long training runs that can span several sittings: every (algorithm, seed) run of a grid is
 # one `ites train` with its own output directory, skipped once its summary reaches the budget, so
-# the script can be stopped and started again and only unfinished runs are (re)done (an
-# interrupted run starts over). At the end it prints a markdown table of the finished runs
+# the script can be stopped and started again and only unfinished runs are done: an
+# interrupted run continues from its newest checkpoint (`ites train --resume`, bit for bit
+# the uninterrupted run). At the end it prints a markdown table of the finished runs
 # (final value = mean of the last two evaluations; mean ± std over seeds) and writes it, with
 # every run's evaluations, to OUT/table.md and OUT/evaluations.csv.
 #
@@ -31,9 +32,13 @@ for algo in $algos; do
 sys.exit(0 if json.load(open(sys.argv[1]))["steps"] >= int(sys.argv[2]) else 1)' "$dir/summary.json" "$steps"; then
       continue
     fi
-    rm -rf "$dir"
-    "$bin" train --env "$env" --algo "$algo" --seed "$seed" --steps "$steps" --quiet --out "$dir" \
-      "${extra[@]}" >"$dir.log" 2>&1 &
+    if compgen -G "$dir/checkpoints/*.ckpt" >/dev/null; then
+      "$bin" train --resume "$dir" --steps "$steps" --quiet >>"$dir.log" 2>&1 &
+    else
+      rm -rf "$dir"
+      "$bin" train --env "$env" --algo "$algo" --seed "$seed" --steps "$steps" --quiet --out "$dir" \
+        "${extra[@]}" >"$dir.log" 2>&1 &
+    fi
     while (( $(jobs -rp | wc -l) >= jobs )); do wait -n || true; done
   done
 done
