@@ -171,6 +171,56 @@ public:
         check(ites_agent_subgoal(h_, std::data(out), std::size(out)));
     }
 
+    /// The whole agent as a checkpoint (docs/checkpoints.md): an agent made from it with
+    /// from_checkpoint() continues bit for bit.
+    std::vector<unsigned char> checkpoint() const {
+        size_t n = 0, w = 0;
+        check(ites_agent_checkpoint_size(h_, &n));
+        std::vector<unsigned char> buf(n);
+        check(ites_agent_save_checkpoint(h_, buf.data(), buf.size(), &w));
+        buf.resize(w);
+        return buf;
+    }
+
+    /// Loads a checkpoint of an agent of the same configuration (unchanged on error).
+    void load_checkpoint(const std::vector<unsigned char>& bytes) {
+        check(ites_agent_load_checkpoint(h_, bytes.data(), bytes.size()));
+    }
+
+    /// The networks acting and safety() need, for deployment (see from_policy()).
+    std::vector<unsigned char> policy() const {
+        size_t n = 0, w = 0;
+        check(ites_agent_save_policy(h_, nullptr, 0, &n));
+        std::vector<unsigned char> buf(n);
+        check(ites_agent_save_policy(h_, buf.data(), buf.size(), &w));
+        buf.resize(w);
+        return buf;
+    }
+
+    void save_checkpoint_file(const char* path) const { check(ites_agent_save_checkpoint_file(h_, path)); }
+    void save_policy_file(const char* path) const { check(ites_agent_save_policy_file(h_, path)); }
+
+    /// A new agent from a checkpoint (its configuration is the file's).
+    static Agent from_checkpoint(const std::vector<unsigned char>& bytes) {
+        ites_agent* h = nullptr;
+        check(ites_agent_create_from_checkpoint(bytes.data(), bytes.size(), &h));
+        return Agent(h);
+    }
+
+    /// An agent from a policy: evaluation episodes and safety(), bit for bit as the trained
+    /// agent; training is refused.
+    static Agent from_policy(const std::vector<unsigned char>& bytes) {
+        ites_agent* h = nullptr;
+        check(ites_agent_create_from_policy(bytes.data(), bytes.size(), &h));
+        return Agent(h);
+    }
+
+    bool is_policy() const {
+        bool p = false;
+        check(ites_agent_is_policy(h_, &p));
+        return p;
+    }
+
     /// The underlying handle (still owned by this object).
     ites_agent* get() const noexcept { return h_; }
 

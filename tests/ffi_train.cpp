@@ -142,6 +142,43 @@ int main() {
         ites::Agent heap(cfg, 4);
         CHECK(agent.digest() == heap.digest());
     }
+    // A checkpoint through the wrapper: the copy continues like the original; a policy acts
+    // like it in an evaluation episode and refuses to train.
+    {
+        ites::Env env("PointGoal1", 5);
+        ites_config cfg = ites::default_config(ITES_PRESET_TINY, ITES_ALGO_ITES, env.task());
+        ites::Agent agent(cfg, 5);
+        std::vector<float> act(env.spec().action_dim), act2(env.spec().action_dim);
+        for (int e = 0; e < 2; ++e) {
+            env.reset(ITES_MODE_TRAIN);
+            agent.begin_episode(env.observation(), env.achieved_goal(), env.goal(), ITES_MODE_TRAIN);
+            for (bool done = false; !done;) {
+                agent.act(env.observation(), env.achieved_goal(), env.goal(), act);
+                auto s = env.step(act);
+                done = s.terminated || s.truncated;
+                agent.step(s.reward, s.cost, env.observation(), env.achieved_goal(), done);
+            }
+            agent.update();
+        }
+        ites::Agent copy = ites::Agent::from_checkpoint(agent.checkpoint());
+        CHECK(copy.digest() == agent.digest());
+        CHECK(copy.checkpoint() == agent.checkpoint());
+        ites::Agent pilot = ites::Agent::from_policy(agent.policy());
+        CHECK(pilot.is_policy() && !agent.is_policy());
+        env.reset(ITES_MODE_EVAL);
+        agent.begin_episode(env.observation(), env.achieved_goal(), env.goal(), ITES_MODE_EVAL);
+        pilot.begin_episode(env.observation(), env.achieved_goal(), env.goal(), ITES_MODE_EVAL);
+        agent.act(env.observation(), env.achieved_goal(), env.goal(), act);
+        pilot.act(env.observation(), env.achieved_goal(), env.goal(), act2);
+        CHECK(std::memcmp(act.data(), act2.data(), act.size() * sizeof(float)) == 0);
+        bool refused = false;
+        try {
+            pilot.begin_episode(env.observation(), env.achieved_goal(), env.goal(), ITES_MODE_TRAIN);
+        } catch (const ites::Error& e) {
+            refused = e.status() == ITES_BAD_STATE;
+        }
+        CHECK(refused);
+    }
     std::printf("training cost %.0f; ffi_train.cpp: ok\n", a.cost);
     return 0;
 }
