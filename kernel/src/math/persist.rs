@@ -101,17 +101,23 @@ impl<'a> Writer<'a> {
         self.pos = end;
     }
 
-    /// `n` elements of `w` bytes each, encoded by `put` into a `w`-byte chunk.
-    fn elems<T: Copy>(&mut self, v: &[T], w: usize, put: impl Fn(&mut [u8], T)) {
+    /// A slice of 4-byte plain values: its length, then each value little-endian (one copy on
+    /// a little-endian machine).
+    fn elems<T: Plain>(&mut self, v: &[T]) {
         self.u64(v.len() as u64);
-        let end = self.pos + v.len() * w;
+        let end = self.pos + v.len() * 4;
         if let Some(buf) = self.buf.as_deref_mut() {
             if end > buf.len() {
                 self.overflow = true;
                 return;
             }
-            for (d, &x) in buf[self.pos..end].chunks_exact_mut(w).zip(v) {
-                put(d, x);
+            let out = &mut buf[self.pos..end];
+            if cfg!(target_endian = "little") {
+                out.copy_from_slice(bytes_of(v));
+            } else {
+                for (d, &x) in out.chunks_exact_mut(4).zip(v) {
+                    d.copy_from_slice(&x.to_le());
+                }
             }
         }
         self.pos = end;
@@ -130,18 +136,64 @@ impl<'a> Writer<'a> {
         if self.check && !self.non_finite && v.iter().any(|x| !x.is_finite()) {
             self.non_finite = true;
         }
-        self.elems(v, 4, |d, x| d.copy_from_slice(&x.to_bits().to_le_bytes()));
+        self.elems(v);
     }
     pub fn u32s(&mut self, v: &[u32]) {
-        self.elems(v, 4, |d, x| d.copy_from_slice(&x.to_le_bytes()));
+        self.elems(v);
     }
     pub fn i32s(&mut self, v: &[i32]) {
-        self.elems(v, 4, |d, x| d.copy_from_slice(&x.to_le_bytes()));
+        self.elems(v);
     }
     pub fn u8s(&mut self, v: &[u8]) {
         self.u64(v.len() as u64);
         self.bytes(v);
     }
+}
+
+/// A 4-byte value without padding for which every bit pattern is a value (`f32`, `u32`,
+/// `i32`): a slice of them can be viewed as bytes.
+trait Plain: Copy {
+    fn to_le(self) -> [u8; 4];
+    fn from_le(b: [u8; 4]) -> Self;
+}
+
+impl Plain for f32 {
+    fn to_le(self) -> [u8; 4] {
+        self.to_bits().to_le_bytes()
+    }
+    fn from_le(b: [u8; 4]) -> Self {
+        f32::from_bits(u32::from_le_bytes(b))
+    }
+}
+impl Plain for u32 {
+    fn to_le(self) -> [u8; 4] {
+        self.to_le_bytes()
+    }
+    fn from_le(b: [u8; 4]) -> Self {
+        u32::from_le_bytes(b)
+    }
+}
+impl Plain for i32 {
+    fn to_le(self) -> [u8; 4] {
+        self.to_le_bytes()
+    }
+    fn from_le(b: [u8; 4]) -> Self {
+        i32::from_le_bytes(b)
+    }
+}
+
+/// The bytes of a slice of plain values (native byte order).
+fn bytes_of<T: Plain>(v: &[T]) -> &[u8] {
+    // SAFETY: `T` is a 4-byte type without padding (`Plain`), so its memory is
+    // `size_of_val(v)` initialised bytes; `u8` has alignment 1.
+    unsafe { core::slice::from_raw_parts(v.as_ptr().cast::<u8>(), core::mem::size_of_val(v)) }
+}
+
+/// The bytes of a slice of plain values, writable: every bit pattern written is a valid `T`.
+fn bytes_of_mut<T: Plain>(v: &mut [T]) -> &mut [u8] {
+    // SAFETY: as `bytes_of`; and any bytes stored form a valid `T` (`Plain`), so the slice
+    // stays valid whatever is written through the view, which borrows `v` exclusively.
+    unsafe { core::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<u8>(), core::mem::size_of_val(v)) }
 }
 
 /// Reads values written by a [`Writer`]; in a checking pass it validates without writing.
@@ -234,23 +286,27 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
-    /// Reads `dst.len()` elements of `w` bytes into `dst` (only when applying).
-    fn elems<T>(&mut self, dst: &mut [T], w: usize, get: impl Fn(&[u8]) -> T) -> Result<(), PersistError> {
+    /// Reads `dst.len()` 4-byte plain values into `dst` (only when applying).
+    fn elems<T: Plain>(&mut self, dst: &mut [T]) -> Result<(), PersistError> {
         self.len_of(dst.len())?;
-        let b = self.bytes(dst.len() * w)?;
+        let b = self.bytes(dst.len() * 4)?;
         if self.apply {
-            for (d, s) in dst.iter_mut().zip(b.chunks_exact(w)) {
-                *d = get(s);
+            if cfg!(target_endian = "little") {
+                bytes_of_mut(dst).copy_from_slice(b);
+            } else {
+                for (d, s) in dst.iter_mut().zip(b.chunks_exact(4)) {
+                    *d = T::from_le([s[0], s[1], s[2], s[3]]);
+                }
             }
         }
         Ok(())
     }
 
     pub fn f32s(&mut self, dst: &mut [f32]) -> Result<(), PersistError> {
-        self.elems(dst, 4, |s| f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]])))
+        self.elems(dst)
     }
     pub fn u32s(&mut self, dst: &mut [u32]) -> Result<(), PersistError> {
-        self.elems(dst, 4, |s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+        self.elems(dst)
     }
     /// [`Reader::u32s`], every value at most `max`.
     pub fn u32s_at_most(&mut self, dst: &mut [u32], max: u32) -> Result<(), PersistError> {
@@ -299,7 +355,7 @@ impl<'a> Reader<'a> {
         Ok(())
     }
     pub fn i32s(&mut self, dst: &mut [i32]) -> Result<(), PersistError> {
-        self.elems(dst, 4, |s| i32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+        self.elems(dst)
     }
     pub fn u8s(&mut self, dst: &mut [u8]) -> Result<(), PersistError> {
         self.len_of(dst.len())?;

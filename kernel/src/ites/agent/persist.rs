@@ -385,9 +385,15 @@ impl Agent {
     }
 
     /// The configuration a policy agent is built with: the trained configuration with every
-    /// buffer at its smallest (it stores nothing).
+    /// buffer and batch at its smallest (it stores nothing and trains nothing; acting and
+    /// `safety` use one row, whose bits do not depend on the batch capacity).
     pub fn policy_config(cfg: &Config) -> Config {
         let mut c = cfg.clone();
+        c.manager.td3.batch = 1;
+        c.controller.td3.batch = 1;
+        c.cost_model.batch = 1;
+        c.world_model.batch = 1;
+        c.adjacency.batch = 1;
         c.manager.td3.buffer_capacity = 1;
         c.controller.td3.buffer_capacity = 1;
         c.cost_model.capacity = 1;
