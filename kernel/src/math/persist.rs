@@ -579,9 +579,11 @@ pub fn crc32(data: &[u8]) -> u32 {
 }
 
 /// Continues a CRC-32 over more data (`crc32_continue(crc32(a), b) == crc32(a ++ b)`).
+/// Slicing-by-8: eight bytes per step through eight tables (a few GB/s instead of a few
+/// hundred MB/s byte by byte), the same value as the byte-wise definition.
 pub fn crc32_continue(crc: u32, data: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut t = [0u32; 256];
+    const TABLES: [[u32; 256]; 8] = {
+        let mut t = [[0u32; 256]; 8];
         let mut i = 0;
         while i < 256 {
             let mut c = i as u32;
@@ -590,14 +592,38 @@ pub fn crc32_continue(crc: u32, data: &[u8]) -> u32 {
                 c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
                 k += 1;
             }
-            t[i] = c;
+            t[0][i] = c;
             i += 1;
+        }
+        let mut k = 1;
+        while k < 8 {
+            let mut i = 0;
+            while i < 256 {
+                let prev = t[k - 1][i];
+                t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+                i += 1;
+            }
+            k += 1;
         }
         t
     };
+    let t = &TABLES;
     let mut c = !crc;
-    for &b in data {
-        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    let mut chunks = data.chunks_exact(8);
+    for b in &mut chunks {
+        let lo = c ^ u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let hi = u32::from_le_bytes([b[4], b[5], b[6], b[7]]);
+        c = t[7][(lo & 0xFF) as usize]
+            ^ t[6][((lo >> 8) & 0xFF) as usize]
+            ^ t[5][((lo >> 16) & 0xFF) as usize]
+            ^ t[4][(lo >> 24) as usize]
+            ^ t[3][(hi & 0xFF) as usize]
+            ^ t[2][((hi >> 8) & 0xFF) as usize]
+            ^ t[1][((hi >> 16) & 0xFF) as usize]
+            ^ t[0][(hi >> 24) as usize];
+    }
+    for &b in chunks.remainder() {
+        c = t[0][((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
     }
     !c
 }
@@ -709,8 +735,27 @@ mod tests {
         assert!(w.overflowed());
     }
 
+    /// The byte-wise definition, to check the sliced one against.
+    fn crc32_bytewise(data: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for &b in data {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+
     #[test]
     fn crc32_matches_the_standard_check_value() {
+        let mut rng = Rng::stream(5, "crc");
+        for len in [0usize, 1, 7, 8, 9, 15, 16, 17, 100, 1000] {
+            let data: Vec<u8> = (0..len).map(|_| rng.next_u32() as u8).collect();
+            assert_eq!(crc32(&data), crc32_bytewise(&data), "length {len}");
+            let cut = len / 3;
+            assert_eq!(crc32_continue(crc32(&data[..cut]), &data[cut..]), crc32(&data));
+        }
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
         assert_eq!(crc32(b""), 0);
         assert_eq!(crc32_continue(crc32(b"1234"), b"56789"), 0xCBF4_3926);
