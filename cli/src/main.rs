@@ -4,6 +4,7 @@ mod ckpt_bench;
 mod latency;
 mod plot;
 mod png;
+mod record;
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -49,6 +50,18 @@ enum Command {
     /// Evaluate a checkpoint or a policy: deterministic episodes, the evaluation table, a
     /// trajectory picture and eval.json.
     Eval(EvalArgs),
+    /// Replay a recording (`ites train --record`): rebuild the agent from the recorded
+    /// configuration and seed, feed it the recorded inputs and compare every output bit for
+    /// bit. Exit 0 when identical, 1 otherwise.
+    Replay {
+        /// The recording (MCAP).
+        file: PathBuf,
+    },
+    /// Summarise a recording: channels, counts, configuration, episodes, size.
+    Inspect {
+        /// The recording (MCAP).
+        file: PathBuf,
+    },
 }
 
 #[derive(clap::Args, Clone)]
@@ -127,6 +140,10 @@ struct TrainArgs {
     /// plots and summary carry on, and the result is the bits of an uninterrupted run.
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
+    /// Record the run (every agent call of training and evaluation) into this MCAP file;
+    /// `ites replay FILE` re-runs it bit for bit (docs/recording.md).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Clone)]
@@ -170,6 +187,20 @@ fn main() {
             Ok(()) => 0,
             Err(e) => {
                 eprintln!("error: {e}");
+                1
+            }
+        },
+        Command::Replay { file } => match record::replay(&file) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("error: {}: {e}", file.display());
+                1
+            }
+        },
+        Command::Inspect { file } => match record::inspect(&file) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {}: {e}", file.display());
                 1
             }
         },
@@ -463,6 +494,15 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
             (tr, st, out, cfg, preset)
         }
     };
+    let mut rec = match &a.record {
+        Some(_) if a.resume.is_some() => {
+            return Err(
+                "--record with --resume is not supported yet (a recording starts with a fresh agent)".into(),
+            );
+        }
+        Some(path) => Some(record::open(path, &mut tr, &st.env)?),
+        None => None,
+    };
     let steps = st.steps;
     let cost_limit = cfg.task.cost_limit as f64;
     println!(
@@ -494,9 +534,11 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
     let eval_episodes = cfg.schedule.eval_episodes;
     let eval_now = |tr: &mut Trainer,
                     st: &mut RunState,
-                    bar: &ProgressBar|
+                    bar: &ProgressBar,
+                    rec: &mut Option<ites_record::Recorder>|
      -> Result<String, Box<dyn std::error::Error>> {
-        let r = tr.evaluate(eval_episodes)?;
+        let r = tr.evaluate_with(eval_episodes, rec)?;
+        record::check(rec)?;
         let row = eval_row(&r, tr.train_episodes, tr.agent.lambda());
         if bar.is_hidden() {
             println!("{row}");
@@ -516,11 +558,12 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         _ => u64::MAX,
     };
     while tr.agent.total_steps() < steps {
-        let (_, rep) = tr.train_episode()?;
+        let (_, rep) = tr.train_episode_with(&mut rec)?;
+        record::check(&rec)?;
         bar.set_position(tr.agent.total_steps().min(steps));
         let mut save = false;
         if rep.eval_due {
-            last_eval_msg = eval_now(&mut tr, &mut st, &bar)?;
+            last_eval_msg = eval_now(&mut tr, &mut st, &bar, &mut rec)?;
             st.seconds = seconds_before + started.elapsed().as_secs_f64();
             write_outputs(&out, &cfg, preset, &st, tr.agent.digest())?;
             save = every.is_none();
@@ -537,9 +580,12 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         bar.set_message(format!("{warm}{} episodes | {last_eval_msg}", tr.train_episodes));
     }
     if st.evals.last().map(|e| e.0.step) != Some(tr.agent.total_steps()) {
-        eval_now(&mut tr, &mut st, &bar)?;
+        eval_now(&mut tr, &mut st, &bar, &mut rec)?;
     }
     bar.finish_and_clear();
+    if let (Some(r), Some(path)) = (rec.take(), &a.record) {
+        record::close(r, path)?;
+    }
     st.seconds = seconds_before + started.elapsed().as_secs_f64();
     if every != Some(0) {
         st.checkpoint_seconds += write_checkpoint(&out, &tr, &st, a.keep_checkpoints)?;
@@ -792,6 +838,7 @@ fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<Ev
         checkpoint_every: Some(0),
         keep_checkpoints: 2,
         resume: None,
+        record: None,
     };
     let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

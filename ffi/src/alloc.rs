@@ -29,6 +29,8 @@ static GLOBAL: ItesAlloc = ItesAlloc;
 thread_local! {
     /// Allocation calls (alloc, alloc_zeroed, realloc) made by this thread.
     static COUNT: Cell<u64> = const { Cell::new(0) };
+    /// Bytes this thread holds from the system allocator (allocated minus freed).
+    static LIVE_BYTES: Cell<i64> = const { Cell::new(0) };
     /// The active arena of this thread: [base, end) and the bump cursor (0 = none active).
     static BASE: Cell<usize> = const { Cell::new(0) };
     static END: Cell<usize> = const { Cell::new(0) };
@@ -155,6 +157,16 @@ fn count() {
     let _ = COUNT.try_with(|c| c.set(c.get() + 1));
 }
 
+/// Notes `delta` bytes taken from (positive) or given back to (negative) the system
+/// allocator by this thread, when the call succeeded (`p` non-NULL).
+#[inline]
+fn note_live(p: *mut u8, delta: i64) -> *mut u8 {
+    if !p.is_null() {
+        let _ = LIVE_BYTES.try_with(|c| c.set(c.get() + delta));
+    }
+    p
+}
+
 // SAFETY: every pointer handed out is either from `System` (and returned to it) or inside a
 // registered caller block (whose deallocation is a no-op); arena pointers are aligned as
 // requested and do not overlap (bump allocation).
@@ -164,7 +176,7 @@ unsafe impl GlobalAlloc for ItesAlloc {
         match arena_alloc(layout) {
             Some(p) if !p.is_null() => p,
             // SAFETY: forwarded with the caller's layout.
-            _ => unsafe { System.alloc(layout) },
+            _ => note_live(unsafe { System.alloc(layout) }, layout.size() as i64),
         }
     }
 
@@ -177,12 +189,13 @@ unsafe impl GlobalAlloc for ItesAlloc {
                 p
             }
             // SAFETY: forwarded with the caller's layout.
-            _ => unsafe { System.alloc_zeroed(layout) },
+            _ => note_live(unsafe { System.alloc_zeroed(layout) }, layout.size() as i64),
         }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         if !in_block(ptr as usize) {
+            note_live(ptr, -(layout.size() as i64));
             // SAFETY: not a block pointer, so it came from `System` with this layout.
             unsafe { System.dealloc(ptr, layout) }
         }
@@ -193,7 +206,8 @@ unsafe impl GlobalAlloc for ItesAlloc {
         if !arena_active && !in_block(ptr as usize) {
             count();
             // SAFETY: a `System` pointer with this layout.
-            return unsafe { System.realloc(ptr, layout, new_size) };
+            let new = unsafe { System.realloc(ptr, layout, new_size) };
+            return note_live(new, new_size as i64 - layout.size() as i64);
         }
         // SAFETY: `new_size` with the old alignment is a valid layout (GlobalAlloc contract).
         let new_layout = unsafe { Layout::from_size_align_unchecked(new_size, layout.align()) };
@@ -208,6 +222,12 @@ unsafe impl GlobalAlloc for ItesAlloc {
         }
         new
     }
+}
+
+/// Bytes the calling thread holds from the system allocator through libites' allocator:
+/// allocated minus freed (what lives in caller blocks is not counted).
+pub(crate) fn thread_live_bytes() -> i64 {
+    LIVE_BYTES.try_with(|c| c.get()).unwrap_or(0)
 }
 
 /// Allocation calls made so far by the calling thread through libites' allocator.

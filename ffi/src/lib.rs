@@ -58,6 +58,18 @@ pub extern "C" fn ites_version_number() -> u32 {
     ITES_VERSION_MAJOR * 10000 + ITES_VERSION_MINOR * 100 + ITES_VERSION_PATCH
 }
 
+/// Hooks for Rust code that builds this source as a Rust library (`ffi/rlib`, for the fuzz
+/// targets). Not part of the C ABI.
+#[doc(hidden)]
+pub mod rust_hooks {
+    /// Bytes the calling thread holds from the system allocator through libites' allocator
+    /// (allocated minus freed; memory inside caller blocks is not counted): the difference
+    /// of two readings is what the code in between kept.
+    pub fn thread_live_bytes() -> i64 {
+        crate::alloc::thread_live_bytes()
+    }
+}
+
 #[cfg(test)]
 mod tests;
 

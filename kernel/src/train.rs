@@ -6,6 +6,7 @@
 
 use crate::ites::agent::{Agent, HostSection, Mode, Transition};
 use crate::ites::checkpoint;
+use crate::ites::telemetry::Observer;
 use crate::ites::{Algo, CheckpointErrorKind, Config, Error as AgentError, Preset, Task};
 use crate::math::Rng;
 use crate::math::persist::{Persist, PersistError, Reader, Writer};
@@ -197,15 +198,15 @@ impl Trainer {
         self.env.spec()
     }
 
-    /// Runs one episode of `env` with `agent` in `mode`.
+    /// Runs one episode of `env` with `agent` in `mode`, telling `observer` of every agent call.
     fn episode(
         agent: &mut Agent,
         env: &mut dyn Env,
         rng: &mut Rng,
-        reset: ResetMode,
-        mode: Mode,
+        (reset, mode): (ResetMode, Mode),
         buf: (&mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>),
         mut on_step: impl FnMut(&[f32]),
+        observer: &mut dyn Observer,
     ) -> Result<EpisodeStats, TrainError> {
         let (obs, ag, g, action) = buf;
         env.reset(rng, reset);
@@ -213,6 +214,7 @@ impl Trainer {
         ag.copy_from_slice(env.achieved_goal());
         g.copy_from_slice(env.desired_goal());
         agent.begin_episode(obs, ag, g, mode)?;
+        observer.begin(agent);
         let mut st = EpisodeStats::default();
         loop {
             agent.act(obs, ag, g, action)?;
@@ -229,6 +231,7 @@ impl Trainer {
                 next_achieved_goal: env.achieved_goal(),
                 done,
             })?;
+            observer.step(agent);
             obs.copy_from_slice(env.observation());
             ag.copy_from_slice(env.achieved_goal());
             g.copy_from_slice(env.desired_goal());
@@ -242,24 +245,43 @@ impl Trainer {
 
     /// Runs one training episode and the update due after it.
     pub fn train_episode(&mut self) -> Result<(EpisodeStats, crate::ites::agent::UpdateReport), TrainError> {
+        self.train_episode_with(&mut ())
+    }
+
+    /// [`Trainer::train_episode`] telling `observer` of every agent call (the same bits).
+    pub fn train_episode_with(
+        &mut self,
+        observer: &mut dyn Observer,
+    ) -> Result<(EpisodeStats, crate::ites::agent::UpdateReport), TrainError> {
         let st = Trainer::episode(
             &mut self.agent,
             self.env.as_mut(),
             &mut self.reset_rng,
-            ResetMode::Train,
-            Mode::Train,
+            (ResetMode::Train, Mode::Train),
             (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
             |_| {},
+            observer,
         )?;
         self.train_cost += st.cost;
         self.train_episodes += 1;
         let rep = self.agent.update()?;
+        observer.update(&self.agent);
+        observer.end_episode(&self.agent, st.success);
         Ok((st, rep))
     }
 
     /// The evaluation protocol: `episodes` deterministic episodes (fixed task list where the
     /// environment has one, cycling through it).
     pub fn evaluate(&mut self, episodes: usize) -> Result<EvalResult, TrainError> {
+        self.evaluate_with(episodes, &mut ())
+    }
+
+    /// [`Trainer::evaluate`] telling `observer` of every agent call (the same bits).
+    pub fn evaluate_with(
+        &mut self,
+        episodes: usize,
+        observer: &mut dyn Observer,
+    ) -> Result<EvalResult, TrainError> {
         let mut r = EvalResult { step: self.agent.total_steps(), episodes, ..Default::default() };
         for _ in 0..episodes {
             let task = self.eval_task;
@@ -268,11 +290,12 @@ impl Trainer {
                 &mut self.agent,
                 self.eval_env.as_mut(),
                 &mut self.eval_rng,
-                ResetMode::Eval(task),
-                Mode::Eval,
+                (ResetMode::Eval(task), Mode::Eval),
                 (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
                 |_| {},
+                observer,
             )?;
+            observer.end_episode(&self.agent, st.success);
             r.success_rate += st.success as u32 as f64;
             r.goals_per_episode += st.goals_met as f64;
             r.mean_cost += st.cost;
@@ -302,10 +325,10 @@ impl Trainer {
             &mut self.agent,
             self.eval_env.as_mut(),
             &mut self.eval_rng,
-            ResetMode::Eval(task),
-            Mode::Eval,
+            (ResetMode::Eval(task), Mode::Eval),
             (&mut self.obs, &mut self.ag, &mut self.g, &mut self.action),
             |ag| traj.push([ag[0], ag.get(1).copied().unwrap_or(0.0)]),
+            &mut (),
         )?;
         Ok((st, self.eval_env.scene()))
     }

@@ -129,6 +129,23 @@ fn act_step_update_allocate_nothing() {
     }
 }
 
+#[test]
+fn with_telemetry_on_act_step_update_allocate_nothing_and_give_the_same_bits() {
+    for algo in Algo::ALL {
+        let cfg = tiny(algo);
+        let mut plain = Agent::new(&cfg, 5).unwrap();
+        let mut agent = Agent::new(&cfg, 5).unwrap();
+        agent.set_telemetry(true);
+        let (_, n) = counting_alloc::count(|| run_no_alloc(&mut agent, 14));
+        assert_eq!(n, 0, "{}: allocations in act/step/update with telemetry on", algo.name());
+        run_no_alloc(&mut plain, 14);
+        assert_eq!(agent.digest(), plain.digest(), "{}: telemetry changed the bits", algo.name());
+        let t = agent.telemetry();
+        assert_eq!(t.step.total_steps, agent.total_steps());
+        assert!(t.step.done && t.update.report.ran && t.update.max_units == u64::MAX);
+    }
+}
+
 /// [`episodes`] of seed 1 with a safety query after each update, keeping no reports (the
 /// report vector would allocate in the test, not the agent).
 fn run_no_alloc(agent: &mut Agent, n: usize) {

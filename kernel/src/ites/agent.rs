@@ -13,6 +13,7 @@ use super::controller::{Controller, ControllerSums, Horizon, Step};
 use super::cost_model::CostModel;
 use super::error::{Error, check_bounded, check_scalar};
 use super::manager::{Manager, ManagerSums, Segment};
+use super::telemetry::{Telemetry, UpdateRecord};
 use super::world_model::WorldModel;
 use crate::math::{AgentFpEnv, Rng};
 use crate::rl::CostWindow;
@@ -155,6 +156,8 @@ pub struct Agent {
     source: Option<Box<Config>>,
     /// The update guard's copy of the state an update can change ([`Agent::guard_bytes`]).
     guard: Vec<u8>,
+    /// The records of the last calls, for a recorder (`telemetry.rs`; not state).
+    telemetry: Telemetry,
     // Scratch.
     scratch: Scratch,
 }
@@ -458,6 +461,7 @@ impl Agent {
                 source: None,
                 guard: vec![0; Agent::guard_bytes(cfg)],
                 scratch: Scratch::new(t),
+                telemetry: Telemetry::new(t),
                 cfg: cfg.clone(),
             })
         })
@@ -465,6 +469,16 @@ impl Agent {
 
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+    /// The records of the last `begin_episode`, `act` + `step` and `update_slice`
+    /// (filled while [`Agent::set_telemetry`] is on).
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+    /// Turns the filling of [`Agent::telemetry`] on or off (off when created; it changes
+    /// nothing the agent computes).
+    pub fn set_telemetry(&mut self, on: bool) {
+        self.telemetry.on = on;
     }
     pub fn seed(&self) -> u64 {
         self.seed
@@ -536,6 +550,14 @@ impl Agent {
             }
             self.propose_subgoal();
             self.open_segment();
+            if self.telemetry.on {
+                let b = &mut self.telemetry.begin;
+                b.mode = mode;
+                b.obs.copy_from_slice(obs);
+                b.achieved_goal.copy_from_slice(ag);
+                b.goal.copy_from_slice(g);
+                b.subgoal.copy_from_slice(&self.ep.sg);
+            }
             Ok(())
         })
     }
@@ -637,6 +659,17 @@ impl Agent {
             self.ep.awaiting_step = true;
             let info = ActInfo { new_subgoal: self.ep.new_subgoal, warm_up };
             self.ep.new_subgoal = false;
+            if self.telemetry.on {
+                let r = &mut self.telemetry.step;
+                r.mode = self.ep.mode;
+                r.obs.copy_from_slice(obs);
+                r.achieved_goal.copy_from_slice(ag);
+                r.goal.copy_from_slice(g);
+                r.action.copy_from_slice(&self.ep.a);
+                r.subgoal.copy_from_slice(&self.ep.sg);
+                r.new_subgoal = info.new_subgoal;
+                r.warm_up = warm_up;
+            }
             Ok(info)
         })
     }
@@ -746,6 +779,19 @@ impl Agent {
                 self.propose_subgoal();
                 self.open_segment();
             }
+            if self.telemetry.on {
+                let lambda = self.lambda();
+                let r = &mut self.telemetry.step;
+                r.reward = tr.reward;
+                r.cost = tr.cost;
+                r.next_obs.copy_from_slice(s2);
+                r.next_achieved_goal.copy_from_slice(ag2);
+                r.done = tr.done;
+                r.next_subgoal.copy_from_slice(&self.ep.sg);
+                r.lambda = lambda;
+                r.total_steps = self.counters.total_steps;
+                r.episode_steps = self.ep.episode_steps as u64;
+            }
             Ok(())
         })
     }
@@ -781,7 +827,7 @@ impl Agent {
                 "update: a policy agent cannot train; load a checkpoint to resume training",
             ));
         }
-        AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
+        let rep = AgentFpEnv::run(|| -> Result<UpdateReport, Error> {
             if self.plan.stage == Stage::Idle {
                 if !self.ep.update_pending {
                     return Ok(UpdateReport {
@@ -814,7 +860,11 @@ impl Agent {
             rep.total_steps = self.counters.total_steps;
             rep.episodes = self.counters.episodes;
             Ok(rep)
-        })
+        })?;
+        if self.telemetry.on {
+            self.telemetry.update = UpdateRecord { max_units, report: rep };
+        }
+        Ok(rep)
     }
 
     /// The part of the unfinished update the next [`Agent::update_slice`] works on
@@ -1180,7 +1230,11 @@ impl Agent {
         if sw.adjacency {
             b += z.adjacency_bytes(cfg);
         }
-        b + Episode::memory_bytes(t) + Scratch::memory_bytes(t) + cfg.heap_bytes() + Agent::guard_bytes(cfg)
+        b + Episode::memory_bytes(t)
+            + Scratch::memory_bytes(t)
+            + Telemetry::memory_bytes(t)
+            + cfg.heap_bytes()
+            + Agent::guard_bytes(cfg)
     }
 }
 

@@ -4,6 +4,7 @@
 //! The reference values and what they mean: `docs/reference-notes.md`.
 
 use super::error::Error;
+use crate::math::AgentFpEnv;
 use crate::rl::PidConfig;
 pub use crate::rl::Td3Config;
 use crate::rl::check::{
@@ -743,7 +744,17 @@ impl Config {
     }
 
     /// Checks every field; the error names the field and the allowed range.
+    ///
+    /// The checks run in the agent's floating-point environment ([`AgentFpEnv`]: subnormals
+    /// read as zero), where the agent uses the values: a subnormal learning rate is 0 there, so
+    /// it is refused here too, whatever the caller's own floating-point state (a host built
+    /// with `-ffast-math` runs with subnormals as zero, another does not), and `Agent::new`,
+    /// which validates inside that environment, never refuses what this accepted.
     pub fn validate(&self) -> Result<(), Error> {
+        AgentFpEnv::run(|| self.validate_fields())
+    }
+
+    fn validate_fields(&self) -> Result<(), Error> {
         let t = &self.task;
         dim("task.obs_dim", t.obs_dim, 1, 4096)?;
         dim("task.goal_dim", t.goal_dim, 1, 64)?;

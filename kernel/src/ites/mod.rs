@@ -16,6 +16,7 @@ pub mod cost_model;
 pub mod error;
 pub mod imagination;
 pub mod manager;
+pub mod telemetry;
 pub mod view;
 pub mod world_model;
 

@@ -1,0 +1,106 @@
+//! Recordings of ITES runs: one MCAP file per run, written from the agent's telemetry
+//! ([`ites::ites::telemetry`]), and a replay that re-runs a recording bit for bit.
+//!
+//! The file (docs/recording.md has the whole layout):
+//! - the MCAP header, profile `ites`;
+//! - a metadata record `ites`: format version, kernel version, configuration text and hash,
+//!   root seed, environment name and version, sizes;
+//! - the channel `ites.step.v1` (message encoding `ites.step.v1`, no schema): one message
+//!   per `begin_episode` (`BEGN`), per `act` + `step` (`STEP`), per `update_slice` (`UPDT`) and
+//!   per episode end (`EPND`), exact little-endian bits ([`layout`]);
+//! - the JSON viewing channels `/ites/step` and `/ites/update` (scalar metrics, JSON Schema),
+//!   for a viewer's plots; replay does not read them;
+//! - a chunk per episode, written and flushed when the episode ends, so a run killed at any
+//!   point leaves a file that reads up to its last complete episode.
+//!
+//! The log time of every message is the number of steps recorded before it, in milliseconds
+//! (one step = 1 ms on a viewer's time line), so the same run gives the same bytes.
+
+mod json;
+pub mod layout;
+mod reader;
+mod recorder;
+mod replay;
+
+pub use reader::{Channel, Recording, read, read_file};
+pub use recorder::Recorder;
+pub use replay::{Difference, Replay, replay};
+
+/// The recording format's version (the metadata's `format_version`).
+pub const FORMAT_VERSION: u32 = 1;
+/// The MCAP profile of a recording.
+pub const PROFILE: &str = "ites";
+/// The name of the metadata record.
+pub const METADATA_NAME: &str = "ites";
+/// The binary channel (topic and message encoding).
+pub const STEP_CHANNEL: &str = "ites.step.v1";
+/// The JSON viewing channel of per-step metrics (schema `ites.StepMetrics`).
+pub const STEP_METRICS: &str = "/ites/step";
+/// The JSON viewing channel of per-update metrics (schema `ites.UpdateMetrics`).
+pub const UPDATE_METRICS: &str = "/ites/update";
+/// Log time per recorded step (ns).
+pub const NS_PER_STEP: u64 = 1_000_000;
+
+/// What went wrong with a recording.
+#[derive(Debug)]
+pub enum RecordError {
+    Io(std::io::Error),
+    /// The MCAP library refused (writing) or the file is not well-formed MCAP (reading).
+    Mcap(String),
+    /// The file is empty.
+    Empty,
+    /// A well-formed MCAP file that is not an ites recording (no `ites` profile or metadata).
+    NotARecording(String),
+    /// A recording of another format or kernel version.
+    Version(String),
+    /// The recording's contents are inconsistent (a message of the wrong size, a bad tag, a
+    /// configuration that does not parse or does not match its hash).
+    Corrupt(String),
+    /// The agent refused something while recording or replaying.
+    Agent(ites::ites::Error),
+}
+
+impl core::fmt::Display for RecordError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            RecordError::Io(e) => write!(f, "i/o: {e}"),
+            RecordError::Mcap(e) => write!(f, "not a readable MCAP file: {e}"),
+            RecordError::Empty => write!(f, "the file is empty"),
+            RecordError::NotARecording(m) => write!(f, "not an ites recording: {m}"),
+            RecordError::Version(m) => write!(f, "unsupported recording: {m}"),
+            RecordError::Corrupt(m) => write!(f, "corrupt recording: {m}"),
+            RecordError::Agent(e) => write!(f, "agent: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RecordError {}
+
+impl From<std::io::Error> for RecordError {
+    fn from(e: std::io::Error) -> Self {
+        RecordError::Io(e)
+    }
+}
+
+impl From<mcap::McapError> for RecordError {
+    fn from(e: mcap::McapError) -> Self {
+        RecordError::Mcap(describe(&e))
+    }
+}
+
+/// An MCAP error with its causes (`I/O error …: disk full`).
+pub(crate) fn describe(e: &mcap::McapError) -> String {
+    let mut s = e.to_string();
+    let mut src = std::error::Error::source(e);
+    while let Some(c) = src {
+        s.push_str(&format!(": {c}"));
+        src = c.source();
+    }
+    s
+}
+
+impl From<ites::ites::Error> for RecordError {
+    fn from(e: ites::ites::Error) -> Self {
+        RecordError::Agent(e)
+    }
+}

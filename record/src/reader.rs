@@ -1,0 +1,195 @@
+//! Reading a recording: the metadata, the channels and the `ites.step.v1` messages, up to
+//! where the file ends or stops being readable.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ites::ites::Config;
+use ites::ites::checkpoint::KERNEL_VERSION;
+use mcap::read::{ChunkFlattener, Options};
+use mcap::records::Record;
+
+use crate::layout::{self, Dims, Message};
+use crate::{FORMAT_VERSION, METADATA_NAME, PROFILE, RecordError, STEP_CHANNEL};
+
+/// A channel of the file and its message count.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Channel {
+    pub id: u16,
+    pub topic: String,
+    pub encoding: String,
+    pub messages: u64,
+}
+
+/// A recording as read.
+#[derive(Clone, Debug)]
+pub struct Recording {
+    /// The `ites` metadata record (all its keys).
+    pub metadata: BTreeMap<String, String>,
+    /// The recorded configuration (parsed from the metadata, its hash checked).
+    pub config: Config,
+    pub seed: u64,
+    pub env: String,
+    pub env_version: String,
+    pub dims: Dims,
+    pub channels: Vec<Channel>,
+    /// The `ites.step.v1` messages read, in file order, with their log times.
+    pub messages: Vec<(u64, Message)>,
+    /// The file's data section ended properly (a finished recording).
+    pub complete: bool,
+    /// Why reading stopped early (a truncated or damaged file), when it did.
+    pub stopped: Option<String>,
+    /// The file's size in bytes.
+    pub size: u64,
+}
+
+impl Recording {
+    /// Messages up to and including the last episode end (what replay uses).
+    pub fn complete_prefix(&self) -> usize {
+        self.messages.iter().rposition(|(_, m)| matches!(m, Message::End(_))).map_or(0, |i| i + 1)
+    }
+}
+
+/// Reads the recording at `path`.
+pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
+    read(&std::fs::read(path)?)
+}
+
+fn meta<'a>(m: &'a BTreeMap<String, String>, key: &str) -> Result<&'a str, RecordError> {
+    m.get(key).map(String::as_str).ok_or_else(|| RecordError::Corrupt(format!("the metadata has no {key}")))
+}
+
+/// Reads a recording from its bytes. A file that ends early or is damaged part-way reads up
+/// to the damage ([`Recording::stopped`] says why); a file that is not MCAP, not an ites
+/// recording, or of another format or kernel version is an error.
+pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
+    if bytes.is_empty() {
+        return Err(RecordError::Empty);
+    }
+    if bytes.len() < mcap::MAGIC.len() || bytes[..mcap::MAGIC.len()] != *mcap::MAGIC {
+        return Err(RecordError::Mcap("no MCAP magic at the start".into()));
+    }
+    let mut records = ChunkFlattener::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
+    let mut metadata: Option<BTreeMap<String, String>> = None;
+    let mut channels: Vec<Channel> = Vec::new();
+    let mut raw: Vec<(u64, u16, Vec<u8>)> = Vec::new();
+    let mut complete = false;
+    let mut stopped = None;
+    let mut first = true;
+    loop {
+        let rec = match records.next() {
+            None => break,
+            Some(Ok(r)) => r,
+            Some(Err(e)) => {
+                if first {
+                    return Err(RecordError::Mcap(crate::describe(&e)));
+                }
+                stopped = Some(crate::describe(&e));
+                break;
+            }
+        };
+        if first {
+            match &rec {
+                Record::Header(h) if h.profile == PROFILE => {}
+                Record::Header(h) => {
+                    return Err(RecordError::NotARecording(format!(
+                        "MCAP profile {:?}, not {PROFILE:?}",
+                        h.profile
+                    )));
+                }
+                _ => return Err(RecordError::Mcap("the first record is not a header".into())),
+            }
+            first = false;
+            continue;
+        }
+        match rec {
+            Record::Metadata(m) if m.name == METADATA_NAME && metadata.is_none() => {
+                metadata = Some(m.metadata);
+            }
+            Record::Channel(c) if !channels.iter().any(|k| k.id == c.id) => {
+                channels.push(Channel {
+                    id: c.id,
+                    topic: c.topic,
+                    encoding: c.message_encoding,
+                    messages: 0,
+                });
+            }
+            Record::Message { header, data } => {
+                raw.push((header.log_time, header.channel_id, data.into_owned()));
+            }
+            Record::DataEnd(_) => {
+                complete = true;
+                break;
+            }
+            _ => {}
+        }
+    }
+    let Some(metadata) = metadata else {
+        return Err(match stopped {
+            Some(e) => RecordError::Corrupt(format!("the file ends before its metadata ({e})")),
+            None => RecordError::NotARecording("no ites metadata record".into()),
+        });
+    };
+    let format = meta(&metadata, "format_version")?;
+    if format != FORMAT_VERSION.to_string() {
+        return Err(RecordError::Version(format!(
+            "format version {format}; this build reads version {FORMAT_VERSION}"
+        )));
+    }
+    let kernel = meta(&metadata, "kernel_version")?;
+    if kernel != KERNEL_VERSION {
+        return Err(RecordError::Version(format!(
+            "recorded by kernel {kernel}; this is kernel {KERNEL_VERSION} (replay needs the same kernel)"
+        )));
+    }
+    let config = Config::from_text(meta(&metadata, "config")?)
+        .map_err(|e| RecordError::Corrupt(format!("the recorded configuration: {e}")))?;
+    let hash = format!("{:016x}", config.text_hash());
+    let recorded = meta(&metadata, "config_hash")?;
+    if hash != recorded {
+        return Err(RecordError::Corrupt(format!(
+            "the configuration's hash is {hash}, the metadata says {recorded}"
+        )));
+    }
+    let seed = meta(&metadata, "seed")?
+        .parse::<u64>()
+        .map_err(|_| RecordError::Corrupt("the metadata's seed is not a number".into()))?;
+    let dims = Dims::of(&config.task);
+    let step_id =
+        channels.iter().find(|c| c.topic == STEP_CHANNEL && c.encoding == STEP_CHANNEL).map(|c| c.id);
+    let Some(step_id) = step_id else {
+        if stopped.is_some() {
+            return Err(RecordError::Corrupt("the file ends before its step channel".into()));
+        }
+        return Err(RecordError::NotARecording(format!("no {STEP_CHANNEL} channel")));
+    };
+    let mut messages = Vec::new();
+    for (t, ch, data) in raw {
+        if let Some(c) = channels.iter_mut().find(|c| c.id == ch) {
+            c.messages += 1;
+        }
+        if ch == step_id {
+            match layout::decode(&dims, &data) {
+                Ok(m) => messages.push((t, m)),
+                Err(e) => {
+                    // The damage comes before anything the MCAP reader stopped at.
+                    stopped = Some(format!("message {}: {e}", messages.len()));
+                    break;
+                }
+            }
+        }
+    }
+    Ok(Recording {
+        env: meta(&metadata, "env")?.into(),
+        env_version: meta(&metadata, "env_version")?.into(),
+        metadata,
+        config,
+        seed,
+        dims,
+        channels,
+        messages,
+        complete: complete && stopped.is_none(),
+        stopped,
+        size: bytes.len() as u64,
+    })
+}

@@ -1,0 +1,285 @@
+//! Writing a recording.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+
+use ites::ites::Agent;
+use ites::ites::agent::Mode;
+use ites::ites::checkpoint::KERNEL_VERSION;
+use ites::ites::telemetry::Observer;
+use mcap::records::{MessageHeader, Metadata};
+
+use crate::layout::{self, BEGIN, Dims, END, EndRecord, STEP, UPDATE};
+use crate::{
+    FORMAT_VERSION, METADATA_NAME, NS_PER_STEP, PROFILE, RecordError, STEP_CHANNEL, STEP_METRICS,
+    UPDATE_METRICS, json,
+};
+
+/// Update messages an episode's buffer has room for before it is written out early (a host
+/// that slices its updates finely sends many).
+const UPDATE_SLOTS: usize = 64;
+
+/// A message waiting in the episode buffer: its log time and its bytes' range.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    channel: u16,
+    log_time: u64,
+    start: usize,
+    end: usize,
+}
+
+/// A recorder of one run: told of every agent call (it implements [`Observer`]), it encodes
+/// each into a buffer sized when it opens (one episode's messages: no allocation on the step
+/// path) and writes and flushes the episode's messages as one MCAP chunk when the episode
+/// ends.
+///
+/// The host calls [`Recorder::record_begin`], [`Recorder::record_step`] (after each `step`),
+/// [`Recorder::record_update`] (after each `update` or `update_slice`) and
+/// [`Recorder::end_episode`] (after the episode's update, or its last step when there is
+/// none), or hands the recorder to a loop as an [`Observer`]. It reads the agent's telemetry,
+/// which [`Recorder::new`] turns on (leave it on while recording).
+///
+/// Writing can fail (a full disk): the first error is kept, later calls do nothing, and
+/// [`Recorder::error`], [`Recorder::end_episode`] and [`Recorder::finish`] report it; the
+/// agent is never affected.
+pub struct Recorder<W: Write + Seek = BufWriter<File>> {
+    mcap: Option<mcap::Writer<W>>,
+    channel: u16,
+    /// The JSON viewing channels: step and update metrics.
+    step_metrics: u16,
+    update_metrics: u16,
+    dims: Dims,
+    buf: Vec<u8>,
+    pending: Vec<Pending>,
+    seq: u32,
+    steps: u64,
+    updates: u64,
+    episodes: u64,
+    ep_mode: Mode,
+    ep_steps: u64,
+    ep_return: f64,
+    ep_cost: f64,
+    error: Option<String>,
+}
+
+impl Recorder<BufWriter<File>> {
+    /// Creates `path` and starts recording `agent` (turns its telemetry on). `env` and
+    /// `env_version` name the environment the host runs.
+    pub fn create(
+        path: &Path,
+        agent: &mut Agent,
+        env: &str,
+        env_version: &str,
+    ) -> Result<Recorder<BufWriter<File>>, RecordError> {
+        let f = File::create(path)?;
+        Recorder::new(BufWriter::new(f), agent, env, env_version)
+    }
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// Starts recording `agent` into `w`: the header, the metadata and the channel are written
+    /// and flushed.
+    pub fn new(w: W, agent: &mut Agent, env: &str, env_version: &str) -> Result<Recorder<W>, RecordError> {
+        let cfg = agent.config();
+        let dims = Dims::of(&cfg.task);
+        let opts = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .compression(None)
+            // Chunk CRCs off: a changed byte reaches replay, which names the step it is in.
+            .calculate_chunk_crcs(false)
+            .chunk_size(None);
+        let mut mcap = opts.create(w)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("format_version".into(), FORMAT_VERSION.to_string());
+        meta.insert("kernel_version".into(), KERNEL_VERSION.into());
+        meta.insert("config".into(), cfg.to_text());
+        meta.insert("config_hash".into(), format!("{:016x}", cfg.text_hash()));
+        meta.insert("seed".into(), agent.seed().to_string());
+        meta.insert("env".into(), env.into());
+        meta.insert("env_version".into(), env_version.into());
+        meta.insert("obs_dim".into(), dims.obs.to_string());
+        meta.insert("goal_dim".into(), dims.goal.to_string());
+        meta.insert("action_dim".into(), dims.action.to_string());
+        mcap.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta })?;
+        let mut chan_meta = BTreeMap::new();
+        chan_meta.insert("layout".into(), "docs/recording.md".into());
+        let channel = mcap.add_channel(0, STEP_CHANNEL, STEP_CHANNEL, &chan_meta)?;
+        let schema = mcap.add_schema(json::STEP_SCHEMA_NAME, "jsonschema", json::STEP_SCHEMA.as_bytes())?;
+        let step_metrics = mcap.add_channel(schema, STEP_METRICS, "json", &BTreeMap::new())?;
+        let schema =
+            mcap.add_schema(json::UPDATE_SCHEMA_NAME, "jsonschema", json::UPDATE_SCHEMA.as_bytes())?;
+        let update_metrics = mcap.add_channel(schema, UPDATE_METRICS, "json", &BTreeMap::new())?;
+        mcap.flush()?;
+        let len = cfg.task.episode_len;
+        let bytes = dims.message_size(BEGIN)
+            + len * (dims.message_size(STEP) + json::STEP_MAX)
+            + UPDATE_SLOTS * (dims.message_size(UPDATE) + json::UPDATE_MAX)
+            + dims.message_size(END);
+        agent.set_telemetry(true);
+        Ok(Recorder {
+            mcap: Some(mcap),
+            channel,
+            step_metrics,
+            update_metrics,
+            dims,
+            buf: Vec::with_capacity(bytes),
+            pending: Vec::with_capacity(2 * (len + UPDATE_SLOTS) + 2),
+            seq: 0,
+            steps: 0,
+            updates: 0,
+            episodes: 0,
+            ep_mode: Mode::Train,
+            ep_steps: 0,
+            ep_return: 0.0,
+            ep_cost: 0.0,
+            error: None,
+        })
+    }
+
+    /// The first write error, if any.
+    pub fn error(&self) -> Option<&str> {
+        self.error.as_deref()
+    }
+
+    /// Steps, updates and episodes recorded so far.
+    pub fn counts(&self) -> (u64, u64, u64) {
+        (self.steps, self.updates, self.episodes)
+    }
+
+    /// Writes the buffered messages into the MCAP writer (not flushed).
+    fn spill(&mut self) {
+        if let (None, Some(w)) = (&self.error, &mut self.mcap) {
+            for p in &self.pending {
+                let h = MessageHeader {
+                    channel_id: p.channel,
+                    sequence: self.seq,
+                    log_time: p.log_time,
+                    publish_time: p.log_time,
+                };
+                self.seq = self.seq.wrapping_add(1);
+                if let Err(e) = w.write_to_known_channel(&h, &self.buf[p.start..p.end]) {
+                    self.error = Some(crate::describe(&e));
+                    break;
+                }
+            }
+        }
+        self.buf.clear();
+        self.pending.clear();
+    }
+
+    /// Makes room for a message of `size` bytes.
+    fn room(&mut self, size: usize) {
+        if self.buf.len() + size > self.buf.capacity() || self.pending.len() + 2 > self.pending.capacity() {
+            self.spill();
+        }
+    }
+
+    fn push(&mut self, channel: u16, start: usize) {
+        let log_time = self.steps * NS_PER_STEP;
+        self.pending.push(Pending { channel, log_time, start, end: self.buf.len() });
+    }
+
+    /// Records `begin_episode` (from the agent's telemetry).
+    pub fn record_begin(&mut self, agent: &Agent) {
+        self.room(self.dims.message_size(BEGIN));
+        let b = &agent.telemetry().begin;
+        self.ep_mode = b.mode;
+        self.ep_steps = 0;
+        self.ep_return = 0.0;
+        self.ep_cost = 0.0;
+        let start = self.buf.len();
+        layout::encode_begin(&mut self.buf, b);
+        self.push(self.channel, start);
+    }
+
+    /// Records an `act` and the `step` after it.
+    pub fn record_step(&mut self, agent: &Agent) {
+        self.room(self.dims.message_size(STEP) + json::STEP_MAX);
+        let s = &agent.telemetry().step;
+        self.ep_steps += 1;
+        self.ep_return += s.reward as f64;
+        self.ep_cost += s.cost as f64;
+        let start = self.buf.len();
+        layout::encode_step(&mut self.buf, self.steps, s);
+        self.push(self.channel, start);
+        let start = self.buf.len();
+        json::step(&mut self.buf, self.steps, self.episodes, self.ep_mode, s);
+        self.push(self.step_metrics, start);
+        self.steps += 1;
+    }
+
+    /// Records an `update_slice` (or `update`).
+    pub fn record_update(&mut self, agent: &Agent) {
+        self.room(self.dims.message_size(UPDATE) + json::UPDATE_MAX);
+        let start = self.buf.len();
+        let u = &agent.telemetry().update;
+        layout::encode_update(&mut self.buf, self.updates, u);
+        self.push(self.channel, start);
+        let start = self.buf.len();
+        json::update(&mut self.buf, self.updates, u);
+        self.push(self.update_metrics, start);
+        self.updates += 1;
+    }
+
+    /// Ends the episode: records its sums and the agent's digest, writes the episode's
+    /// messages as one chunk and flushes the file.
+    pub fn end_episode(&mut self, agent: &Agent, success: bool) -> Result<(), RecordError> {
+        self.room(self.dims.message_size(END));
+        let e = EndRecord {
+            index: self.episodes,
+            mode: self.ep_mode,
+            steps: self.ep_steps,
+            ret: self.ep_return,
+            cost: self.ep_cost,
+            success,
+            digest: agent.digest(),
+        };
+        let start = self.buf.len();
+        layout::encode_end(&mut self.buf, &e);
+        self.push(self.channel, start);
+        self.episodes += 1;
+        self.spill();
+        if let (None, Some(w)) = (&self.error, &mut self.mcap)
+            && let Err(e) = w.flush()
+        {
+            self.error = Some(crate::describe(&e));
+        }
+        self.check()
+    }
+
+    fn check(&self) -> Result<(), RecordError> {
+        match &self.error {
+            Some(e) => Err(RecordError::Mcap(format!("writing the recording: {e}"))),
+            None => Ok(()),
+        }
+    }
+
+    /// Writes what is left and the summary, and closes the file; returns the underlying writer.
+    /// Messages after the last episode end are written too (a reader replays only complete
+    /// episodes).
+    pub fn finish(mut self) -> Result<W, RecordError> {
+        self.spill();
+        self.check()?;
+        let mut w = self.mcap.take().expect("finish once");
+        w.finish()?;
+        Ok(w.into_inner())
+    }
+}
+
+impl<W: Write + Seek> Observer for Recorder<W> {
+    fn begin(&mut self, agent: &Agent) {
+        self.record_begin(agent);
+    }
+    fn step(&mut self, agent: &Agent) {
+        self.record_step(agent);
+    }
+    fn update(&mut self, agent: &Agent) {
+        self.record_update(agent);
+    }
+    fn end_episode(&mut self, agent: &Agent, success: bool) {
+        // The error is kept; the host asks for it with `error`.
+        let _ = Recorder::end_episode(self, agent, success);
+    }
+}
