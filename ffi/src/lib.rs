@@ -70,10 +70,12 @@ pub mod rust_hooks {
     }
 }
 
-#[cfg(test)]
+// libites' own tests run in the `ites-ffi` package; the same source built as `ites-ffi-rlib`
+// (feature `rlib`, for the fuzz targets) does not run them a second time.
+#[cfg(all(test, not(feature = "rlib")))]
 mod tests;
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "rlib")))]
 mod testing {
     //! Hooks for libites' own Rust tests.
 
