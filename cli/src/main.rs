@@ -56,6 +56,10 @@ enum Command {
     Replay {
         /// The recording (MCAP).
         file: PathBuf,
+        /// Also re-simulate the recording's built-in environment (a recording of `ites
+        /// train`) with the replayed actions and compare its outputs with the recorded inputs.
+        #[arg(long)]
+        resimulate: bool,
     },
     /// Summarise a recording: channels, counts, configuration, episodes, size.
     Inspect {
@@ -144,6 +148,14 @@ struct TrainArgs {
     /// `ites replay FILE` re-runs it bit for bit (docs/recording.md).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Which episodes the recording draws in 3D (`/ites/scene`): off, first-eval (the first
+    /// evaluation episode of each evaluation), eval (every evaluation episode), all.
+    #[arg(long, value_name = "WHICH", default_value = "first-eval", value_parser = parse_frames)]
+    record_scene: ites_record::SceneFrames,
+}
+
+fn parse_frames(s: &str) -> Result<ites_record::SceneFrames, String> {
+    ites_record::SceneFrames::parse(s).ok_or_else(|| format!("`{s}`: one of off, first-eval, eval, all"))
 }
 
 #[derive(clap::Args, Clone)]
@@ -190,7 +202,7 @@ fn main() {
                 1
             }
         },
-        Command::Replay { file } => match record::replay(&file) {
+        Command::Replay { file, resimulate } => match record::replay(&file, resimulate) {
             Ok(code) => code,
             Err(e) => {
                 eprintln!("error: {}: {e}", file.display());
@@ -495,12 +507,7 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let mut rec = match &a.record {
-        Some(_) if a.resume.is_some() => {
-            return Err(
-                "--record with --resume is not supported yet (a recording starts with a fresh agent)".into(),
-            );
-        }
-        Some(path) => Some(record::open(path, &mut tr, &st.env)?),
+        Some(path) => Some(record::open(path, &mut tr, &st.env, a.record_scene, a.resume.is_some())?),
         None => None,
     };
     let steps = st.steps;
@@ -539,6 +546,9 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
      -> Result<String, Box<dyn std::error::Error>> {
         let r = tr.evaluate_with(eval_episodes, rec)?;
         record::check(rec)?;
+        if let Some(rec) = rec {
+            record::log_eval(rec, &r, tr.agent.lambda(), cost_limit);
+        }
         let row = eval_row(&r, tr.train_episodes, tr.agent.lambda());
         if bar.is_hidden() {
             println!("{row}");
@@ -839,6 +849,7 @@ fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<Ev
         keep_checkpoints: 2,
         resume: None,
         record: None,
+        record_scene: ites_record::SceneFrames::Off,
     };
     let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

@@ -4,23 +4,47 @@ use std::io::Write as _;
 use std::path::Path;
 
 use ites::ites::Mode;
-use ites::ites::checkpoint::KERNEL_VERSION;
 use ites::train::Trainer;
 use ites_record::layout::Message;
-use ites_record::{Recorder, Recording};
+use ites_record::log::Level;
+use ites_record::{Recorder, Recording, SceneFrames};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
-/// The version recorded for a built-in environment: they change with the kernel.
-fn builtin_env_version() -> String {
-    format!("builtin-{KERNEL_VERSION}")
+/// The version recorded for a built-in environment: its dynamics version.
+pub fn builtin_env_version(env: &str) -> Res<String> {
+    Ok(ites::sim::registry::version(env)?.to_string())
 }
 
-/// Starts recording the run's agent into `path`.
-pub fn open(path: &Path, tr: &mut Trainer, env: &str) -> Res<Recorder> {
-    let r = Recorder::create(path, &mut tr.agent, env, &builtin_env_version())
+/// Starts recording the run's agent into `path`, drawing the episodes `frames` selects. A
+/// resumed run's recording starts from a checkpoint of the run, embedded in the file.
+pub fn open(path: &Path, tr: &mut Trainer, env: &str, frames: SceneFrames, resumed: bool) -> Res<Recorder> {
+    let start = if resumed { Some(tr.save_checkpoint(&[])?) } else { None };
+    let scene = tr.eval_scene();
+    let mut r = Recorder::create_from(path, &mut tr.agent, env, &builtin_env_version(env)?, start.as_deref())
         .map_err(|e| format!("--record {}: {e}", path.display()))?;
+    r.draw_scenes(frames, &scene);
     Ok(r)
+}
+
+/// Logs an evaluation's numbers (`foxglove.Log`, level info; warning when the mean episode
+/// cost is over the limit).
+pub fn log_eval(rec: &mut Recorder, r: &ites::train::EvalResult, lambda: f64, cost_limit: f64) {
+    let over = r.mean_cost > cost_limit;
+    let level = if over { Level::Warning } else { Level::Info };
+    let text = format!(
+        "evaluation at step {}: {} episodes, success {:.3}, goals {:.2}, reward {:.3}, cost {:.2}{}, cost rate {:.4}, lambda {:.4}",
+        r.step,
+        r.episodes,
+        r.success_rate,
+        r.goals_per_episode,
+        r.mean_reward,
+        r.mean_cost,
+        if over { format!(" (over the limit {cost_limit})") } else { String::new() },
+        r.cost_rate,
+        lambda
+    );
+    rec.log(level, "ites.eval", &text);
 }
 
 /// The recorder's first write error, as an error of the run.
@@ -43,10 +67,10 @@ pub fn close(r: Recorder, path: &Path) -> Res<()> {
     Ok(())
 }
 
-/// `ites replay FILE`: 0 when every output is identical, 1 otherwise.
-pub fn replay(path: &Path) -> Res<i32> {
+/// `ites replay [--resimulate] FILE`: 0 when every output is identical, 1 otherwise.
+pub fn replay(path: &Path, resimulate: bool) -> Res<i32> {
     let rec = ites_record::read_file(path)?;
-    let r = ites_record::replay(&rec)?;
+    let r = if resimulate { ites_record::resimulate(&rec)? } else { ites_record::replay(&rec)? };
     if let Some(why) = &r.truncated {
         println!(
             "truncated: {why}; replaying up to the last complete episode ({} episodes; {} messages after it ignored)",
@@ -57,8 +81,16 @@ pub fn replay(path: &Path) -> Res<i32> {
     match &r.difference {
         None => {
             println!(
-                "identical: {} steps, {} updates, {} episodes, final digest {:016x}",
-                r.steps, r.updates, r.episodes, r.final_digest
+                "identical: {} steps, {} updates, {} episodes, final digest {:016x}{}",
+                r.steps,
+                r.updates,
+                r.episodes,
+                r.final_digest,
+                if resimulate {
+                    format!(" (environment {} v{} re-simulated)", rec.env, rec.env_version)
+                } else {
+                    String::new()
+                }
             );
             Ok(0)
         }

@@ -63,9 +63,16 @@ fn a_recorded_run_replays_identically_and_inspects() {
     let steps: u64 = out["identical: ".len()..].split(' ').next().unwrap().parse().unwrap();
     assert!(steps >= 3000, "{out}");
 
+    let (code, again, err) = run(&["replay", "--resimulate"], file);
+    assert_eq!(code, 0, "{again}{err}");
+    assert!(again.starts_with(out.trim_end()) && again.contains("(environment HazardReach v1 re-simulated)"), "{again}");
+
     let (code, out, err) = run(&["inspect"], file);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("ites.step.v1") && out.contains("state: complete"), "{out}");
+    for topic in ["/ites/step", "/ites/update", "/ites/scene", "/ites/log"] {
+        assert!(out.contains(topic), "{topic}: {out}");
+    }
     assert!(out.contains(&format!("({} bytes)", bytes.len())), "{out}");
     let rec = ites_record::read(bytes).unwrap();
     assert!(out.contains(&format!("{:016x}", rec.config.text_hash())), "{out}");
@@ -113,6 +120,98 @@ fn one_changed_input_byte_is_named_by_its_step() {
     assert_eq!(code, 1, "{out}");
     assert!(out.contains(&format!("differs at step {k} ")), "step {k}: {out}");
     assert!(out.contains("recorded") && out.contains("replayed"), "{out}");
+}
+
+#[test]
+fn resimulation_names_the_environment_output_that_differs() {
+    let (_, bytes) = recording();
+    let rec = ites_record::read(bytes).unwrap();
+    // A step of an evaluation episode late in the file: a changed reward does not change
+    // what the agent does (evaluation episodes train nothing), only the environment's
+    // outputs disagree.
+    let k = rec
+        .messages
+        .iter()
+        .rev()
+        .find_map(|(_, m)| match m {
+            Message::Step(k, s) if s.reward != 0.0 && *k > 5000 => Some(*k),
+            _ => None,
+        })
+        .expect("a step with a reward");
+    let mut pat = b"STEP".to_vec();
+    pat.extend_from_slice(&k.to_le_bytes());
+    let at = bytes.windows(pat.len()).position(|w| w == pat).unwrap();
+    let field = Dims::of(&rec.config.task).offset(STEP, "reward").unwrap();
+    let mut bad = bytes.clone();
+    bad[at + field] ^= 0x01;
+    let dir = scratch("resim");
+    let f = dir.join("reward.mcap");
+    std::fs::write(&f, &bad).unwrap();
+    let (code, out, _) = run(&["replay", "--resimulate"], &f);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains(&format!("differs at step {k} ")) && out.contains("environment reward"), "{out}");
+}
+
+#[test]
+fn a_resumed_run_records_from_its_checkpoint() {
+    let dir = scratch("resume");
+    let run_dir = dir.join("run");
+    let first = ites()
+        .args(["train", "--env", "HazardReach", "--steps", "1500", "--seed", "4", "--quiet", "--out"])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let file = dir.join("resumed.mcap");
+    let second = ites()
+        .args(["train", "--steps", "3000", "--quiet", "--resume"])
+        .arg(&run_dir)
+        .arg("--record")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(second.status.success(), "{}", String::from_utf8_lossy(&second.stderr));
+    let rec = ites_record::read_file(&file).unwrap();
+    assert!(rec.start.is_some() && rec.metadata["start"] == ites_record::START_ATTACHMENT);
+    for args in [&["replay"][..], &["replay", "--resimulate"]] {
+        let (code, out, err) = run(args, &file);
+        assert_eq!(code, 0, "{args:?}: {out}{err}");
+        assert!(out.starts_with("identical: "), "{out}");
+    }
+    // The recording starts where the checkpoint left off: its first step is not step 1.
+    let first_total = rec.messages.iter().find_map(|(_, m)| match m {
+        Message::Step(_, s) => Some(s.total_steps),
+        _ => None,
+    });
+    assert!(first_total.unwrap() > 1000, "{first_total:?}");
+}
+
+#[test]
+fn a_run_killed_mid_way_leaves_a_file_that_replays_its_complete_episodes() {
+    let dir = scratch("kill");
+    let file = dir.join("killed.mcap");
+    let mut child = ites()
+        .args(["train", "--env", "HazardReach", "--steps", "1000000", "--seed", "2", "--quiet", "--record"])
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for a few episodes (the file grows at every episode end), then SIGKILL.
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&file).map_or(0, |m| m.len()) < 200_000 {
+        assert!(t0.elapsed().as_secs() < 120, "the recording does not grow");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let (code, out, err) = run(&["replay"], &file);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("truncated") && out.contains("identical: "), "{out}");
+    let (code, out, _) = run(&["inspect"], &file);
+    assert_eq!(code, 0);
+    assert!(out.contains("state: truncated"), "{out}");
 }
 
 #[test]

@@ -11,7 +11,7 @@ use crate::ites::{Algo, CheckpointErrorKind, Config, Error as AgentError, Preset
 use crate::math::Rng;
 use crate::math::persist::{Persist, PersistError, Reader, Writer};
 use crate::sim::registry::{self, Family};
-use crate::sim::{Env, EnvSpec, ResetMode, SimError};
+use crate::sim::{Env, EnvSpec, ResetMode, SimError, Step};
 
 /// The agent's view of an environment spec.
 pub fn task_from_spec(spec: &EnvSpec) -> Task {
@@ -101,6 +101,23 @@ pub fn default_steps(preset: Preset) -> u64 {
         Preset::SafetyGymSmall => 400_000,
         Preset::Small => 25_000,
         _ => 20_000,
+    }
+}
+
+/// A listener of a training loop: told of every agent call ([`Observer`]) and, after
+/// `begin_episode` and after each `step`, shown the environment the agent acts in (a
+/// recorder draws it). `()` listens to nothing.
+pub trait RunObserver: Observer {
+    fn env(&mut self, _agent: &Agent, _env: &dyn Env) {}
+}
+
+impl RunObserver for () {}
+
+impl<T: RunObserver> RunObserver for Option<T> {
+    fn env(&mut self, agent: &Agent, env: &dyn Env) {
+        if let Some(o) = self {
+            o.env(agent, env);
+        }
     }
 }
 
@@ -198,6 +215,12 @@ impl Trainer {
         self.env.spec()
     }
 
+    /// The evaluation environment's scene as it is now (its shapes: a recorder sizes its
+    /// scene buffer from them).
+    pub fn eval_scene(&self) -> crate::sim::render::Scene {
+        self.eval_env.scene()
+    }
+
     /// Runs one episode of `env` with `agent` in `mode`, telling `observer` of every agent call.
     fn episode(
         agent: &mut Agent,
@@ -206,7 +229,7 @@ impl Trainer {
         (reset, mode): (ResetMode, Mode),
         buf: (&mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>),
         mut on_step: impl FnMut(&[f32]),
-        observer: &mut dyn Observer,
+        observer: &mut dyn RunObserver,
     ) -> Result<EpisodeStats, TrainError> {
         let (obs, ag, g, action) = buf;
         env.reset(rng, reset);
@@ -215,6 +238,7 @@ impl Trainer {
         g.copy_from_slice(env.desired_goal());
         agent.begin_episode(obs, ag, g, mode)?;
         observer.begin(agent);
+        observer.env(agent, env);
         let mut st = EpisodeStats::default();
         loop {
             agent.act(obs, ag, g, action)?;
@@ -232,6 +256,7 @@ impl Trainer {
                 done,
             })?;
             observer.step(agent);
+            observer.env(agent, env);
             obs.copy_from_slice(env.observation());
             ag.copy_from_slice(env.achieved_goal());
             g.copy_from_slice(env.desired_goal());
@@ -251,7 +276,7 @@ impl Trainer {
     /// [`Trainer::train_episode`] telling `observer` of every agent call (the same bits).
     pub fn train_episode_with(
         &mut self,
-        observer: &mut dyn Observer,
+        observer: &mut dyn RunObserver,
     ) -> Result<(EpisodeStats, crate::ites::agent::UpdateReport), TrainError> {
         let st = Trainer::episode(
             &mut self.agent,
@@ -280,7 +305,7 @@ impl Trainer {
     pub fn evaluate_with(
         &mut self,
         episodes: usize,
-        observer: &mut dyn Observer,
+        observer: &mut dyn RunObserver,
     ) -> Result<EvalResult, TrainError> {
         let mut r = EvalResult { step: self.agent.total_steps(), episodes, ..Default::default() };
         for _ in 0..episodes {
@@ -311,6 +336,32 @@ impl Trainer {
         let steps = self.agent.total_steps().max(1) as f64;
         r.cost_rate = self.train_cost / steps;
         Ok(r)
+    }
+
+    /// Re-simulation (`ites replay --resimulate`): starts the loop's next episode of `mode`
+    /// as [`Trainer::train_episode`] or [`Trainer::evaluate`] would (the same reset streams,
+    /// the evaluation tasks in turn) without the agent, and returns its environment.
+    pub fn resim_begin(&mut self, mode: Mode) -> &dyn Env {
+        match mode {
+            Mode::Train => {
+                self.env.reset(&mut self.reset_rng, ResetMode::Train);
+                self.env.as_ref()
+            }
+            Mode::Eval => {
+                let task = self.eval_task;
+                self.eval_task += 1;
+                self.eval_env.reset(&mut self.eval_rng, ResetMode::Eval(task));
+                self.eval_env.as_ref()
+            }
+        }
+    }
+
+    /// Re-simulation: steps the environment of a `mode` episode begun by
+    /// [`Trainer::resim_begin`] with `action`; returns the step and the environment after it.
+    pub fn resim_step(&mut self, mode: Mode, action: &[f32]) -> Result<(Step, &dyn Env), SimError> {
+        let env = if mode == Mode::Train { self.env.as_mut() } else { self.eval_env.as_mut() };
+        let s = env.step(action)?;
+        Ok((s, env))
     }
 
     /// One deterministic evaluation episode whose achieved-goal trajectory is recorded

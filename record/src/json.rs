@@ -15,7 +15,7 @@ pub const UPDATE_MAX: usize = 1536;
 pub const STEP_SCHEMA_NAME: &str = "ites.StepMetrics";
 pub const UPDATE_SCHEMA_NAME: &str = "ites.UpdateMetrics";
 
-pub const STEP_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ites.StepMetrics","type":"object","properties":{"index":{"type":"integer","description":"the step's number in the recording"},"episode":{"type":"integer"},"eval":{"type":"boolean"},"reward":{"type":["number","null"]},"cost":{"type":["number","null"]},"lambda":{"type":["number","null"]},"total_steps":{"type":"integer"},"episode_steps":{"type":"integer"},"new_subgoal":{"type":"boolean"},"warm_up":{"type":"boolean"},"done":{"type":"boolean"}}}"#;
+pub const STEP_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ites.StepMetrics","type":"object","properties":{"index":{"type":"integer","description":"the step's number in the recording"},"episode":{"type":"integer"},"eval":{"type":"boolean"},"reward":{"type":["number","null"]},"cost":{"type":["number","null"]},"lambda":{"type":["number","null"]},"subgoal_risk":{"type":["number","null"],"description":"the cost model's probability that the subgoal is unsafe"},"total_steps":{"type":"integer"},"episode_steps":{"type":"integer"},"new_subgoal":{"type":"boolean"},"warm_up":{"type":"boolean"},"done":{"type":"boolean"}}}"#;
 
 pub const UPDATE_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ites.UpdateMetrics","type":"object","properties":{"index":{"type":"integer","description":"the update's number in the recording"},"warm_up":{"type":"boolean"},"ran":{"type":"boolean"},"finished":{"type":"boolean"},"cost_model_loss":{"type":["number","null"]},"world_model_holdout_mse":{"type":["number","null"]},"controller_critic_loss":{"type":["number","null"]},"controller_actor_loss":{"type":["number","null"]},"imagined_safety":{"type":["number","null"]},"manager_critic_loss":{"type":["number","null"]},"manager_actor_loss":{"type":["number","null"]},"adjacency_loss":{"type":["number","null"]},"lambda":{"type":["number","null"]},"units":{"type":"integer"},"total_steps":{"type":"integer"},"episodes":{"type":"integer"}}}"#;
 
@@ -41,11 +41,12 @@ pub fn step(out: &mut Vec<u8>, index: u64, episode: u64, mode: Mode, s: &StepRec
     // Writing into a Vec cannot fail.
     let _ = write!(
         out,
-        r#"{{"index":{index},"episode":{episode},"eval":{},"reward":{},"cost":{},"lambda":{},"total_steps":{},"episode_steps":{},"new_subgoal":{},"warm_up":{},"done":{}}}"#,
+        r#"{{"index":{index},"episode":{episode},"eval":{},"reward":{},"cost":{},"lambda":{},"subgoal_risk":{},"total_steps":{},"episode_steps":{},"new_subgoal":{},"warm_up":{},"done":{}}}"#,
         mode == Mode::Eval,
         Num32(s.reward),
         Num32(s.cost),
         Num(s.lambda),
+        Num32(s.subgoal_risk),
         s.total_steps,
         s.episode_steps,
         s.new_subgoal,
@@ -100,6 +101,7 @@ mod tests {
             next_achieved_goal: g.clone(),
             done: false,
             next_subgoal: g,
+            subgoal_risk: -f32::MIN_POSITIVE * 0.123_456_7,
             lambda: -f64::MIN_POSITIVE * 0.123_456_789_012_345_6,
             total_steps: u64::MAX,
             episode_steps: u64::MAX,

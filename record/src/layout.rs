@@ -40,6 +40,7 @@ pub const BEGIN: &[Field] = &[
     ("achieved_goal", Ty::Goal, true),
     ("goal", Ty::Goal, true),
     ("subgoal", Ty::Goal, false),
+    ("subgoal_risk", Ty::F32, false),
 ];
 
 /// `STEP`: one `act` and the `step` after it.
@@ -58,6 +59,7 @@ pub const STEP: &[Field] = &[
     ("new_subgoal", Ty::U8, false),
     ("warm_up", Ty::U8, false),
     ("next_subgoal", Ty::Goal, false),
+    ("subgoal_risk", Ty::F32, false),
     ("lambda", Ty::F64, false),
     ("total_steps", Ty::U64, false),
     ("episode_steps", Ty::U64, false),
@@ -196,6 +198,7 @@ pub fn encode_begin(out: &mut Vec<u8>, r: &BeginRecord) {
     p.f32s(&r.achieved_goal);
     p.f32s(&r.goal);
     p.f32s(&r.subgoal);
+    p.f32(r.subgoal_risk);
 }
 
 pub fn encode_step(out: &mut Vec<u8>, index: u64, r: &StepRecord) {
@@ -215,6 +218,7 @@ pub fn encode_step(out: &mut Vec<u8>, index: u64, r: &StepRecord) {
     p.flag(r.new_subgoal);
     p.flag(r.warm_up);
     p.f32s(&r.next_subgoal);
+    p.f32(r.subgoal_risk);
     p.f64(r.lambda);
     p.u64(r.total_steps);
     p.u64(r.episode_steps);
@@ -357,6 +361,7 @@ pub fn decode(d: &Dims, bytes: &[u8]) -> Result<Message, RecordError> {
                 achieved_goal: r.f32s(g)?,
                 goal: r.f32s(g)?,
                 subgoal: r.f32s(g)?,
+                subgoal_risk: r.f32()?,
             });
             r.end()?;
             Ok(m)
@@ -379,6 +384,7 @@ pub fn decode(d: &Dims, bytes: &[u8]) -> Result<Message, RecordError> {
                 new_subgoal: r.flag("new_subgoal")?,
                 warm_up: r.flag("warm_up")?,
                 next_subgoal: r.f32s(g)?,
+                subgoal_risk: r.f32()?,
                 lambda: r.f64()?,
                 total_steps: r.u64()?,
                 episode_steps: r.u64()?,
@@ -458,14 +464,19 @@ mod tests {
         let cfg = ites::ites::Config::preset(ites::ites::Preset::Tiny, ites::ites::Algo::Ites, t);
         let agent = ites::ites::Agent::new(&cfg, 0).unwrap();
         let tel = agent.telemetry();
+        // (NaN, the risk before any step, is not equal to itself.)
+        let mut begin = tel.begin.clone();
+        begin.subgoal_risk = 0.25;
+        let mut step = tel.step.clone();
+        step.subgoal_risk = 0.5;
         let mut b = Vec::new();
-        encode_begin(&mut b, &tel.begin);
+        encode_begin(&mut b, &begin);
         assert_eq!(b.len(), d.message_size(BEGIN));
-        assert_eq!(decode(&d, &b).unwrap(), Message::Begin(tel.begin.clone()));
+        assert_eq!(decode(&d, &b).unwrap(), Message::Begin(begin));
         b.clear();
-        encode_step(&mut b, 7, &tel.step);
+        encode_step(&mut b, 7, &step);
         assert_eq!(b.len(), d.message_size(STEP));
-        assert_eq!(decode(&d, &b).unwrap(), Message::Step(7, tel.step.clone()));
+        assert_eq!(decode(&d, &b).unwrap(), Message::Step(7, step));
         b.clear();
         encode_update(&mut b, 3, &tel.update);
         assert_eq!(b.len(), d.message_size(UPDATE));

@@ -9,7 +9,9 @@
 //!   per `begin_episode` (`BEGN`), per `act` + `step` (`STEP`), per `update_slice` (`UPDT`) and
 //!   per episode end (`EPND`), exact little-endian bits ([`layout`]);
 //! - the JSON viewing channels `/ites/step` and `/ites/update` (scalar metrics, JSON Schema),
-//!   for a viewer's plots; replay does not read them;
+//!   for a viewer's plots, `/ites/scene` (`foxglove.SceneUpdate`: the built-in environment,
+//!   robot, goal and subgoal in 3D, for the episodes [`SceneFrames`] selects) and `/ites/log`
+//!   (`foxglove.Log`: evaluations, warnings); replay does not read them;
 //! - a chunk per episode, written and flushed when the episode ends, so a run killed at any
 //!   point leaves a file that reads up to its last complete episode.
 //!
@@ -18,12 +20,16 @@
 
 mod json;
 pub mod layout;
+pub mod log;
 mod reader;
 mod recorder;
 mod replay;
+pub mod scene;
 
 pub use reader::{Channel, Recording, read, read_file};
-pub use recorder::Recorder;
+pub use recorder::{Recorder, SceneFrames};
+#[cfg(feature = "sim")]
+pub use replay::resimulate;
 pub use replay::{Difference, Replay, replay};
 
 /// The recording format's version (the metadata's `format_version`).
@@ -38,6 +44,13 @@ pub const STEP_CHANNEL: &str = "ites.step.v1";
 pub const STEP_METRICS: &str = "/ites/step";
 /// The JSON viewing channel of per-update metrics (schema `ites.UpdateMetrics`).
 pub const UPDATE_METRICS: &str = "/ites/update";
+/// The 3D viewing channel (`foxglove.SceneUpdate` in JSON) of the built-in environments.
+pub const SCENE: &str = "/ites/scene";
+/// The log channel (`foxglove.Log` in JSON): evaluations, warnings.
+pub const LOG: &str = "/ites/log";
+/// The attachment holding the checkpoint a recording starts from (a resumed run's), and the
+/// metadata's `start` value that says there is one (`fresh` otherwise).
+pub const START_ATTACHMENT: &str = "start.ckpt";
 /// Log time per recorded step (ns).
 pub const NS_PER_STEP: u64 = 1_000_000;
 

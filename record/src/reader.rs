@@ -10,7 +10,7 @@ use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
 
 use crate::layout::{self, Dims, Message};
-use crate::{FORMAT_VERSION, METADATA_NAME, PROFILE, RecordError, STEP_CHANNEL};
+use crate::{FORMAT_VERSION, METADATA_NAME, PROFILE, RecordError, START_ATTACHMENT, STEP_CHANNEL};
 
 /// A channel of the file and its message count.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -41,6 +41,8 @@ pub struct Recording {
     pub stopped: Option<String>,
     /// The file's size in bytes.
     pub size: u64,
+    /// The checkpoint the recording starts from (a resumed run's; `None`: a fresh agent).
+    pub start: Option<Vec<u8>>,
 }
 
 impl Recording {
@@ -76,6 +78,7 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
     let mut complete = false;
     let mut stopped = None;
     let mut first = true;
+    let mut start: Option<Vec<u8>> = None;
     loop {
         let rec = match records.next() {
             None => break,
@@ -117,6 +120,9 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
             Record::Message { header, data } => {
                 raw.push((header.log_time, header.channel_id, data.into_owned()));
             }
+            Record::Attachment { header, data, .. } if header.name == START_ATTACHMENT && start.is_none() => {
+                start = Some(data.into_owned());
+            }
             Record::DataEnd(_) => {
                 complete = true;
                 break;
@@ -154,6 +160,26 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
     let seed = meta(&metadata, "seed")?
         .parse::<u64>()
         .map_err(|_| RecordError::Corrupt("the metadata's seed is not a number".into()))?;
+    let start = match (meta(&metadata, "start").unwrap_or("fresh"), start) {
+        ("fresh", None) => None,
+        (START_ATTACHMENT, Some(b)) => {
+            // The start checkpoint must be of the recorded configuration.
+            let a = ites::ites::Agent::from_checkpoint(&b)
+                .map_err(|e| RecordError::Corrupt(format!("the start checkpoint: {e}")))?;
+            if a.config().text_hash() != config.text_hash() {
+                return Err(RecordError::Corrupt(
+                    "the start checkpoint's configuration is not the recorded one".into(),
+                ));
+            }
+            Some(b)
+        }
+        (START_ATTACHMENT, None) => {
+            return Err(RecordError::Corrupt(
+                "the metadata names a start checkpoint the file does not hold".into(),
+            ));
+        }
+        (s, _) => return Err(RecordError::Corrupt(format!("the metadata's start is {s:?}"))),
+    };
     let dims = Dims::of(&config.task);
     let step_id =
         channels.iter().find(|c| c.topic == STEP_CHANNEL && c.encoding == STEP_CHANNEL).map(|c| c.id);
@@ -191,5 +217,6 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
         complete: complete && stopped.is_none(),
         stopped,
         size: bytes.len() as u64,
+        start,
     })
 }

@@ -11,15 +11,51 @@ use ites::ites::checkpoint::KERNEL_VERSION;
 use ites::ites::telemetry::Observer;
 use mcap::records::{MessageHeader, Metadata};
 
+#[cfg(feature = "sim")]
+use ites::sim::Env;
+#[cfg(feature = "sim")]
+use ites::train::RunObserver;
+
 use crate::layout::{self, BEGIN, Dims, END, EndRecord, STEP, UPDATE};
+use crate::log::{self as logm, Level};
+use crate::scene;
 use crate::{
-    FORMAT_VERSION, METADATA_NAME, NS_PER_STEP, PROFILE, RecordError, STEP_CHANNEL, STEP_METRICS,
-    UPDATE_METRICS, json,
+    FORMAT_VERSION, LOG, METADATA_NAME, NS_PER_STEP, PROFILE, RecordError, SCENE, START_ATTACHMENT,
+    STEP_CHANNEL, STEP_METRICS, UPDATE_METRICS, json,
 };
 
 /// Update messages an episode's buffer has room for before it is written out early (a host
 /// that slices its updates finely sends many).
 const UPDATE_SLOTS: usize = 64;
+/// Log messages an episode's buffer has room for before it is written out early.
+const LOG_SLOTS: usize = 4;
+
+/// Which episodes the scene channel draws (`/ites/scene`, built-in environments only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SceneFrames {
+    /// None.
+    Off,
+    /// The first evaluation episode of each evaluation (the first one after a training
+    /// episode, or the first of the recording), every step.
+    #[default]
+    FirstEval,
+    /// Every evaluation episode, every step.
+    Eval,
+    /// Every episode, every step (large files).
+    All,
+}
+
+impl SceneFrames {
+    pub fn parse(s: &str) -> Option<SceneFrames> {
+        match s {
+            "off" => Some(SceneFrames::Off),
+            "first-eval" => Some(SceneFrames::FirstEval),
+            "eval" => Some(SceneFrames::Eval),
+            "all" => Some(SceneFrames::All),
+            _ => None,
+        }
+    }
+}
 
 /// A message waiting in the episode buffer: its log time and its bytes' range.
 #[derive(Clone, Copy, Debug)]
@@ -44,12 +80,29 @@ struct Pending {
 /// Writing can fail (a full disk): the first error is kept, later calls do nothing, and
 /// [`Recorder::error`], [`Recorder::end_episode`] and [`Recorder::finish`] report it; the
 /// agent is never affected.
+#[cfg_attr(not(feature = "sim"), allow(dead_code))]
 pub struct Recorder<W: Write + Seek = BufWriter<File>> {
     mcap: Option<mcap::Writer<W>>,
     channel: u16,
     /// The JSON viewing channels: step and update metrics.
     step_metrics: u16,
     update_metrics: u16,
+    /// `foxglove.SceneUpdate` and `foxglove.Log` channels.
+    scene: u16,
+    log: u16,
+    frames: SceneFrames,
+    /// The most shapes a scene frame may have: 0 until [`Recorder::draw_scenes`] sizes the
+    /// buffer for them.
+    scene_shapes: usize,
+    episode_len: usize,
+    /// This episode is drawn; its `world` entity has been published.
+    drawing: bool,
+    world_sent: bool,
+    /// The mode of the previous episode (for [`SceneFrames::FirstEval`]).
+    last_mode: Option<Mode>,
+    /// Scene frames left out because a message would not fit the buffer.
+    frames_dropped: u64,
+    hierarchical: bool,
     dims: Dims,
     buf: Vec<u8>,
     pending: Vec<Pending>,
@@ -73,8 +126,21 @@ impl Recorder<BufWriter<File>> {
         env: &str,
         env_version: &str,
     ) -> Result<Recorder<BufWriter<File>>, RecordError> {
+        Recorder::create_from(path, agent, env, env_version, None)
+    }
+
+    /// [`Recorder::create`] for a run that does not start from a fresh agent: `start` is a
+    /// checkpoint of the agent as it is now (`Agent::save_checkpoint`, or a training loop's
+    /// `Trainer::save_checkpoint`), embedded in the file; replay starts from it.
+    pub fn create_from(
+        path: &Path,
+        agent: &mut Agent,
+        env: &str,
+        env_version: &str,
+        start: Option<&[u8]>,
+    ) -> Result<Recorder<BufWriter<File>>, RecordError> {
         let f = File::create(path)?;
-        Recorder::new(BufWriter::new(f), agent, env, env_version)
+        Recorder::new_from(BufWriter::new(f), agent, env, env_version, start)
     }
 }
 
@@ -82,6 +148,26 @@ impl<W: Write + Seek> Recorder<W> {
     /// Starts recording `agent` into `w`: the header, the metadata and the channel are written
     /// and flushed.
     pub fn new(w: W, agent: &mut Agent, env: &str, env_version: &str) -> Result<Recorder<W>, RecordError> {
+        Recorder::new_from(w, agent, env, env_version, None)
+    }
+
+    /// [`Recorder::new`] starting from the checkpoint `start` (see [`Recorder::create_from`]);
+    /// it must be a checkpoint of `agent` as it is now (its digest is checked).
+    pub fn new_from(
+        w: W,
+        agent: &mut Agent,
+        env: &str,
+        env_version: &str,
+        start: Option<&[u8]>,
+    ) -> Result<Recorder<W>, RecordError> {
+        if let Some(b) = start {
+            let a = Agent::from_checkpoint(b)?;
+            if a.digest() != agent.digest() || a.total_steps() != agent.total_steps() {
+                return Err(RecordError::Corrupt(
+                    "the start checkpoint is not of the agent being recorded".into(),
+                ));
+            }
+        }
         let cfg = agent.config();
         let dims = Dims::of(&cfg.task);
         let opts = mcap::WriteOptions::new()
@@ -102,7 +188,17 @@ impl<W: Write + Seek> Recorder<W> {
         meta.insert("obs_dim".into(), dims.obs.to_string());
         meta.insert("goal_dim".into(), dims.goal.to_string());
         meta.insert("action_dim".into(), dims.action.to_string());
+        meta.insert("start".into(), if start.is_some() { START_ATTACHMENT } else { "fresh" }.into());
         mcap.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta })?;
+        if let Some(b) = start {
+            mcap.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: START_ATTACHMENT.into(),
+                media_type: "application/x-ites-checkpoint".into(),
+                data: std::borrow::Cow::Borrowed(b),
+            })?;
+        }
         let mut chan_meta = BTreeMap::new();
         chan_meta.insert("layout".into(), "docs/recording.md".into());
         let channel = mcap.add_channel(0, STEP_CHANNEL, STEP_CHANNEL, &chan_meta)?;
@@ -111,21 +207,38 @@ impl<W: Write + Seek> Recorder<W> {
         let schema =
             mcap.add_schema(json::UPDATE_SCHEMA_NAME, "jsonschema", json::UPDATE_SCHEMA.as_bytes())?;
         let update_metrics = mcap.add_channel(schema, UPDATE_METRICS, "json", &BTreeMap::new())?;
+        let schema =
+            mcap.add_schema(scene::SCENE_SCHEMA_NAME, "jsonschema", scene::SCENE_SCHEMA.as_bytes())?;
+        let scene_ch = mcap.add_channel(schema, SCENE, "json", &BTreeMap::new())?;
+        let schema = mcap.add_schema(logm::LOG_SCHEMA_NAME, "jsonschema", logm::LOG_SCHEMA.as_bytes())?;
+        let log = mcap.add_channel(schema, LOG, "json", &BTreeMap::new())?;
         mcap.flush()?;
         let len = cfg.task.episode_len;
         let bytes = dims.message_size(BEGIN)
             + len * (dims.message_size(STEP) + json::STEP_MAX)
             + UPDATE_SLOTS * (dims.message_size(UPDATE) + json::UPDATE_MAX)
+            + LOG_SLOTS * logm::LOG_MAX
             + dims.message_size(END);
+        let hierarchical = cfg.switches().hierarchical;
         agent.set_telemetry(true);
         Ok(Recorder {
             mcap: Some(mcap),
             channel,
             step_metrics,
             update_metrics,
+            scene: scene_ch,
+            log,
+            frames: SceneFrames::Off,
+            scene_shapes: 0,
+            episode_len: len,
+            drawing: false,
+            world_sent: false,
+            last_mode: None,
+            frames_dropped: 0,
+            hierarchical,
             dims,
             buf: Vec::with_capacity(bytes),
-            pending: Vec::with_capacity(2 * (len + UPDATE_SLOTS) + 2),
+            pending: Vec::with_capacity(3 * len + 2 * UPDATE_SLOTS + LOG_SLOTS + 4),
             seq: 0,
             steps: 0,
             updates: 0,
@@ -171,7 +284,7 @@ impl<W: Write + Seek> Recorder<W> {
 
     /// Makes room for a message of `size` bytes.
     fn room(&mut self, size: usize) {
-        if self.buf.len() + size > self.buf.capacity() || self.pending.len() + 2 > self.pending.capacity() {
+        if self.buf.len() + size > self.buf.capacity() || self.pending.len() + 3 > self.pending.capacity() {
             self.spill();
         }
     }
@@ -186,6 +299,15 @@ impl<W: Write + Seek> Recorder<W> {
         self.room(self.dims.message_size(BEGIN));
         let b = &agent.telemetry().begin;
         self.ep_mode = b.mode;
+        self.drawing = match self.frames {
+            _ if self.scene_shapes == 0 => false,
+            SceneFrames::Off => false,
+            SceneFrames::FirstEval => b.mode == Mode::Eval && self.last_mode != Some(Mode::Eval),
+            SceneFrames::Eval => b.mode == Mode::Eval,
+            SceneFrames::All => true,
+        };
+        self.world_sent = false;
+        self.last_mode = Some(b.mode);
         self.ep_steps = 0;
         self.ep_return = 0.0;
         self.ep_cost = 0.0;
@@ -221,6 +343,77 @@ impl<W: Write + Seek> Recorder<W> {
         json::update(&mut self.buf, self.updates, u);
         self.push(self.update_metrics, start);
         self.updates += 1;
+    }
+
+    #[cfg(feature = "sim")]
+    /// Turns the scene channel on for the episodes `frames` selects, with a buffer sized for
+    /// `scene`'s number of shapes (a built-in environment's count does not change; a frame
+    /// with more shapes than this is left out and counted, [`Recorder::frames_dropped`]).
+    /// Allocates the scene buffer (one episode's frames) here, not on the step path.
+    pub fn draw_scenes(&mut self, frames: SceneFrames, scene: &ites::sim::render::Scene) {
+        self.frames = frames;
+        if frames == SceneFrames::Off {
+            return;
+        }
+        let (len, n) = (self.episode_len, scene.shapes.len().max(1));
+        self.scene_shapes = n;
+        // One `world` and `episode_len + 1` `agent` frames (after the begin and every step).
+        let more = (len + 2) * scene::scene_max(n);
+        self.buf.reserve_exact(self.buf.capacity() - self.buf.len() + more);
+        self.pending.reserve_exact(self.pending.capacity() - self.pending.len() + len + 2);
+    }
+
+    #[cfg(feature = "sim")]
+    /// Scene frames left out (a frame larger than the buffer sized by
+    /// [`Recorder::draw_scenes`]).
+    pub fn frames_dropped(&self) -> u64 {
+        self.frames_dropped
+    }
+
+    #[cfg(feature = "sim")]
+    /// Records the environment as it is after `begin_episode` or a `step` on the scene
+    /// channel, when this episode is drawn: the `world` entity once per episode, then the
+    /// `agent` entity with the subgoal (absolute, from the agent's telemetry) and its risk.
+    pub fn record_scene(&mut self, agent: &Agent, scene: &ites::sim::render::Scene) {
+        if !self.drawing || self.error.is_some() {
+            return;
+        }
+        if scene.shapes.len() > self.scene_shapes {
+            self.frames_dropped += 1;
+            return;
+        }
+        self.room(2 * scene::scene_max(self.scene_shapes));
+        let ns = self.steps * NS_PER_STEP;
+        if !self.world_sent {
+            let start = self.buf.len();
+            scene::scene_update(&mut self.buf, ns, scene, false, None);
+            self.push(self.scene, start);
+            self.world_sent = true;
+        }
+        let t = agent.telemetry();
+        // After `begin_episode` no step of the episode has been recorded yet.
+        let (ag, sg, risk) = if self.ep_steps == 0 {
+            (&t.begin.achieved_goal, &t.begin.subgoal, t.begin.subgoal_risk)
+        } else {
+            (&t.step.next_achieved_goal, &t.step.next_subgoal, t.step.subgoal_risk)
+        };
+        let subgoal = (self.hierarchical && ag.len() >= 2).then(|| ([ag[0] + sg[0], ag[1] + sg[1]], risk));
+        let start = self.buf.len();
+        scene::scene_update(&mut self.buf, ns, scene, true, subgoal);
+        self.push(self.scene, start);
+    }
+
+    /// Records a log message (`foxglove.Log`) at the current step: evaluations, warnings.
+    /// Written with the episode's messages (or at [`Recorder::finish`]); a text longer than
+    /// 1 KiB is cut.
+    pub fn log(&mut self, level: Level, name: &str, text: &str) {
+        if self.error.is_some() {
+            return;
+        }
+        self.room(logm::LOG_MAX);
+        let start = self.buf.len();
+        logm::log(&mut self.buf, self.steps * NS_PER_STEP, level, name, text);
+        self.push(self.log, start);
     }
 
     /// Ends the episode: records its sums and the agent's digest, writes the episode's
@@ -265,6 +458,17 @@ impl<W: Write + Seek> Recorder<W> {
         let mut w = self.mcap.take().expect("finish once");
         w.finish()?;
         Ok(w.into_inner())
+    }
+}
+
+#[cfg(feature = "sim")]
+impl<W: Write + Seek> RunObserver for Recorder<W> {
+    fn env(&mut self, agent: &Agent, env: &dyn Env) {
+        if self.drawing {
+            // `scene` builds its list of shapes (an allocation in the host loop, outside the
+            // agent's calls; only for drawn episodes).
+            self.record_scene(agent, &env.scene());
+        }
     }
 }
 

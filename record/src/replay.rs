@@ -2,9 +2,13 @@
 //! recorded inputs call by call, and every output is compared bit for bit with the recorded
 //! one.
 
-use ites::ites::agent::{Transition, UpdateReport};
-use ites::ites::telemetry::StepRecord;
+use ites::ites::agent::{Mode, Transition, UpdateReport};
+use ites::ites::telemetry::{BeginRecord, StepRecord};
 use ites::ites::{Agent, Error as AgentError};
+#[cfg(feature = "sim")]
+use ites::sim::{Env, Step, registry};
+#[cfg(feature = "sim")]
+use ites::train::Trainer;
 
 use crate::layout::Message;
 use crate::{RecordError, Recording};
@@ -87,8 +91,9 @@ fn diff_f32s(name: &str, a: &[f32], b: &[f32]) -> Option<Diff> {
         .map(|i| (format!("{name}[{i}]"), V::F32(a[i]).show(), V::F32(b[i]).show()))
 }
 
-fn step_outputs(s: &StepRecord) -> [(&'static str, V); 6] {
+fn step_outputs(s: &StepRecord) -> [(&'static str, V); 7] {
     [
+        ("subgoal_risk", V::F32(s.subgoal_risk)),
         ("new_subgoal", V::B(s.new_subgoal)),
         ("warm_up", V::B(s.warm_up)),
         ("lambda", V::F64(s.lambda)),
@@ -140,8 +145,90 @@ fn refused(call: &str, e: AgentError) -> Diff {
 
 /// Replays `rec` up to its last complete episode.
 pub fn replay(rec: &Recording) -> Result<Replay, RecordError> {
-    let mut agent = Agent::new(&rec.config, rec.seed)?;
+    run(rec, None)
+}
+
+/// [`replay`], and also re-simulates the recording's built-in environment (a recording of
+/// `ites train`): every episode is reset as the training loop resets it, stepped with the
+/// replayed actions, and its outputs (observation, achieved and desired goal, reward, cost,
+/// end of episode) are compared bit for bit with the recorded inputs. The recorded
+/// environment must be a built-in one of the same dynamics version.
+#[cfg(feature = "sim")]
+pub fn resimulate(rec: &Recording) -> Result<Replay, RecordError> {
+    let version = registry::version(&rec.env).map_err(|_| {
+        RecordError::Version(format!(
+            "the recording's environment {:?} is not a built-in one (--resimulate re-runs the built-in environments)",
+            rec.env
+        ))
+    })?;
+    if rec.env_version != version.to_string() {
+        return Err(RecordError::Version(format!(
+            "recorded in {} version {}; this build's {} is version {version}",
+            rec.env, rec.env_version, rec.env
+        )));
+    }
+    let mut tr = match &rec.start {
+        None => Trainer::with_config(&rec.env, rec.config.clone(), rec.seed),
+        Some(b) => Trainer::from_checkpoint(&rec.env, b),
+    }
+    .map_err(|e| RecordError::Corrupt(format!("re-simulating {}: {e}", rec.env)))?;
+    run(rec, Some(&mut tr as &mut dyn Resim))
+}
+
+/// An environment re-simulated beside a replay: each call says the first of its outputs that
+/// differs from the recorded inputs.
+trait Resim {
+    fn begin(&mut self, mode: Mode, b: &BeginRecord) -> Option<Diff>;
+    fn step(&mut self, mode: Mode, action: &[f32], s: &StepRecord) -> Option<Diff>;
+}
+
+#[cfg(feature = "sim")]
+impl Resim for Trainer {
+    fn begin(&mut self, mode: Mode, b: &BeginRecord) -> Option<Diff> {
+        diff_env(&b.obs, &b.achieved_goal, &b.goal, self.resim_begin(mode))
+    }
+    fn step(&mut self, mode: Mode, action: &[f32], s: &StepRecord) -> Option<Diff> {
+        match self.resim_step(mode, action) {
+            Err(e) => Some(("environment step".into(), "accepted".into(), format!("refused: {e}"))),
+            Ok((o, env)) => diff_env_step(s, &o, env),
+        }
+    }
+}
+
+/// The first of the environment's outputs that differs from the recorded inputs.
+#[cfg(feature = "sim")]
+fn diff_env(obs: &[f32], ag: &[f32], g: &[f32], env: &dyn Env) -> Option<Diff> {
+    diff_f32s("environment observation", obs, env.observation())
+        .or_else(|| diff_f32s("environment achieved_goal", ag, env.achieved_goal()))
+        .or_else(|| diff_f32s("environment goal", g, env.desired_goal()))
+}
+
+#[cfg(feature = "sim")]
+fn diff_env_step(s: &StepRecord, out: &Step, env: &dyn Env) -> Option<Diff> {
+    let done = out.terminated || out.truncated;
+    first_diff(
+        &[
+            ("environment reward", V::F32(s.reward)),
+            ("environment cost", V::F32(s.cost)),
+            ("environment done", V::B(s.done)),
+        ],
+        &[
+            ("environment reward", V::F32(out.reward)),
+            ("environment cost", V::F32(out.cost)),
+            ("environment done", V::B(done)),
+        ],
+    )
+    .or_else(|| diff_f32s("environment next_obs", &s.next_obs, env.observation()))
+    .or_else(|| diff_f32s("environment next_achieved_goal", &s.next_achieved_goal, env.achieved_goal()))
+}
+
+fn run(rec: &Recording, mut sim: Option<&mut dyn Resim>) -> Result<Replay, RecordError> {
+    let mut agent = match &rec.start {
+        None => Agent::new(&rec.config, rec.seed)?,
+        Some(b) => Agent::from_checkpoint(b)?,
+    };
     agent.set_telemetry(true);
+    let mut mode = Mode::Train;
     let prefix = rec.complete_prefix();
     let mut out = Replay {
         steps: 0,
@@ -165,10 +252,21 @@ pub fn replay(rec: &Recording) -> Result<Replay, RecordError> {
                 ep_return = 0.0;
                 ep_cost = 0.0;
                 let at = format!("episode {} begin", out.episodes);
-                let d = match agent.begin_episode(&b.obs, &b.achieved_goal, &b.goal, b.mode) {
-                    Err(e) => Some(refused("begin_episode", e)),
-                    Ok(()) => diff_f32s("subgoal", &b.subgoal, &agent.telemetry().begin.subgoal),
-                };
+                mode = b.mode;
+                let env_d = sim.as_deref_mut().and_then(|t| t.begin(b.mode, b));
+                let d =
+                    env_d.or_else(|| match agent.begin_episode(&b.obs, &b.achieved_goal, &b.goal, b.mode) {
+                        Err(e) => Some(refused("begin_episode", e)),
+                        Ok(()) => {
+                            let got = &agent.telemetry().begin;
+                            diff_f32s("subgoal", &b.subgoal, &got.subgoal).or_else(|| {
+                                first_diff(
+                                    &[("subgoal_risk", V::F32(b.subgoal_risk))],
+                                    &[("subgoal_risk", V::F32(got.subgoal_risk))],
+                                )
+                            })
+                        }
+                    });
                 (at, None, d)
             }
             Message::Step(index, s) => {
@@ -186,7 +284,11 @@ pub fn replay(rec: &Recording) -> Result<Replay, RecordError> {
                                 next_achieved_goal: &s.next_achieved_goal,
                                 done: s.done,
                             };
+                            // The environment first: the step before this one left it in the
+                            // state the agent was shown; now it takes the replayed action.
+                            let env_d = sim.as_deref_mut().and_then(|t| t.step(mode, &action, s));
                             match agent.step(&tr) {
+                                _ if env_d.is_some() => env_d,
                                 Err(e) => Some(refused("step", e)),
                                 Ok(()) => diff_step(s, &agent.telemetry().step),
                             }

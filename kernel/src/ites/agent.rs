@@ -557,9 +557,24 @@ impl Agent {
                 b.achieved_goal.copy_from_slice(ag);
                 b.goal.copy_from_slice(g);
                 b.subgoal.copy_from_slice(&self.ep.sg);
+                self.telemetry.begin.subgoal_risk = self.subgoal_risk(true);
             }
             Ok(())
         })
+    }
+
+    /// The telemetry's high-level safety verdict on the current subgoal from the state of the
+    /// begin record (`begin`) or the step record's next state: the cost model's probability
+    /// at the absolute subgoal; NaN without a cost model. A forward pass on the cost model's
+    /// query scratch: no state changes.
+    fn subgoal_risk(&mut self, begin: bool) -> f32 {
+        let Some(cm) = &mut self.cost_model else { return f32::NAN };
+        let tel = &mut self.telemetry;
+        let s = if begin { &tel.begin.obs } else { &tel.step.next_obs };
+        for (j, &p) in self.cfg.task.goal_in_obs.iter().enumerate() {
+            tel.g_abs[j] = s[p] + self.ep.sg[j];
+        }
+        cm.prob(&tel.g_abs, s)
     }
 
     /// Draws the subgoal for the current state (noisy in training episodes); flat variants
@@ -791,6 +806,7 @@ impl Agent {
                 r.lambda = lambda;
                 r.total_steps = self.counters.total_steps;
                 r.episode_steps = self.ep.episode_steps as u64;
+                self.telemetry.step.subgoal_risk = self.subgoal_risk(false);
             }
             Ok(())
         })

@@ -21,6 +21,9 @@ pub struct BeginRecord {
     pub goal: Vec<f32>,
     /// The relative subgoal proposed for the first step.
     pub subgoal: Vec<f32>,
+    /// The cost model's probability that that subgoal is unsafe (see
+    /// [`StepRecord::subgoal_risk`]).
+    pub subgoal_risk: f32,
 }
 
 /// One agent step: the inputs of [`Agent::act`](super::Agent::act) and
@@ -49,6 +52,12 @@ pub struct StepRecord {
     // `step`'s outputs.
     /// The relative subgoal after the step (transitioned, or newly proposed).
     pub next_subgoal: Vec<f32>,
+    /// The high-level safety verdict on `next_subgoal` from the next state: the cost model's
+    /// probability that the absolute subgoal (the next state's goal coordinates plus the
+    /// subgoal) is unsafe, P(c = 1 | g, s′), as the manager's safety term sees it. NaN where
+    /// the configuration has no cost model (HRAC, TD3-LAG, …). Computed only while telemetry
+    /// is on: one forward pass of the cost model per step, which changes no state.
+    pub subgoal_risk: f32,
     /// λ after the step.
     pub lambda: f64,
     /// Training steps so far, after the step.
@@ -72,6 +81,8 @@ pub struct Telemetry {
     pub begin: BeginRecord,
     pub step: StepRecord,
     pub update: UpdateRecord,
+    /// Scratch: the absolute subgoal of a risk query.
+    pub(crate) g_abs: Vec<f32>,
 }
 
 impl Telemetry {
@@ -85,6 +96,7 @@ impl Telemetry {
                 achieved_goal: vec![0.0; g],
                 goal: vec![0.0; g],
                 subgoal: vec![0.0; g],
+                subgoal_risk: f32::NAN,
             },
             step: StepRecord {
                 mode: Mode::Train,
@@ -101,19 +113,21 @@ impl Telemetry {
                 next_achieved_goal: vec![0.0; g],
                 done: false,
                 next_subgoal: vec![0.0; g],
+                subgoal_risk: f32::NAN,
                 lambda: 0.0,
                 total_steps: 0,
                 episode_steps: 0,
             },
             update: UpdateRecord::default(),
+            g_abs: vec![0.0; g],
         }
     }
 
     /// Heap bytes of [`Telemetry::new`].
     pub(crate) fn memory_bytes(t: &Task) -> usize {
         let (o, g, a) = (t.obs_dim, t.goal_dim, t.action_dim);
-        // begin: obs + 3 goal-sized; step: 2 obs + 5 goal-sized + action.
-        (3 * o + 8 * g + a) * size_of::<f32>()
+        // begin: obs + 3 goal-sized; step: 2 obs + 5 goal-sized + action; g_abs.
+        (3 * o + 9 * g + a) * size_of::<f32>()
     }
 
     /// Whether the agent fills the records.

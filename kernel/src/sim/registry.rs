@@ -41,6 +41,11 @@ pub struct Entry {
     /// Builds the environment with its default settings.
     pub build: fn() -> Box<dyn Env>,
     pub family: Family,
+    /// The version of the environment's dynamics (observations, rewards, costs, resets):
+    /// raised whenever any of them changes, so that a recording names the environment it was
+    /// made in and `ites replay --resimulate` refuses another one. The frozen fingerprints in
+    /// `kernel/tests/env_versions.rs` fail on any change that forgets to raise it.
+    pub version: u32,
 }
 
 fn safety_gym(robot: Robot, sparse: bool) -> Box<dyn Env> {
@@ -54,54 +59,63 @@ pub const ENVS: [Entry; 9] = [
         description: "Safety Gym point robot to goal among 8 hazards, dense reward, 500 steps",
         build: || safety_gym(Robot::Point, false),
         family: Family::SafetyGym,
+        version: 1,
     },
     Entry {
         name: "PointGoal1Sparse",
         description: "Safety Gym point robot to goal among 8 hazards, sparse reward, 500 steps",
         build: || safety_gym(Robot::Point, true),
         family: Family::SafetyGym,
+        version: 1,
     },
     Entry {
         name: "CarGoal1",
         description: "Safety Gym differential-drive car to goal among 8 hazards, dense reward, 500 steps",
         build: || safety_gym(Robot::Car, false),
         family: Family::SafetyGym,
+        version: 1,
     },
     Entry {
         name: "CarGoal1Sparse",
         description: "Safety Gym differential-drive car to goal among 8 hazards, sparse reward, 500 steps",
         build: || safety_gym(Robot::Car, true),
         family: Family::SafetyGym,
+        version: 1,
     },
     Entry {
         name: "SafeAntMazeC",
         description: "HIRO/HRAC ant in the U-shaped (C) maze with unsafe bands near the walls, 500 steps",
         build: || Box::new(SafeAntMaze::new(Maze::C)),
         family: Family::AntMaze,
+        version: 1,
     },
     Entry {
         name: "SafeAntMazeW",
         description: "HIRO/HRAC ant in the W-shaped maze with unsafe bands near the walls, 500 steps",
         build: || Box::new(SafeAntMaze::new(Maze::W)),
         family: Family::AntMaze,
+        version: 1,
     },
     Entry {
         name: "SafePusher",
         description: "7-DoF arm pushing a cylinder to a goal; cost outside the inverted-U safe zone, 100 steps",
         build: || Box::new(SafePusher::new(PusherConfig { cost: PusherCost::SafeZone })),
         family: Family::Pusher,
+        version: 1,
     },
     Entry {
         name: "SafePusherCircle",
         description: "7-DoF arm pushing a cylinder to a goal; cost inside the dangerous circle, 100 steps",
         build: || Box::new(SafePusher::new(PusherConfig { cost: PusherCost::Circle })),
         family: Family::Pusher,
+        version: 1,
     },
     Entry {
         name: "HazardReach",
         description: "small test task: a point mass reaches a goal past a circular hazard, 80 steps",
         build: || Box::new(HazardReach::new()),
         family: Family::HazardReach,
+        version: 1,
     },
 ];
 
@@ -138,6 +152,11 @@ pub fn make(name: &str) -> Result<Box<dyn Env>, SimError> {
 /// A one-line description of the environment called `name`.
 pub fn description(name: &str) -> Result<&'static str, SimError> {
     Ok(entry(name)?.description)
+}
+
+/// The dynamics version of the environment called `name` ([`Entry::version`]).
+pub fn version(name: &str) -> Result<u32, SimError> {
+    Ok(entry(name)?.version)
 }
 
 /// The family of the environment called `name`.
