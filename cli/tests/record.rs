@@ -65,7 +65,10 @@ fn a_recorded_run_replays_identically_and_inspects() {
 
     let (code, again, err) = run(&["replay", "--resimulate"], file);
     assert_eq!(code, 0, "{again}{err}");
-    assert!(again.starts_with(out.trim_end()) && again.contains("(environment HazardReach v1 re-simulated)"), "{again}");
+    assert!(
+        again.starts_with(out.trim_end()) && again.contains("(environment HazardReach v1 re-simulated)"),
+        "{again}"
+    );
 
     let (code, out, err) = run(&["inspect"], file);
     assert_eq!(code, 0, "{err}");
