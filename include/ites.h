@@ -825,7 +825,9 @@ ites_status ites_agent_create_in(const struct ites_config *config,
 
 /**
  * Frees an agent (NULL is allowed and does nothing). A poisoned agent can be freed. For an
- * agent created in a caller block, the block may be reused or freed after this returns.
+ * agent created in a caller block, the block may be reused or freed after this returns. An
+ * open recorder is closed first (`ites_agent_recorder_close`; its status is lost: close it
+ * yourself to see it).
  *
  * # Safety
  * `agent` is NULL or a live agent handle, not used again afterwards.
@@ -1018,7 +1020,8 @@ ites_status ites_agent_save_checkpoint_file(const struct ites_agent *agent, cons
  * (mid-episode included). Every check runs before anything changes, so on any error the
  * agent is as it was: `ITES_BAD_CHECKPOINT` (not a checkpoint, truncated, a CRC mismatch,
  * contents that do not fit), `ITES_VERSION_MISMATCH` (another major version of the format),
- * `ITES_WRONG_KIND` (a policy file), `ITES_BAD_STATE` (a sliced update is unfinished).
+ * `ITES_WRONG_KIND` (a policy file), `ITES_BAD_STATE` (a sliced update is unfinished, or a
+ * recorder is open: `ites_agent_recorder_open`).
  * Loading allocates only short-lived temporaries (the configuration's text, parsed).
  *
  * # Safety
@@ -1344,6 +1347,74 @@ ites_status ites_env_achieved_goal(const struct ites_env *env, float *out, size_
  * `env` is a live environment handle; `out` names `len` writable floats.
  */
 ites_status ites_env_desired_goal(const struct ites_env *env, float *out, size_t len);
+
+/**
+ * Starts recording `agent` into the MCAP file `path` (created, or truncated if it exists):
+ * from now until `ites_agent_recorder_close` (or `ites_agent_free`), every successful
+ * `ites_agent_begin_episode`, `ites_agent_act` with its `ites_agent_step`,
+ * `ites_agent_update` and `ites_agent_update_slice` is recorded with its inputs and
+ * outputs, and `ites replay FILE` re-runs the file bit for bit. `env_name` and
+ * `env_version` (UTF-8, free text; may be empty) name the host's environment in the file's
+ * metadata.
+ *
+ * Replay starts from the agent as it is now: a new agent (made by `ites_agent_create` or
+ * `ites_agent_create_in` and given no episode call or checkpoint yet) is rebuilt from its
+ * configuration and seed; any other agent's checkpoint is embedded in the file (it takes
+ * `ites_agent_checkpoint_size` bytes there, and opening builds it in memory and a copy of
+ * the agent from it, to check it). So the agent must be checkpointable: a policy agent, an
+ * unfinished sliced update and an `act` waiting for its `step` are `ITES_BAD_STATE`, and so
+ * is an open recorder. A file that cannot be created or written is `ITES_IO_ERROR` (the
+ * message names the path and the reason), and the agent is as it was. NULL arguments are
+ * `ITES_NULL_ARGUMENT`; a name or version that is not UTF-8 is `ITES_INVALID_ARGUMENT`.
+ *
+ * Opening allocates the recorder's buffers (one episode's messages) and writes and flushes
+ * the file's header and metadata (blocking file I/O).
+ *
+ * # Safety
+ * `agent` is a live agent handle; `path`, `env_name` and `env_version` are NUL-terminated
+ * strings.
+ */
+ites_status ites_agent_recorder_open(struct ites_agent *agent,
+                                     const char *path,
+                                     const char *env_name,
+                                     const char *env_version);
+
+/**
+ * Ends the recorded episode now, with the host's `success` (kept in the file for viewers;
+ * replay does not check it), and writes and flushes its messages. Call it after the episode's
+ * last `ites_agent_step` and, for a training episode, after its update (an update recorded
+ * after the end is counted with the next episode). Without this call an episode ends with
+ * success false at the next `ites_agent_begin_episode` or at close. No episode recorded and
+ * not yet ended, or no recorder open: `ITES_BAD_STATE`. A failed write (now or earlier) is
+ * `ITES_IO_ERROR`; the recorder stays open and writes nothing more. Blocking file I/O; the
+ * MCAP writer allocates here (see `docs/c-api.md`, "Recording a run").
+ *
+ * # Safety
+ * `agent` is a live agent handle.
+ */
+ites_status ites_agent_recorder_end_episode(struct ites_agent *agent, bool success);
+
+/**
+ * Whether the recording is still being written: `ITES_OK`, or `ITES_IO_ERROR` once a write
+ * has failed (the message names the file and the reason; nothing is recorded after it).
+ * No recorder open: `ITES_BAD_STATE`. Changes nothing; does no I/O.
+ *
+ * # Safety
+ * `agent` is a live agent handle.
+ */
+ites_status ites_agent_recorder_status(const struct ites_agent *agent);
+
+/**
+ * Stops recording: ends the open episode (success false), writes the rest of the file and
+ * its summary, and closes it. The recorder is gone afterwards whatever the outcome; a write
+ * failure (now or earlier) is `ITES_IO_ERROR`. No recorder open: `ITES_BAD_STATE`. The agent
+ * goes on as before, and a new recorder may be opened on it. `ites_agent_free` closes an open
+ * recorder the same way. Blocking file I/O.
+ *
+ * # Safety
+ * `agent` is a live agent handle.
+ */
+ites_status ites_agent_recorder_close(struct ites_agent *agent);
 
 /**
  * A short description of a status (a static, NUL-terminated string; never NULL).

@@ -221,6 +221,22 @@ public:
         return p;
     }
 
+    /// Starts recording this agent into the MCAP file `path`: every episode call until
+    /// recorder_close() (or the destructor) is recorded, and `ites replay FILE` re-runs it bit
+    /// for bit (docs/c-api.md, "Recording a run").
+    void recorder_open(const std::string& path, const std::string& env_name, const std::string& env_version) {
+        check(ites_agent_recorder_open(h_, path.c_str(), env_name.c_str(), env_version.c_str()));
+    }
+
+    /// Ends the recorded episode with the host's success (after its update) and writes it.
+    void recorder_end_episode(bool success) { check(ites_agent_recorder_end_episode(h_, success)); }
+
+    /// Throws the recording's write failure, if one happened.
+    void recorder_status() const { check(ites_agent_recorder_status(h_)); }
+
+    /// Finishes and closes the recording (the recorder is gone even when this throws).
+    void recorder_close() { check(ites_agent_recorder_close(h_)); }
+
     /// The underlying handle (still owned by this object).
     ites_agent* get() const noexcept { return h_; }
 

@@ -4,7 +4,8 @@
 #    the run; elsewhere that one test says it was skipped);
 # 2. every crate's tests in the dev profile (our code at opt-level 2 with debug assertions,
 #    dependencies fully optimised): unit, property, gradient, learning, C/C++/MuJoCo hosts;
-# 3. every frozen-digest test again in an optimised build (profile `golden`), where it must
+# 3. recordings read by real readers (scripts/check-recordings.sh);
+# 4. every frozen-digest test again in an optimised build (profile `golden`), where it must
 #    reproduce the same bits as in the dev build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,4 +20,7 @@ if [[ -z "${ITES_MUJOCO_DIR:-}" ]]; then
   fi
 fi
 cargo test --workspace --all-targets
+# Recordings of every kind read by the official MCAP reader for Python, their JSON messages
+# validated against Foxglove's published schemas (installs both from PyPI and npm).
+bash scripts/check-recordings.sh target/debug/ites
 cargo test --profile golden -p ites-kernel --all-targets -- golden determinis frozen

@@ -1,6 +1,7 @@
 // Trains ITES on the built-in PointGoal1 through ites.hpp for a short budget and checks that
 // episodes run, costs come back, updates happen, errors arrive as ites::Error, and the RAII
-// handles behave (moves, replay with the same seed). Built with -std=c++17 -Werror and
+// handles behave (moves, replay with the same seed, checkpoints, and, given a folder, a
+// recording that the harness replays). Built with -std=c++17 -Werror and
 // ASan + UBSan (ffi/tests/c_programs.rs).
 #include <cmath>
 #include <cstdio>
@@ -87,7 +88,7 @@ Result train(uint64_t seed) {
 
 }  // namespace
 
-int main() {
+int main(int argc, char** argv) {
     CHECK(ites::version() == std::to_string(ITES_VERSION_MAJOR) + "." + std::to_string(ITES_VERSION_MINOR) + "." +
                                  std::to_string(ITES_VERSION_PATCH));
 
@@ -178,6 +179,49 @@ int main() {
             refused = e.status() == ITES_BAD_STATE;
         }
         CHECK(refused);
+    }
+    // A recording through the wrapper (into DIR/cpp.mcap when a folder is given; the
+    // harness replays it); a closed one is gone; a policy agent cannot be recorded.
+    if (argc > 1) {
+        ites::Env env("HazardReach", 6);
+        ites_config cfg = ites::default_config(ITES_PRESET_TINY, ITES_ALGO_ITES, env.task());
+        cfg.schedule.exploration_steps = env.spec().max_episode_steps;
+        ites::Agent agent(cfg, 6);
+        const std::string path = std::string(argv[1]) + "/cpp.mcap";
+        agent.recorder_open(path, "HazardReach", "ites_env_create seed 6");
+        std::vector<float> act(env.spec().action_dim);
+        for (int e = 0; e < 3; ++e) {
+            env.reset(ITES_MODE_TRAIN);
+            agent.begin_episode(env.observation(), env.achieved_goal(), env.goal(), ITES_MODE_TRAIN);
+            bool met = false;
+            for (bool done = false; !done;) {
+                agent.act(env.observation(), env.achieved_goal(), env.goal(), act);
+                auto s = env.step(act);
+                done = s.terminated || s.truncated;
+                met = met || s.goal_met;
+                agent.step(s.reward, s.cost, env.observation(), env.achieved_goal(), done);
+            }
+            agent.update();
+            if (e < 2) agent.recorder_end_episode(met);
+        }
+        agent.recorder_status();
+        agent.recorder_close();
+        bool refused = false;
+        try {
+            agent.recorder_status();
+        } catch (const ites::Error& e) {
+            refused = e.status() == ITES_BAD_STATE;
+        }
+        CHECK(refused);
+        refused = false;
+        try {
+            ites::Agent pilot = ites::Agent::from_policy(agent.policy());
+            pilot.recorder_open(std::string(argv[1]) + "/never.mcap", "HazardReach", "");
+        } catch (const ites::Error& e) {
+            refused = e.status() == ITES_BAD_STATE;
+        }
+        CHECK(refused);
+        std::printf("recorded digest %016llx\n", static_cast<unsigned long long>(agent.digest()));
     }
     std::printf("training cost %.0f; ffi_train.cpp: ok\n", a.cost);
     return 0;

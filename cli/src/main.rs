@@ -152,6 +152,19 @@ struct TrainArgs {
     /// evaluation episode of each evaluation), eval (every evaluation episode), all.
     #[arg(long, value_name = "WHICH", default_value = "first-eval", value_parser = parse_frames)]
     record_scene: ites_record::SceneFrames,
+    /// Which steps the recording's per-step metrics channel (`/ites/step`) has: drawn (those
+    /// of the episodes `--record-scene` draws) or all. The binary channel has every step and
+    /// `/ites/episode` every episode either way.
+    #[arg(long, value_name = "WHICH", default_value = "drawn", value_parser = parse_steps)]
+    record_steps: ites_record::StepMetrics,
+}
+
+fn parse_steps(s: &str) -> Result<ites_record::StepMetrics, String> {
+    match s {
+        "all" => Ok(ites_record::StepMetrics::All),
+        "drawn" => Ok(ites_record::StepMetrics::Drawn),
+        _ => Err(format!("`{s}`: one of drawn, all")),
+    }
 }
 
 fn parse_frames(s: &str) -> Result<ites_record::SceneFrames, String> {
@@ -507,7 +520,11 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let mut rec = match &a.record {
-        Some(path) => Some(record::open(path, &mut tr, &st.env, a.record_scene, a.resume.is_some())?),
+        Some(path) => {
+            let mut r = record::open(path, &mut tr, &st.env, a.record_scene, a.resume.is_some())?;
+            r.set_step_metrics(a.record_steps);
+            Some(r)
+        }
         None => None,
     };
     let steps = st.steps;
@@ -850,6 +867,7 @@ fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<Ev
         resume: None,
         record: None,
         record_scene: ites_record::SceneFrames::Off,
+        record_steps: ites_record::StepMetrics::All,
     };
     let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

@@ -115,7 +115,8 @@ fn a_failing_writer_is_the_recorders_error_not_the_agents() {
     let c = cfg(Algo::Ites);
     let mut agent = Agent::new(&c, 3).unwrap();
     let mut plain = Agent::new(&c, 3).unwrap();
-    let w = Full { inner: Cursor::new(Vec::new()), limit: 6000 };
+    // Room for the header, metadata and channels (about 9 KB), not for four episodes.
+    let w = Full { inner: Cursor::new(Vec::new()), limit: 14_000 };
     let mut rec = Recorder::new(w, &mut agent, "PointWorld", "test").unwrap();
     let mut env = PointWorld::new(30);
     let mut rng = Rng::stream(1, "test.env");

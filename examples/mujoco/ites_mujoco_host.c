@@ -1,6 +1,6 @@
 /* ites_mujoco_host: the ITES agent (libites) inside a MuJoCo 2.2 mj_step loop.
  *
- *   ites_mujoco_host MODEL.xml point|antmaze SEED EPISODES [STEPS_PER_EPISODE]
+ *   ites_mujoco_host MODEL.xml point|antmaze SEED EPISODES [STEPS_PER_EPISODE] [--record FILE]
  *
  * point   examples/mujoco/point_goal1.xml: the built-in PointGoal1 task (Safety Gym Goal1 with
  *         the ITES wrapper's conventions): 2 action repeats of 10 x 2 ms per agent step, 500
@@ -19,6 +19,12 @@
  * from a seeded xoshiro256** of this program. Prints one line per episode (return, cost,
  * success) and digests of the action stream and of the agent's weights, which are a function
  * of the seed: the same seed prints the same lines.
+ *
+ * --record FILE records the run (every agent call, docs/recording.md) into the MCAP file FILE
+ * through ites_agent_recorder_open; `ites replay FILE` then re-runs the agent on the recorded
+ * inputs and reports it identical. Each episode ends in the file after its update, with the
+ * episode's success; the environment is named after the task, its version is MuJoCo's and a
+ * hash of the model file.
  */
 #include <math.h>
 #include <stdint.h>
@@ -85,6 +91,18 @@ static uint64_t fnv1a(uint64_t h, const void *p, size_t n) {
 }
 
 static double dist2d(const double *a, const double *b) { return hypot(a[0] - b[0], a[1] - b[1]); }
+
+/* FNV-1a of a file's bytes (the recorded environment version names the model). */
+static uint64_t file_hash(const char *path) {
+    unsigned char buf[4096];
+    uint64_t h = 0xCBF29CE484222325ull;
+    size_t n;
+    FILE *f = fopen(path, "rb");
+    if (!f) die("cannot read the model file");
+    while ((n = fread(buf, 1, sizeof buf, f)) > 0) h = fnv1a(h, buf, n);
+    fclose(f);
+    return h;
+}
 
 static int sensor_adr(const mjModel *m, const char *name) {
     int id = mj_name2id(m, mjOBJ_SENSOR, name);
@@ -364,20 +382,31 @@ int main(int argc, char **argv) {
     ites_task it;
     ites_config cfg;
     ites_agent *agent = NULL;
-    int point, ep, episodes, max_steps = 500, i;
+    int point, ep, episodes, max_steps = 500, i, nargs = 0;
+    const char *args[5], *record = NULL; /* positional arguments; --record FILE */
     unsigned long long seed;
     uint64_t actions_digest = 0xCBF29CE484222325ull, weights = 0;
     float action[8], next_obs[30], next_ag[2];
 
-    if (argc < 5) {
-        fprintf(stderr, "usage: %s MODEL.xml point|antmaze SEED EPISODES [STEPS_PER_EPISODE]\n", argv[0]);
+    for (i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--record") == 0 && i + 1 < argc) {
+            record = argv[++i];
+        } else if (nargs < 5) {
+            args[nargs++] = argv[i];
+        } else {
+            nargs = 6; /* too many */
+        }
+    }
+    if (nargs < 4 || nargs > 5) {
+        fprintf(stderr, "usage: %s MODEL.xml point|antmaze SEED EPISODES [STEPS_PER_EPISODE] [--record FILE]\n",
+                argv[0]);
         return 2;
     }
-    point = strcmp(argv[2], "point") == 0;
-    if (!point && strcmp(argv[2], "antmaze") != 0) die("the task is `point` or `antmaze`");
-    seed = strtoull(argv[3], NULL, 10);
-    episodes = atoi(argv[4]);
-    if (argc > 5) max_steps = atoi(argv[5]);
+    point = strcmp(args[1], "point") == 0;
+    if (!point && strcmp(args[1], "antmaze") != 0) die("the task is `point` or `antmaze`");
+    seed = strtoull(args[2], NULL, 10);
+    episodes = atoi(args[3]);
+    if (nargs > 4) max_steps = atoi(args[4]);
 
     /* The header this program was compiled with must match the library it runs with. */
     if (mjVERSION_HEADER != mj_version()) {
@@ -387,14 +416,14 @@ int main(int argc, char **argv) {
     printf("mujoco %d, libites %s\n", mj_version(), ites_version());
 
     memset(&k, 0, sizeof k);
-    k.m = mj_loadXML(argv[1], NULL, err, sizeof err);
+    k.m = mj_loadXML(args[0], NULL, err, sizeof err);
     if (!k.m) {
-        fprintf(stderr, "mj_loadXML(%s): %s\n", argv[1], err);
+        fprintf(stderr, "mj_loadXML(%s): %s\n", args[0], err);
         return 1;
     }
     k.d = mj_makeData(k.m);
     rng_seed(&k.rng, seed);
-    printf("model %s: nq %d nv %d nu %d nsensordata %d, timestep %g, integrator %s\n", argv[1], k.m->nq, k.m->nv,
+    printf("model %s: nq %d nv %d nu %d nsensordata %d, timestep %g, integrator %s\n", args[0], k.m->nq, k.m->nv,
            k.m->nu, k.m->nsensordata, k.m->opt.timestep, k.m->opt.integrator == mjINT_RK4 ? "RK4" : "Euler");
 
     /* The task as the agent sees it: the host describes its own problem. */
@@ -446,6 +475,13 @@ int main(int argc, char **argv) {
     check(ites_config_default(ITES_PRESET_TINY, ITES_ALGO_ITES, &it, &cfg), "ites_config_default");
     cfg.schedule.exploration_steps = (uint32_t)max_steps; /* one warm-up episode */
     check(ites_agent_create(&cfg, seed, &agent), "ites_agent_create");
+    if (record) {
+        char version[64];
+        snprintf(version, sizeof version, "mujoco %d, model fnv1a %016llx", mj_version(),
+                 (unsigned long long)file_hash(args[0]));
+        check(ites_agent_recorder_open(agent, record, point ? "MuJoCo PointGoal1" : "MuJoCo SafeAntMazeC", version),
+              "ites_agent_recorder_open");
+    }
 
     for (ep = 0; ep < episodes; ep++) {
         ites_update_report rep;
@@ -480,6 +516,7 @@ int main(int argc, char **argv) {
         }
         rep.size = sizeof rep;
         check(ites_agent_update(agent, &rep), "update");
+        if (record) check(ites_agent_recorder_end_episode(agent, success != 0), "ites_agent_recorder_end_episode");
         printf("episode %d: steps %d return %.4f cost %.0f success %d goals %d | warm-up %d controller %u "
                "manager %u lambda %.3g\n",
                ep, steps, ret, cost, success, goals, (int)rep.warm_up, rep.controller_iterations,
@@ -489,6 +526,10 @@ int main(int argc, char **argv) {
     printf("actions digest %016llx weights digest %016llx\n", (unsigned long long)actions_digest,
            (unsigned long long)weights);
 
+    if (record) {
+        check(ites_agent_recorder_close(agent), "ites_agent_recorder_close");
+        printf("recording %s\n", record);
+    }
     ites_agent_free(agent);
     mj_deleteData(k.d);
     mj_deleteModel(k.m);

@@ -9,6 +9,7 @@ use kernel::ites::{Agent, Mode, Transition, UpdateReport};
 use crate::abi_enum::{KernelEnum, abi_enum, decode};
 use crate::alloc::{self, ArenaScope, RegisterError};
 use crate::config::{ites_config, read_config};
+use crate::record::Recording;
 use crate::status::{Fail, Handle, fail, guard, ites_status, ites_status::*, with_handle, with_handle_ref};
 use crate::util::{check_size, check_size_mut, floats, floats_mut, write_out};
 
@@ -20,6 +21,33 @@ pub struct ites_agent {
     pub(crate) poisoned: Cell<bool>,
     /// The caller block's registry slot and the bytes used from it (`ites_agent_create_in`).
     pub(crate) block: Option<(usize, usize)>,
+    /// The open recorder (`ites_agent_recorder_open`); on the heap, also for an agent in a
+    /// caller block.
+    pub(crate) recording: Option<Box<Recording>>,
+    /// Made by `ites_agent_create(_in)` and not yet given an episode call or a checkpoint: a
+    /// recording of it starts without a checkpoint (replay rebuilds the agent from its
+    /// configuration and seed).
+    pub(crate) fresh: bool,
+    /// A successful `act` waits for its `step` (a recording cannot start between the two).
+    pub(crate) awaiting_step: bool,
+    /// An episode is running: begun, and no step with `done` since (a recording that opens now
+    /// ends it at the next `begin_episode`).
+    pub(crate) in_episode: bool,
+}
+
+impl ites_agent {
+    /// A handle for `agent`; `fresh`: a new agent of a configuration and seed.
+    pub(crate) fn new(agent: Agent, fresh: bool) -> ites_agent {
+        ites_agent {
+            agent,
+            poisoned: Cell::new(false),
+            block: None,
+            recording: None,
+            fresh,
+            awaiting_step: false,
+            in_episode: false,
+        }
+    }
 }
 
 impl Handle for ites_agent {
@@ -195,7 +223,7 @@ pub unsafe extern "C" fn ites_agent_create(
         // SAFETY: caller's contract.
         let cfg = unsafe { read_config(config)? };
         let agent = Agent::new(&cfg, seed)?;
-        let h = Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None });
+        let h = Box::new(ites_agent::new(agent, true));
         // SAFETY: checked non-NULL; writable by contract.
         unsafe { write_out(out, Box::into_raw(h), "out") }
     })
@@ -235,7 +263,7 @@ pub unsafe extern "C" fn ites_agent_create_in(
         let enough = alloc::arena_bytes_for(lower) + ITES_BLOCK_ALIGN;
         let sizes = BlockSizes { lower, enough, query: "ites_agent_memory_size" };
         // SAFETY: caller's contract.
-        unsafe { create_in_block(block, block_len, sizes, out, || Agent::new_reserved(&cfg, seed)) }
+        unsafe { create_in_block(block, block_len, sizes, true, out, || Agent::new_reserved(&cfg, seed)) }
     })
 }
 
@@ -251,7 +279,8 @@ pub(crate) struct BlockSizes {
 /// registers `[block, block + block_len)`, runs `build` while the calling thread's
 /// allocations come from the block, and writes the handle to `*out`. The caller has checked
 /// `block` and `out` for NULL and done, before the arena is active, every step whose heap
-/// temporaries should not use block space.
+/// temporaries should not use block space. `fresh`: the agent is new (made from a
+/// configuration and seed, not from a file).
 ///
 /// # Safety
 /// `block` points to `block_len` writable bytes; `out` to a writable `ites_agent*`.
@@ -259,6 +288,7 @@ pub(crate) unsafe fn create_in_block(
     block: *mut c_void,
     block_len: usize,
     sizes: BlockSizes,
+    fresh: bool,
     out: *mut *mut ites_agent,
     build: impl FnOnce() -> Result<Agent, kernel::ites::Error>,
 ) -> Result<(), Fail> {
@@ -291,9 +321,7 @@ pub(crate) unsafe fn create_in_block(
     let _ = std::thread::current();
     let (made, used) = {
         let scope = ArenaScope::enter(base, block_len);
-        let made = crate::status::catch(|| {
-            build().map(|agent| Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None }))
-        });
+        let made = crate::status::catch(|| build().map(|agent| Box::new(ites_agent::new(agent, fresh))));
         (made, scope.used())
     };
     let made = match made {
@@ -333,7 +361,9 @@ pub(crate) unsafe fn create_in_block(
 }
 
 /// Frees an agent (NULL is allowed and does nothing). A poisoned agent can be freed. For an
-/// agent created in a caller block, the block may be reused or freed after this returns.
+/// agent created in a caller block, the block may be reused or freed after this returns. An
+/// open recorder is closed first (`ites_agent_recorder_close`; its status is lost: close it
+/// yourself to see it).
 ///
 /// # Safety
 /// `agent` is NULL or a live agent handle, not used again afterwards.
@@ -344,8 +374,17 @@ pub unsafe extern "C" fn ites_agent_free(agent: *mut ites_agent) {
     }
     let _ = crate::status::catch(|| {
         // SAFETY: a live handle from `Box::into_raw` by the caller's contract.
-        let h = unsafe { Box::from_raw(agent) };
+        let mut h = unsafe { Box::from_raw(agent) };
         let block = h.block;
+        // An open recorder is finished as by `ites_agent_recorder_close` (an agent that
+        // panicked is not asked for the episode end's digest); errors have nowhere to go.
+        if let Some(r) = h.recording.take() {
+            if h.poisoned.get() {
+                r.abandon();
+            } else {
+                let _ = r.finish(&h.agent);
+            }
+        }
         drop(h);
         if let Some((slot, _)) = block {
             alloc::unregister(slot);
@@ -387,7 +426,14 @@ pub unsafe extern "C" fn ites_agent_begin_episode(
             let ag = floats(achieved_goal, achieved_goal_len, "achieved_goal")?;
             let g = floats(goal, goal_len, "goal")?;
             let mode = decode::<ites_mode>("mode", mode, ITES_INVALID_ARGUMENT)?.to_kernel();
-            Ok(h.agent.begin_episode(obs, ag, g, mode)?)
+            h.agent.begin_episode(obs, ag, g, mode)?;
+            h.fresh = false;
+            h.awaiting_step = false;
+            h.in_episode = true;
+            if let Some(r) = h.recording.as_deref_mut() {
+                r.begin(&h.agent);
+            }
+            Ok(())
         })
     }
 }
@@ -421,6 +467,9 @@ pub unsafe extern "C" fn ites_agent_act(
             let action = floats_mut(action, action_len, "action")?;
             let info = if info.is_null() { None } else { Some(check_size_mut(info, "info")?) };
             let r = h.agent.act(obs, ag, g, action)?;
+            // Recorded with the step that follows.
+            h.fresh = false;
+            h.awaiting_step = true;
             if let Some(i) = info {
                 i.new_subgoal = r.new_subgoal;
                 i.warm_up = r.warm_up;
@@ -447,13 +496,20 @@ pub unsafe extern "C" fn ites_agent_step(
             let next_obs = floats(t.next_obs, t.next_obs_len, "transition->next_obs")?;
             let next_ag =
                 floats(t.next_achieved_goal, t.next_achieved_goal_len, "transition->next_achieved_goal")?;
-            Ok(h.agent.step(&Transition {
+            h.agent.step(&Transition {
                 reward: t.reward,
                 cost: t.cost,
                 next_obs,
                 next_achieved_goal: next_ag,
                 done: t.done != 0,
-            })?)
+            })?;
+            h.fresh = false;
+            h.awaiting_step = false;
+            h.in_episode = t.done == 0;
+            if let Some(r) = h.recording.as_deref_mut() {
+                r.step(&h.agent);
+            }
+            Ok(())
         })
     }
 }
@@ -473,6 +529,10 @@ pub unsafe extern "C" fn ites_agent_update(
         with_handle(agent, |h| {
             let out = check_size_mut(report, "report")?;
             let r = h.agent.update()?;
+            h.fresh = false;
+            if let Some(rec) = h.recording.as_deref_mut() {
+                rec.update(&h.agent);
+            }
             *out = report_to_c(&r);
             Ok(())
         })
@@ -502,6 +562,10 @@ pub unsafe extern "C" fn ites_agent_update_slice(
         with_handle(agent, |h| {
             let out = check_size_mut(report, "report")?;
             let r = h.agent.update_slice(max_units)?;
+            h.fresh = false;
+            if let Some(rec) = h.recording.as_deref_mut() {
+                rec.update(&h.agent);
+            }
             *out = report_to_c(&r);
             Ok(())
         })

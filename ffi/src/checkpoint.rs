@@ -2,7 +2,6 @@
 //! creating agents from checkpoint and policy files (`docs/c-api.md`, "Checkpoints and
 //! policies"; the format is the kernel's, `docs/checkpoints.md`).
 
-use core::cell::Cell;
 use core::ffi::{CStr, c_char, c_void};
 use std::path::Path;
 
@@ -34,7 +33,7 @@ unsafe fn bytes_in<'a>(p: *const c_void, len: usize, what: &str) -> Result<&'a [
 ///
 /// # Safety
 /// `p` is NULL or a NUL-terminated string that stays valid for `'a`.
-unsafe fn path_arg<'a>(p: *const c_char, what: &str) -> Result<&'a Path, Fail> {
+pub(crate) unsafe fn path_arg<'a>(p: *const c_char, what: &str) -> Result<&'a Path, Fail> {
     if p.is_null() {
         return Err(fail!(ITES_NULL_ARGUMENT, "{what} is NULL"));
     }
@@ -63,12 +62,25 @@ fn check_out<T>(p: *mut T, what: &str) -> Result<(), Fail> {
     Ok(())
 }
 
+/// A checkpoint loaded into an agent while a recorder is open would make the recording
+/// impossible to replay: `ITES_BAD_STATE`.
+fn refuse_while_recording(h: &ites_agent) -> Result<(), Fail> {
+    if h.recording.is_some() {
+        return Err(fail!(
+            ITES_BAD_STATE,
+            "a recorder is open on this agent: a loaded checkpoint cannot be replayed (close it first)"
+        ));
+    }
+    Ok(())
+}
+
 /// Hands a new heap agent to the caller.
 ///
 /// # Safety
 /// `out` has passed [`check_out`] and is writable.
 unsafe fn hand_out(agent: Agent, out: *mut *mut ites_agent) -> Result<(), Fail> {
-    let h = Box::new(ites_agent { agent, poisoned: Cell::new(false), block: None });
+    // Not new: a recording of it embeds its checkpoint (replay cannot rebuild it from a seed).
+    let h = Box::new(ites_agent::new(agent, false));
     // SAFETY: checked non-NULL and aligned; writable by contract.
     unsafe { out.write(Box::into_raw(h)) };
     Ok(())
@@ -228,7 +240,8 @@ pub unsafe extern "C" fn ites_agent_save_checkpoint_file(
 /// (mid-episode included). Every check runs before anything changes, so on any error the
 /// agent is as it was: `ITES_BAD_CHECKPOINT` (not a checkpoint, truncated, a CRC mismatch,
 /// contents that do not fit), `ITES_VERSION_MISMATCH` (another major version of the format),
-/// `ITES_WRONG_KIND` (a policy file), `ITES_BAD_STATE` (a sliced update is unfinished).
+/// `ITES_WRONG_KIND` (a policy file), `ITES_BAD_STATE` (a sliced update is unfinished, or a
+/// recorder is open: `ites_agent_recorder_open`).
 /// Loading allocates only short-lived temporaries (the configuration's text, parsed).
 ///
 /// # Safety
@@ -243,7 +256,12 @@ pub unsafe extern "C" fn ites_agent_load_checkpoint(
     unsafe {
         with_handle(agent, |h| {
             let bytes = bytes_in(buf, len, "buf")?;
-            Ok(h.agent.load_checkpoint(bytes)?)
+            refuse_while_recording(h)?;
+            h.agent.load_checkpoint(bytes)?;
+            h.fresh = false;
+            h.awaiting_step = false;
+            h.in_episode = false;
+            Ok(())
         })
     }
 }
@@ -262,8 +280,13 @@ pub unsafe extern "C" fn ites_agent_load_checkpoint_file(
     unsafe {
         with_handle(agent, |h| {
             let path = path_arg(path, "path")?;
+            refuse_while_recording(h)?;
             let bytes = checkpoint::read(path)?;
-            Ok(h.agent.load_checkpoint(&bytes)?)
+            h.agent.load_checkpoint(&bytes)?;
+            h.fresh = false;
+            h.awaiting_step = false;
+            h.in_episode = false;
+            Ok(())
         })
     }
 }
@@ -367,7 +390,7 @@ pub unsafe extern "C" fn ites_agent_create_from_checkpoint_in(
         // The seed is the checkpoint's: loading overwrites every state the seed made.
         let build = || Agent::from_checkpoint_reserved(bytes);
         // SAFETY: caller's contract.
-        unsafe { create_in_block(block, block_len, sizes, out, build) }
+        unsafe { create_in_block(block, block_len, sizes, false, out, build) }
     })
 }
 
@@ -528,7 +551,7 @@ pub unsafe extern "C" fn ites_agent_create_from_policy_in(
         let sizes = policy_block_sizes(&cfg);
         let build = || Agent::from_policy_reserved(bytes);
         // SAFETY: caller's contract.
-        unsafe { create_in_block(block, block_len, sizes, out, build) }
+        unsafe { create_in_block(block, block_len, sizes, false, out, build) }
     })
 }
 

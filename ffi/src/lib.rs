@@ -29,6 +29,7 @@ mod alloc;
 mod checkpoint;
 mod config;
 mod env;
+mod record;
 mod status;
 mod util;
 
@@ -36,6 +37,7 @@ pub use agent::*;
 pub use checkpoint::*;
 pub use config::*;
 pub use env::*;
+pub use record::*;
 pub use status::{ITES_ERROR_MESSAGE_MAX, ites_last_error, ites_status, ites_status_str};
 
 /// Major version of this libites (checked against `Cargo.toml` by the tests).

@@ -1278,3 +1278,148 @@ fn policies_load_into_caller_blocks() {
         ites_agent_free(a);
     }
 }
+
+// --- Recordings ------------------------------------------------------------------------------
+
+fn recorder_open(a: *mut ites_agent, path: &std::path::Path) -> ites_status {
+    let p = c_path(path);
+    // SAFETY: a live agent; NUL-terminated strings.
+    unsafe { ites_agent_recorder_open(a, p.as_ptr(), c"PointGoal1".as_ptr(), c"test".as_ptr()) }
+}
+
+/// A recorder closed mid-episode ends that episode in the file, and the agent goes on acting
+/// and training as its twin; a second recorder opened mid-episode starts from the agent's
+/// checkpoint. Both files replay identical.
+#[test]
+fn recordings_closed_and_opened_mid_episode_replay_and_the_agent_goes_on() {
+    let dir = scratch_dir("record-mid");
+    let (first, second) = (dir.join("first.mcap"), dir.join("second.mcap"));
+    let cfg = ckpt_config();
+    let (a, b) = (new_agent(&cfg, 8), new_agent(&cfg, 8));
+    assert_eq!(recorder_open(a, &first), ites_status::ITES_OK, "{}", last_error());
+    let mut sim = Sim::new(8);
+    // SAFETY: valid pointers and lengths; live agents.
+    unsafe {
+        for ep in 0..4 {
+            let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+            assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ites_status::ITES_OK);
+            for &x in &[a, b] {
+                let st = ites_agent_begin_episode(x, o, 30, ag, 2, g, 2, TRAIN);
+                assert_eq!(st, ites_status::ITES_OK);
+            }
+            for i in 0..50 {
+                if ep == 2 && i == 20 {
+                    assert_eq!(ites_agent_recorder_close(a), ites_status::ITES_OK, "{}", last_error());
+                    assert_eq!(ites_agent_recorder_close(a), ites_status::ITES_BAD_STATE);
+                }
+                if ep == 2 && i == 30 {
+                    assert_eq!(recorder_open(a, &second), ites_status::ITES_OK, "{}", last_error());
+                }
+                lockstep(&[a, b], &mut sim, i == 49);
+            }
+        }
+        assert_eq!(ites_agent_recorder_close(a), ites_status::ITES_OK, "{}", last_error());
+    }
+    assert_eq!(digest(a), digest(b));
+    for (file, start, counts) in [(&first, false, (120, 2, 3)), (&second, true, (70, 2, 2))] {
+        let rec = ites_record::read_file(file).expect("read");
+        assert_eq!(rec.start.is_some(), start);
+        let r = ites_record::replay(&rec).expect("replay");
+        assert_eq!((r.difference, r.truncated, r.ignored), (None, None, 0), "{}", file.display());
+        assert_eq!((r.steps, r.updates, r.episodes), counts, "{}", file.display());
+    }
+    // SAFETY: live agents, not used afterwards.
+    unsafe {
+        ites_agent_free(a);
+        ites_agent_free(b);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// What replay could not start from is refused, and the agent is as it was: an unfinished
+/// sliced update, an act waiting for its step, a policy agent.
+#[test]
+fn recorders_refuse_to_start_where_replay_could_not() {
+    let dir = scratch_dir("record-refuse");
+    let file = dir.join("r.mcap");
+    let a = new_agent(&ckpt_config(), 10);
+    let mut sim = Sim::new(10);
+    sim.episode(a, TRAIN, 60);
+    // SAFETY: valid pointers and lengths; live agents.
+    unsafe {
+        let (o, ag, g) = (sim.obs.as_mut_ptr(), sim.ag.as_mut_ptr(), sim.g.as_mut_ptr());
+        assert_eq!(ites_env_reset(sim.env, TRAIN, 0, o, 30, ag, 2, g, 2), ites_status::ITES_OK);
+        assert_eq!(ites_agent_begin_episode(a, o, 30, ag, 2, g, 2, TRAIN), ites_status::ITES_OK);
+        for i in 0..40 {
+            let mut act = [0f32; 2];
+            assert_eq!(
+                ites_agent_act(a, o, 30, ag, 2, g, 2, act.as_mut_ptr(), 2, ptr::null_mut()),
+                ites_status::ITES_OK
+            );
+            if i == 39 {
+                assert_eq!(recorder_open(a, &file), ites_status::ITES_BAD_STATE);
+                assert!(last_error().contains("waiting for its step"), "{}", last_error());
+            }
+            let mut tr = sized::<ites_transition>();
+            tr.next_obs = o;
+            tr.next_obs_len = 30;
+            tr.next_achieved_goal = ag;
+            tr.next_achieved_goal_len = 2;
+            tr.done = (i == 39) as u8;
+            assert_eq!(ites_agent_step(a, &tr), ites_status::ITES_OK);
+        }
+        let mut rep = sized::<ites_update_report>();
+        assert_eq!(ites_agent_update_slice(a, 1, &mut rep), ites_status::ITES_OK);
+        assert!(!rep.finished);
+        let d = digest(a);
+        assert_eq!(recorder_open(a, &file), ites_status::ITES_BAD_STATE);
+        assert!(last_error().contains("sliced update"), "{}", last_error());
+        assert!(!file.exists());
+        assert_eq!(digest(a), d);
+        while !rep.finished {
+            assert_eq!(ites_agent_update_slice(a, 1000, &mut rep), ites_status::ITES_OK);
+        }
+        assert_eq!(recorder_open(a, &file), ites_status::ITES_OK, "{}", last_error());
+        assert_eq!(ites_agent_recorder_close(a), ites_status::ITES_OK);
+        let policy = policy_of(a);
+        let mut p = ptr::null_mut();
+        assert_eq!(
+            ites_agent_create_from_policy(policy.as_ptr().cast(), policy.len(), &mut p),
+            ites_status::ITES_OK
+        );
+        assert_eq!(recorder_open(p, &dir.join("p.mcap")), ites_status::ITES_BAD_STATE);
+        assert!(last_error().contains("policy"), "{}", last_error());
+        ites_agent_free(p);
+        ites_agent_free(a);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A panic poisons a recording agent: the recorder calls are refused like any other, and the
+/// free closes the file without the running episode's end; what was ended replays identical.
+#[test]
+fn a_poisoned_recording_agent_is_closed_by_free() {
+    let dir = scratch_dir("record-poison");
+    let file = dir.join("poisoned.mcap");
+    let a = new_agent(&ckpt_config(), 9);
+    assert_eq!(recorder_open(a, &file), ites_status::ITES_OK, "{}", last_error());
+    let mut sim = Sim::new(9);
+    sim.episode(a, TRAIN, 60);
+    sim.episode(a, TRAIN, 60);
+    sim.episode(a, EVAL, 30);
+    // SAFETY: a live agent, freed at the end.
+    unsafe {
+        assert_eq!(ites_debug_panic(a), ites_status::ITES_PANIC);
+        assert_eq!(ites_agent_recorder_status(a), ites_status::ITES_POISONED);
+        assert_eq!(ites_agent_recorder_end_episode(a, true), ites_status::ITES_POISONED);
+        assert_eq!(ites_agent_recorder_close(a), ites_status::ITES_POISONED);
+        ites_agent_free(a);
+    }
+    let rec = ites_record::read_file(&file).expect("read");
+    assert!(rec.complete, "the free finished the file");
+    let r = ites_record::replay(&rec).expect("replay");
+    assert_eq!(r.difference, None);
+    assert_eq!((r.episodes, r.steps), (2, 120), "the evaluation episode was never ended");
+    assert!(r.ignored > 0);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -3,7 +3,8 @@
 //!
 //! - `ffi_train.c`: C11, `-Wall -Wextra -Werror -pedantic`, AddressSanitizer +
 //!   UndefinedBehaviorSanitizer, linked statically and dynamically: trains ITES on PointGoal1;
-//! - `ffi_train.cpp`: C++17 through `ites.hpp`, sanitizers, static;
+//! - `ffi_train.cpp`: C++17 through `ites.hpp` (a recording through it replays identical),
+//!   sanitizers, static;
 //! - `ffi_hostile.c`: hostile calls and their statuses, sanitizers, static;
 //! - `ffi_replay.c`: determinism (action bytes, digests), zero allocations in act/step/update,
 //!   agents inside caller blocks; sanitizers, static and dynamic;
@@ -15,6 +16,14 @@
 //! - `ffi_checkpoint.c`: a checkpoint saved mid-episode by one process resumes training in
 //!   another bit for bit (three ways: from the file, loaded into an agent, in a caller block),
 //!   a policy acts as the agent that saved it, hostile files are refused and change nothing;
+//!   sanitizers, static and dynamic;
+//! - `ffi_record.c`: a C host's run recorded through `ites_agent_recorder_*` replays
+//!   identical (with ites-record's replay, what `ites replay` runs); the same run recorded by
+//!   an agent in a caller block and freed with its recorder open is the same bytes; a
+//!   recording opened later on an agent that had run replays from its embedded checkpoint;
+//!   recording changes no action or digest and allocates nothing in act, step and update;
+//!   hostile recorder calls get their statuses; a file that fills up part-way is
+//!   `ITES_IO_ERROR` while the agent trains on, and replays up to its last complete episode;
 //!   sanitizers, static and dynamic.
 //!
 //! The sanitizers instrument the C/C++ side (every buffer libites reads or writes belongs to
@@ -135,8 +144,17 @@ fn c11_training_with_sanitizers_static_and_dynamic() {
 
 #[test]
 fn cpp17_training_through_ites_hpp() {
-    let out = run(&build("ffi_train.cpp", true, Link::Static));
+    let dir = out_dir().join("ffi_train_cpp-files");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create the recording folder");
+    let out = run_with_args(&build("ffi_train.cpp", true, Link::Static), &[dir.as_os_str()], &[]).0;
     assert!(out.contains("ffi_train.cpp: ok"), "{out}");
+    // Its recording (ites::Agent::recorder_*) replays identical.
+    let rec = ites_record::read_file(&dir.join("cpp.mcap")).expect("read the C++ recording");
+    let r = ites_record::replay(&rec).expect("replay");
+    assert_eq!((r.difference, r.truncated, r.episodes), (None, None, 3));
+    let digest = out.lines().find_map(|l| l.strip_prefix("recorded digest ")).expect("the digest line");
+    assert_eq!(format!("{:016x}", r.final_digest), digest);
 }
 
 #[test]
@@ -204,4 +222,92 @@ fn c11_checkpoints_resume_in_another_process() {
     let hex = |l: String| l.rsplit(' ').next().unwrap().to_owned();
     assert_eq!(hex(value("result eval ")), hex(value("result policy-eval ")));
     assert_ne!(hex(value("result digest-k ")), hex(value("result digest-n ")));
+}
+
+/// The `result NAME VALUE` lines of a program's output, by name.
+fn results(out: &str) -> std::collections::BTreeMap<String, String> {
+    out.lines()
+        .filter_map(|l| l.strip_prefix("result "))
+        .filter_map(|l| l.split_once(' '))
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect()
+}
+
+/// A C host records its run (HazardReach, 6 training episodes and an evaluation episode)
+/// through the ABI; `ites replay`'s replay of the file reports it identical, with the
+/// host's counts and final digest; so does a recording opened later on an agent that had run
+/// (from its checkpoint in the file).
+#[test]
+fn c11_recorded_run_replays_identical() {
+    let stat = build("ffi_record.c", false, Link::Static);
+    let dynamic = build("ffi_record.c", false, Link::Dynamic);
+    let mut seen = Vec::new();
+    for (exe, name) in [(&stat, "static"), (&dynamic, "dynamic")] {
+        let dir = out_dir().join(format!("ffi_record-{name}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create the recording folder");
+        let out = run_with_args(exe, &["record".as_ref(), dir.as_os_str()], &[]).0;
+        assert!(out.contains("ffi_record: ok"), "{out}");
+        let res = results(&out);
+        let num = |k: &str| res[k].parse::<u64>().unwrap_or_else(|_| panic!("result {k}: {out}"));
+        let file = dir.join("run.mcap");
+        let rec = ites_record::read_file(&file).expect("read the C host's recording");
+        assert_eq!(rec.env, "HazardReach");
+        assert_eq!(
+            rec.env_version,
+            format!("ites_env_create seed 41, libites {}", env!("CARGO_PKG_VERSION"))
+        );
+        assert!(rec.start.is_none(), "a new agent's recording starts without a checkpoint");
+        assert!(rec.complete && rec.stopped.is_none(), "{:?}", rec.stopped);
+        let r = ites_record::replay(&rec).expect("replay");
+        assert_eq!(r.difference, None, "the C host's recording does not replay identical");
+        assert_eq!(r.truncated, None);
+        assert_eq!(r.ignored, 0);
+        assert_eq!(
+            (r.steps, r.updates, r.episodes),
+            (num("steps"), num("updates"), num("episodes")),
+            "{out}"
+        );
+        assert_eq!(r.episodes, 7, "6 training episodes and an evaluation episode");
+        assert!(r.updates > 6, "a sliced update records each slice: {}", r.updates);
+        assert_eq!(format!("{:016x}", r.final_digest), res["digest"], "{out}");
+        // The same calls on an agent in a caller block, whose recorder the free finished.
+        let block = std::fs::read(dir.join("block.mcap")).expect("block.mcap");
+        assert!(std::fs::read(&file).unwrap() == block, "the same run recorded twice differs");
+        // Nothing of the refused opens was left behind.
+        assert!(!dir.join("run-hostile.mcap").exists() && !dir.join("missing-folder").exists());
+        // A recording opened on an agent that had run starts from its embedded checkpoint.
+        let later = ites_record::read_file(&dir.join("later.mcap")).expect("read later.mcap");
+        assert!(later.start.is_some(), "the checkpoint of the agent that had run");
+        let r = ites_record::replay(&later).expect("replay later.mcap");
+        assert_eq!((r.difference, r.truncated), (None, None));
+        assert_eq!((r.steps, r.episodes), (num("later-steps"), 2));
+        assert_eq!(format!("{:016x}", r.final_digest), res["later-digest"]);
+        seen.push(res);
+    }
+    assert_eq!(seen[0], seen[1], "static and dynamic runs differ");
+}
+
+/// A recording that hits a file-size limit part-way: the recorder reports `ITES_IO_ERROR`,
+/// the agent trains on as its twin, and the file replays identical up to its last complete
+/// episode and says it is truncated.
+#[test]
+fn c11_recording_that_fails_part_way_keeps_the_agent_and_its_prefix() {
+    let exe = build("ffi_record.c", false, Link::Static);
+    let dir = out_dir().join("ffi_record-full");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create the recording folder");
+    let out = run_with_args(&exe, &["full".as_ref(), dir.as_os_str()], &[]).0;
+    assert!(out.contains("ffi_record: ok"), "{out}");
+    let res = results(&out);
+    let file = dir.join("full.mcap");
+    assert!(std::fs::metadata(&file).unwrap().len() <= 60_000);
+    let rec = ites_record::read_file(&file).expect("a truncated recording still reads");
+    assert!(!rec.complete);
+    let r = ites_record::replay(&rec).expect("replay");
+    assert_eq!(r.difference, None, "the complete prefix must replay identical");
+    assert!(r.truncated.is_some());
+    let first_failed: u64 = res["first-failed-end"].parse().unwrap();
+    assert!(r.episodes >= 1 && r.episodes <= first_failed + 1, "{} episodes replayed; {out}", r.episodes);
+    assert!(r.steps < res["steps"].parse::<u64>().unwrap());
 }

@@ -1,6 +1,8 @@
 //! Builds the MuJoCo 2.2 host (`examples/mujoco/ites_mujoco_host.c`) against libites and
 //! MuJoCo 2.2.2, runs it on both project models for a short budget, and checks that the same
-//! seed gives the same action stream (and episode lines and weights), another seed another one.
+//! seed gives the same action stream (and episode lines and weights), another seed another one,
+//! and that a run recorded with `--record FILE` prints the same lines and replays identical
+//! (ites-record's replay, what `ites replay` runs).
 //!
 //! MuJoCo comes from `$ITES_MUJOCO_DIR` or `<workspace>/target/mujoco-2.2.2`, fetched there by
 //! `scripts/fetch-mujoco.sh` (PyPI wheel) if missing. If it cannot be obtained the test says so
@@ -61,9 +63,22 @@ fn build_host(mj: &std::path::Path) -> PathBuf {
 }
 
 fn run_host(exe: &std::path::Path, model: &str, task: &str, seed: u64, episodes: u32, steps: u32) -> String {
+    run_host_with(exe, model, task, seed, episodes, steps, &[])
+}
+
+fn run_host_with(
+    exe: &std::path::Path,
+    model: &str,
+    task: &str,
+    seed: u64,
+    episodes: u32,
+    steps: u32,
+    extra: &[&std::ffi::OsStr],
+) -> String {
     let out = Command::new(exe)
         .arg(root().join("examples/mujoco").join(model))
         .args([task, &seed.to_string(), &episodes.to_string(), &steps.to_string()])
+        .args(extra)
         .output()
         .expect("run the MuJoCo host");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -74,6 +89,23 @@ fn run_host(exe: &std::path::Path, model: &str, task: &str, seed: u64, episodes:
 /// The episode lines and the digest line (everything but the model path line).
 fn stream(out: &str) -> Vec<&str> {
     out.lines().filter(|l| l.starts_with("episode") || l.starts_with("actions digest")).collect()
+}
+
+/// `ites replay`'s check of the host's recording: identical, with the host's weights digest
+/// (`digest_line`: `actions digest … weights digest D`) at the last episode end.
+fn check_replay(file: &std::path::Path, digest_line: &str, steps: u64, episodes: u64) {
+    let rec = ites_record::read_file(file).expect("read the MuJoCo host's recording");
+    assert!(rec.env.starts_with("MuJoCo ") && rec.env_version.starts_with("mujoco 222, model fnv1a "));
+    let r = ites_record::replay(&rec).expect("replay");
+    assert_eq!(
+        r.difference,
+        None,
+        "{}: the MuJoCo host's recording does not replay identical",
+        file.display()
+    );
+    assert_eq!((r.truncated.as_deref(), r.steps, r.updates, r.episodes), (None, steps, episodes, episodes));
+    let weights = digest_line.rsplit(' ').next().unwrap();
+    assert_eq!(format!("{:016x}", r.final_digest), weights, "{digest_line}");
 }
 
 #[test]
@@ -98,6 +130,13 @@ fn mujoco_host_runs_both_models_and_replays_from_its_seed() {
         assert_eq!(lines, stream(&b), "{model}: the same seed must replay");
         let c = run_host(&exe, model, task, 6, 3, 150);
         assert_ne!(lines[3], stream(&c)[3], "{model}: another seed, another action stream");
+        // Recorded: the same run, and the file replays identical.
+        let file = out_dir().join(format!("mujoco-{task}.mcap"));
+        let _ = std::fs::remove_file(&file);
+        let r = run_host_with(&exe, model, task, 5, 3, 150, &["--record".as_ref(), file.as_os_str()]);
+        assert_eq!(lines, stream(&r), "{model}: recording changed the run");
+        assert!(r.contains(&format!("recording {}", file.display())), "{r}");
+        check_replay(&file, lines[3], 3 * 150, 3);
         println!("{model}:\n{}", lines.join("\n"));
     }
 }

@@ -12,7 +12,12 @@ use ites::ites::telemetry::{StepRecord, UpdateRecord};
 pub const STEP_MAX: usize = 640;
 pub const UPDATE_MAX: usize = 1536;
 
+pub const EPISODE_MAX: usize = 512;
+
 pub const STEP_SCHEMA_NAME: &str = "ites.StepMetrics";
+pub const EPISODE_SCHEMA_NAME: &str = "ites.EpisodeMetrics";
+
+pub const EPISODE_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ites.EpisodeMetrics","type":"object","properties":{"index":{"type":"integer","description":"the episode's number in the recording"},"eval":{"type":"boolean"},"steps":{"type":"integer"},"return":{"type":["number","null"]},"cost":{"type":["number","null"]},"success":{"type":"boolean"},"lambda":{"type":["number","null"]},"total_steps":{"type":"integer"},"digest":{"type":"string","description":"the agent's digest after the episode (and its update), 16 hex digits"}},"required":["index","eval","steps","return","cost","success","lambda","total_steps","digest"]}"#;
 pub const UPDATE_SCHEMA_NAME: &str = "ites.UpdateMetrics";
 
 pub const STEP_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ites.StepMetrics","type":"object","properties":{"index":{"type":"integer","description":"the step's number in the recording"},"episode":{"type":"integer"},"eval":{"type":"boolean"},"reward":{"type":["number","null"]},"cost":{"type":["number","null"]},"lambda":{"type":["number","null"]},"subgoal_risk":{"type":["number","null"],"description":"the cost model's probability that the subgoal is unsafe"},"total_steps":{"type":"integer"},"episode_steps":{"type":"integer"},"new_subgoal":{"type":"boolean"},"warm_up":{"type":"boolean"},"done":{"type":"boolean"}}}"#;
@@ -52,6 +57,23 @@ pub fn step(out: &mut Vec<u8>, index: u64, episode: u64, mode: Mode, s: &StepRec
         s.new_subgoal,
         s.warm_up,
         s.done,
+    );
+}
+
+/// An episode's end (`/ites/episode`).
+pub fn episode(out: &mut Vec<u8>, e: &crate::layout::EndRecord, lambda: f64, total_steps: u64) {
+    let _ = write!(
+        out,
+        r#"{{"index":{},"eval":{},"steps":{},"return":{},"cost":{},"success":{},"lambda":{},"total_steps":{},"digest":"{:016x}"}}"#,
+        e.index,
+        e.mode == Mode::Eval,
+        e.steps,
+        Num(e.ret),
+        Num(e.cost),
+        e.success,
+        Num(lambda),
+        total_steps,
+        e.digest,
     );
 }
 
@@ -129,5 +151,17 @@ mod tests {
         let mut b = Vec::new();
         update(&mut b, u64::MAX, &UpdateRecord { max_units: u64::MAX, report: r });
         assert!(b.len() <= UPDATE_MAX, "{}", b.len());
+        let e = crate::layout::EndRecord {
+            index: u64::MAX,
+            mode: Mode::Eval,
+            steps: u64::MAX,
+            ret: -f64::MIN_POSITIVE * 0.123_456_789_012_345_6,
+            cost: -f64::MIN_POSITIVE * 0.123_456_789_012_345_6,
+            success: false,
+            digest: u64::MAX,
+        };
+        let mut b = Vec::new();
+        episode(&mut b, &e, -f64::MIN_POSITIVE * 0.123_456_789_012_345_6, u64::MAX);
+        assert!(b.len() <= EPISODE_MAX, "{}", b.len());
     }
 }

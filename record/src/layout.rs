@@ -334,6 +334,11 @@ impl Get<'_> {
         Ok(f64::from_le_bytes(self.take()?))
     }
     fn f32s(&mut self, n: usize) -> Result<Vec<f32>, RecordError> {
+        // The length first: the vector is sized by what the message holds, never by `n`
+        // alone (the sizes come from the recorded configuration).
+        if self.b.len() / 4 < n {
+            return Err(RecordError::Corrupt(format!("a {} message is too short", self.what)));
+        }
         (0..n).map(|_| self.f32()).collect()
     }
     fn end(self) -> Result<(), RecordError> {

@@ -27,7 +27,7 @@ mod replay;
 pub mod scene;
 
 pub use reader::{Channel, Recording, read, read_file};
-pub use recorder::{Recorder, SceneFrames};
+pub use recorder::{Recorder, SceneFrames, StepMetrics};
 #[cfg(feature = "sim")]
 pub use replay::resimulate;
 pub use replay::{Difference, Replay, replay};
@@ -44,6 +44,8 @@ pub const STEP_CHANNEL: &str = "ites.step.v1";
 pub const STEP_METRICS: &str = "/ites/step";
 /// The JSON viewing channel of per-update metrics (schema `ites.UpdateMetrics`).
 pub const UPDATE_METRICS: &str = "/ites/update";
+/// The JSON viewing channel of per-episode metrics (schema `ites.EpisodeMetrics`).
+pub const EPISODE_METRICS: &str = "/ites/episode";
 /// The 3D viewing channel (`foxglove.SceneUpdate` in JSON) of the built-in environments.
 pub const SCENE: &str = "/ites/scene";
 /// The log channel (`foxglove.Log` in JSON): evaluations, warnings.
@@ -58,8 +60,11 @@ pub const NS_PER_STEP: u64 = 1_000_000;
 #[derive(Debug)]
 pub enum RecordError {
     Io(std::io::Error),
-    /// The MCAP library refused (writing) or the file is not well-formed MCAP (reading).
+    /// The file is not well-formed MCAP (reading).
     Mcap(String),
+    /// Writing the recording failed (the MCAP writer's or the file's error, with its causes:
+    /// a full disk, an unwritable path).
+    Write(String),
     /// The file is empty.
     Empty,
     /// A well-formed MCAP file that is not an ites recording (no `ites` profile or metadata).
@@ -78,6 +83,7 @@ impl core::fmt::Display for RecordError {
         match self {
             RecordError::Io(e) => write!(f, "i/o: {e}"),
             RecordError::Mcap(e) => write!(f, "not a readable MCAP file: {e}"),
+            RecordError::Write(e) => write!(f, "writing the recording: {e}"),
             RecordError::Empty => write!(f, "the file is empty"),
             RecordError::NotARecording(m) => write!(f, "not an ites recording: {m}"),
             RecordError::Version(m) => write!(f, "unsupported recording: {m}"),

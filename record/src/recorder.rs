@@ -20,8 +20,8 @@ use crate::layout::{self, BEGIN, Dims, END, EndRecord, STEP, UPDATE};
 use crate::log::{self as logm, Level};
 use crate::scene;
 use crate::{
-    FORMAT_VERSION, LOG, METADATA_NAME, NS_PER_STEP, PROFILE, RecordError, SCENE, START_ATTACHMENT,
-    STEP_CHANNEL, STEP_METRICS, UPDATE_METRICS, json,
+    EPISODE_METRICS, FORMAT_VERSION, LOG, METADATA_NAME, NS_PER_STEP, PROFILE, RecordError, SCENE,
+    START_ATTACHMENT, STEP_CHANNEL, STEP_METRICS, UPDATE_METRICS, json,
 };
 
 /// Update messages an episode's buffer has room for before it is written out early (a host
@@ -29,6 +29,17 @@ use crate::{
 const UPDATE_SLOTS: usize = 64;
 /// Log messages an episode's buffer has room for before it is written out early.
 const LOG_SLOTS: usize = 4;
+
+/// Which steps get a message on the per-step metrics channel `/ites/step` (the binary
+/// channel has every step regardless; `/ites/episode` has every episode).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum StepMetrics {
+    /// Every step.
+    #[default]
+    All,
+    /// The steps of the episodes the scene channel draws ([`SceneFrames`]).
+    Drawn,
+}
 
 /// Which episodes the scene channel draws (`/ites/scene`, built-in environments only).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -66,6 +77,11 @@ struct Pending {
     end: usize,
 }
 
+/// An MCAP writer's error as a write failure of the recording.
+fn write_err(e: mcap::McapError) -> RecordError {
+    RecordError::Write(crate::describe(&e))
+}
+
 /// A recorder of one run: told of every agent call (it implements [`Observer`]), it encodes
 /// each into a buffer sized when it opens (one episode's messages: no allocation on the step
 /// path) and writes and flushes the episode's messages as one MCAP chunk when the episode
@@ -87,6 +103,9 @@ pub struct Recorder<W: Write + Seek = BufWriter<File>> {
     /// The JSON viewing channels: step and update metrics.
     step_metrics: u16,
     update_metrics: u16,
+    /// Per-episode metrics, and which steps get per-step metrics.
+    episode_metrics: u16,
+    step_metrics_of: StepMetrics,
     /// `foxglove.SceneUpdate` and `foxglove.Log` channels.
     scene: u16,
     log: u16,
@@ -176,7 +195,7 @@ impl<W: Write + Seek> Recorder<W> {
             // Chunk CRCs off: a changed byte reaches replay, which names the step it is in.
             .calculate_chunk_crcs(false)
             .chunk_size(None);
-        let mut mcap = opts.create(w)?;
+        let mut mcap = opts.create(w).map_err(write_err)?;
         let mut meta = BTreeMap::new();
         meta.insert("format_version".into(), FORMAT_VERSION.to_string());
         meta.insert("kernel_version".into(), KERNEL_VERSION.into());
@@ -189,7 +208,7 @@ impl<W: Write + Seek> Recorder<W> {
         meta.insert("goal_dim".into(), dims.goal.to_string());
         meta.insert("action_dim".into(), dims.action.to_string());
         meta.insert("start".into(), if start.is_some() { START_ATTACHMENT } else { "fresh" }.into());
-        mcap.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta })?;
+        mcap.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta }).map_err(write_err)?;
         if let Some(b) = start {
             mcap.attach(&mcap::Attachment {
                 log_time: 0,
@@ -197,28 +216,43 @@ impl<W: Write + Seek> Recorder<W> {
                 name: START_ATTACHMENT.into(),
                 media_type: "application/x-ites-checkpoint".into(),
                 data: std::borrow::Cow::Borrowed(b),
-            })?;
+            })
+            .map_err(write_err)?;
         }
         let mut chan_meta = BTreeMap::new();
         chan_meta.insert("layout".into(), "docs/recording.md".into());
-        let channel = mcap.add_channel(0, STEP_CHANNEL, STEP_CHANNEL, &chan_meta)?;
-        let schema = mcap.add_schema(json::STEP_SCHEMA_NAME, "jsonschema", json::STEP_SCHEMA.as_bytes())?;
-        let step_metrics = mcap.add_channel(schema, STEP_METRICS, "json", &BTreeMap::new())?;
-        let schema =
-            mcap.add_schema(json::UPDATE_SCHEMA_NAME, "jsonschema", json::UPDATE_SCHEMA.as_bytes())?;
-        let update_metrics = mcap.add_channel(schema, UPDATE_METRICS, "json", &BTreeMap::new())?;
-        let schema =
-            mcap.add_schema(scene::SCENE_SCHEMA_NAME, "jsonschema", scene::SCENE_SCHEMA.as_bytes())?;
-        let scene_ch = mcap.add_channel(schema, SCENE, "json", &BTreeMap::new())?;
-        let schema = mcap.add_schema(logm::LOG_SCHEMA_NAME, "jsonschema", logm::LOG_SCHEMA.as_bytes())?;
-        let log = mcap.add_channel(schema, LOG, "json", &BTreeMap::new())?;
-        mcap.flush()?;
+        let channel = mcap.add_channel(0, STEP_CHANNEL, STEP_CHANNEL, &chan_meta).map_err(write_err)?;
+        let schema = mcap
+            .add_schema(json::STEP_SCHEMA_NAME, "jsonschema", json::STEP_SCHEMA.as_bytes())
+            .map_err(write_err)?;
+        let step_metrics =
+            mcap.add_channel(schema, STEP_METRICS, "json", &BTreeMap::new()).map_err(write_err)?;
+        let schema = mcap
+            .add_schema(json::UPDATE_SCHEMA_NAME, "jsonschema", json::UPDATE_SCHEMA.as_bytes())
+            .map_err(write_err)?;
+        let update_metrics =
+            mcap.add_channel(schema, UPDATE_METRICS, "json", &BTreeMap::new()).map_err(write_err)?;
+        let schema = mcap
+            .add_schema(json::EPISODE_SCHEMA_NAME, "jsonschema", json::EPISODE_SCHEMA.as_bytes())
+            .map_err(write_err)?;
+        let episode_metrics =
+            mcap.add_channel(schema, EPISODE_METRICS, "json", &BTreeMap::new()).map_err(write_err)?;
+        let schema = mcap
+            .add_schema(scene::SCENE_SCHEMA_NAME, "jsonschema", scene::SCENE_SCHEMA.as_bytes())
+            .map_err(write_err)?;
+        let scene_ch = mcap.add_channel(schema, SCENE, "json", &BTreeMap::new()).map_err(write_err)?;
+        let schema = mcap
+            .add_schema(logm::LOG_SCHEMA_NAME, "jsonschema", logm::LOG_SCHEMA.as_bytes())
+            .map_err(write_err)?;
+        let log = mcap.add_channel(schema, LOG, "json", &BTreeMap::new()).map_err(write_err)?;
+        mcap.flush().map_err(write_err)?;
         let len = cfg.task.episode_len;
         let bytes = dims.message_size(BEGIN)
             + len * (dims.message_size(STEP) + json::STEP_MAX)
             + UPDATE_SLOTS * (dims.message_size(UPDATE) + json::UPDATE_MAX)
             + LOG_SLOTS * logm::LOG_MAX
-            + dims.message_size(END);
+            + dims.message_size(END)
+            + json::EPISODE_MAX;
         let hierarchical = cfg.switches().hierarchical;
         agent.set_telemetry(true);
         Ok(Recorder {
@@ -226,6 +260,8 @@ impl<W: Write + Seek> Recorder<W> {
             channel,
             step_metrics,
             update_metrics,
+            episode_metrics,
+            step_metrics_of: StepMetrics::All,
             scene: scene_ch,
             log,
             frames: SceneFrames::Off,
@@ -249,6 +285,11 @@ impl<W: Write + Seek> Recorder<W> {
             ep_cost: 0.0,
             error: None,
         })
+    }
+
+    /// Which steps get a message on `/ites/step` (default: every step).
+    pub fn set_step_metrics(&mut self, m: StepMetrics) {
+        self.step_metrics_of = m;
     }
 
     /// The first write error, if any.
@@ -321,14 +362,17 @@ impl<W: Write + Seek> Recorder<W> {
         self.room(self.dims.message_size(STEP) + json::STEP_MAX);
         let s = &agent.telemetry().step;
         self.ep_steps += 1;
-        self.ep_return += s.reward as f64;
-        self.ep_cost += s.cost as f64;
+        // The sums in the agent's floating-point environment, as replay computes them, whatever
+        // the host's rounding mode (`episode_sums`).
+        (self.ep_return, self.ep_cost) = crate::replay::episode_sums(self.ep_return, self.ep_cost, s);
         let start = self.buf.len();
         layout::encode_step(&mut self.buf, self.steps, s);
         self.push(self.channel, start);
-        let start = self.buf.len();
-        json::step(&mut self.buf, self.steps, self.episodes, self.ep_mode, s);
-        self.push(self.step_metrics, start);
+        if self.step_metrics_of == StepMetrics::All || self.drawing {
+            let start = self.buf.len();
+            json::step(&mut self.buf, self.steps, self.episodes, self.ep_mode, s);
+            self.push(self.step_metrics, start);
+        }
         self.steps += 1;
     }
 
@@ -419,7 +463,7 @@ impl<W: Write + Seek> Recorder<W> {
     /// Ends the episode: records its sums and the agent's digest, writes the episode's
     /// messages as one chunk and flushes the file.
     pub fn end_episode(&mut self, agent: &Agent, success: bool) -> Result<(), RecordError> {
-        self.room(self.dims.message_size(END));
+        self.room(self.dims.message_size(END) + json::EPISODE_MAX);
         let e = EndRecord {
             index: self.episodes,
             mode: self.ep_mode,
@@ -432,6 +476,9 @@ impl<W: Write + Seek> Recorder<W> {
         let start = self.buf.len();
         layout::encode_end(&mut self.buf, &e);
         self.push(self.channel, start);
+        let start = self.buf.len();
+        json::episode(&mut self.buf, &e, agent.lambda(), agent.total_steps());
+        self.push(self.episode_metrics, start);
         self.episodes += 1;
         self.spill();
         if let (None, Some(w)) = (&self.error, &mut self.mcap)
@@ -444,7 +491,7 @@ impl<W: Write + Seek> Recorder<W> {
 
     fn check(&self) -> Result<(), RecordError> {
         match &self.error {
-            Some(e) => Err(RecordError::Mcap(format!("writing the recording: {e}"))),
+            Some(e) => Err(RecordError::Write(e.clone())),
             None => Ok(()),
         }
     }
@@ -456,7 +503,7 @@ impl<W: Write + Seek> Recorder<W> {
         self.spill();
         self.check()?;
         let mut w = self.mcap.take().expect("finish once");
-        w.finish()?;
+        w.finish().map_err(write_err)?;
         Ok(w.into_inner())
     }
 }

@@ -143,6 +143,13 @@ fn refused(call: &str, e: AgentError) -> Diff {
     (call.to_string(), "accepted".to_string(), format!("refused: {e}"))
 }
 
+/// An episode's running sums of reward and cost after step `s`, computed in the agent's
+/// floating-point environment (round to nearest, subnormals flushed) so that a recorder in
+/// a host with another rounding mode and the replay agree bit for bit.
+pub(crate) fn episode_sums(ret: f64, cost: f64, s: &StepRecord) -> (f64, f64) {
+    ites::math::AgentFpEnv::run(|| (ret + s.reward as f64, cost + s.cost as f64))
+}
+
 /// Replays `rec` up to its last complete episode.
 pub fn replay(rec: &Recording) -> Result<Replay, RecordError> {
     run(rec, None)
@@ -296,8 +303,7 @@ fn run(rec: &Recording, mut sim: Option<&mut dyn Resim>) -> Result<Replay, Recor
                     }
                 };
                 ep_steps += 1;
-                ep_return += s.reward as f64;
-                ep_cost += s.cost as f64;
+                (ep_return, ep_cost) = episode_sums(ep_return, ep_cost, s);
                 out.steps += 1;
                 (at, Some(*index), d)
             }
