@@ -19,8 +19,17 @@ if [[ -z "${ITES_MUJOCO_DIR:-}" ]]; then
     echo "note: MuJoCo 2.2.2 could not be fetched; the MuJoCo host test will be skipped" >&2
   fi
 fi
+# The C, C++ and MuJoCo hosts' tests keep their recordings here for the readers below.
+export ITES_KEEP_RECORDINGS="$PWD/target/host-recordings"
+rm -rf "$ITES_KEEP_RECORDINGS"
 cargo test --workspace --all-targets
 # Recordings of every kind read by the official MCAP reader for Python, their JSON messages
 # validated against Foxglove's published schemas (installs both from PyPI and npm).
-bash scripts/check-recordings.sh target/debug/ites
+shopt -s nullglob
+hosts=("$ITES_KEEP_RECORDINGS"/*.mcap)
+if [[ "${CI:-}" == "true" && ${#hosts[@]} -lt 4 ]]; then
+  echo "the C, C++ and MuJoCo host tests left ${#hosts[@]} recordings; expected 4" >&2
+  exit 1
+fi
+bash scripts/check-recordings.sh target/debug/ites "${hosts[@]/%/=host}"
 cargo test --profile golden -p ites-kernel --all-targets -- golden determinis frozen

@@ -150,6 +150,7 @@ fn cpp17_training_through_ites_hpp() {
     let out = run_with_args(&build("ffi_train.cpp", true, Link::Static), &[dir.as_os_str()], &[]).0;
     assert!(out.contains("ffi_train.cpp: ok"), "{out}");
     // Its recording (ites::Agent::recorder_*) replays identical.
+    keep(&dir.join("cpp.mcap"), "cpp-host.mcap");
     let rec = ites_record::read_file(&dir.join("cpp.mcap")).expect("read the C++ recording");
     let r = ites_record::replay(&rec).expect("replay");
     assert_eq!((r.difference, r.truncated, r.episodes), (None, None, 3));
@@ -251,6 +252,7 @@ fn c11_recorded_run_replays_identical() {
         let res = results(&out);
         let num = |k: &str| res[k].parse::<u64>().unwrap_or_else(|_| panic!("result {k}: {out}"));
         let file = dir.join("run.mcap");
+        keep(&file, "c-host.mcap");
         let rec = ites_record::read_file(&file).expect("read the C host's recording");
         assert_eq!(rec.env, "HazardReach");
         assert_eq!(
@@ -310,4 +312,14 @@ fn c11_recording_that_fails_part_way_keeps_the_agent_and_its_prefix() {
     let first_failed: u64 = res["first-failed-end"].parse().unwrap();
     assert!(r.episodes >= 1 && r.episodes <= first_failed + 1, "{} episodes replayed; {out}", r.episodes);
     assert!(r.steps < res["steps"].parse::<u64>().unwrap());
+}
+
+/// Keeps a copy of a host's recording in `$ITES_KEEP_RECORDINGS` (the test suite reads them
+/// with the Python MCAP reader afterwards: `scripts/check-recordings.sh`).
+fn keep(file: &std::path::Path, name: &str) {
+    if let Some(dir) = std::env::var_os("ITES_KEEP_RECORDINGS") {
+        let dir = std::path::Path::new(&dir);
+        std::fs::create_dir_all(dir).expect("ITES_KEEP_RECORDINGS");
+        std::fs::copy(file, dir.join(name)).expect("copy the recording");
+    }
 }

@@ -94,6 +94,7 @@ fn stream(out: &str) -> Vec<&str> {
 /// `ites replay`'s check of the host's recording: identical, with the host's weights digest
 /// (`digest_line`: `actions digest … weights digest D`) at the last episode end.
 fn check_replay(file: &std::path::Path, digest_line: &str, steps: u64, episodes: u64) {
+    keep(file, &format!("{}-host.mcap", file.file_stem().unwrap().to_string_lossy()));
     let rec = ites_record::read_file(file).expect("read the MuJoCo host's recording");
     assert!(rec.env.starts_with("MuJoCo ") && rec.env_version.starts_with("mujoco 222, model fnv1a "));
     let r = ites_record::replay(&rec).expect("replay");
@@ -138,5 +139,15 @@ fn mujoco_host_runs_both_models_and_replays_from_its_seed() {
         assert!(r.contains(&format!("recording {}", file.display())), "{r}");
         check_replay(&file, lines[3], 3 * 150, 3);
         println!("{model}:\n{}", lines.join("\n"));
+    }
+}
+
+/// Keeps a copy of a host's recording in `$ITES_KEEP_RECORDINGS` (the test suite reads them
+/// with the Python MCAP reader afterwards: `scripts/check-recordings.sh`).
+fn keep(file: &std::path::Path, name: &str) {
+    if let Some(dir) = std::env::var_os("ITES_KEEP_RECORDINGS") {
+        let dir = std::path::Path::new(&dir);
+        std::fs::create_dir_all(dir).expect("ITES_KEEP_RECORDINGS");
+        std::fs::copy(file, dir.join(name)).expect("copy the recording");
     }
 }

@@ -122,7 +122,7 @@ def check(path, kind, foxglove):
         if kind == "scene" and n("/ites/scene") == 0:
             fail(path, "no scene messages")
         print(
-            f"ok {path}: {meta['env']} v{meta['env_version']}, {tags['STEP']} steps, {tags['UPDT']} updates, "
+            f"ok {path}: {meta['env']} (version {meta['env_version']}), {tags['STEP']} steps, {tags['UPDT']} updates, "
             f"{tags['EPND']} episodes, {n('/ites/scene')} scene and {n('/ites/log')} log messages"
             f"{', start checkpoint' if want_start else ''}; {len(official)} channels validated against Foxglove's schemas"
         )
