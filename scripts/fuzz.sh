@@ -15,7 +15,7 @@ secs="${1:-30}"
 shift || true
 targets=("$@")
 if [[ ${#targets[@]} -eq 0 ]]; then
-  targets=(safety abi config env_step checkpoint)
+  targets=(safety abi config env_step checkpoint recording)
 fi
 want=0.13.2
 if [[ "$(cargo fuzz --version 2>/dev/null | awk '{print $2}' || true)" != "$want" ]]; then

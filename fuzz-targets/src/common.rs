@@ -99,6 +99,16 @@ pub fn tiny_config(algo: Algo) -> Config {
 /// Runs `episodes` training episodes (each followed by its update) of a synthetic linear
 /// system: `s' = 0.9·s + 0.1·a`, cost 1 near the origin of the goal space.
 pub fn train(agent: &mut Agent, episodes: usize, seed: u64) {
+    train_with(agent, episodes, seed, &mut ());
+}
+
+/// [`train`] telling `observer` of every call (a recorder).
+pub fn train_with(
+    agent: &mut Agent,
+    episodes: usize,
+    seed: u64,
+    observer: &mut dyn kernel::ites::telemetry::Observer,
+) {
     let mut rng = kernel::math::Rng::stream(seed, "fuzz.train");
     let t = agent.config().task.clone();
     let (od, gd, ad) = (t.obs_dim, t.goal_dim, t.action_dim);
@@ -107,6 +117,7 @@ pub fn train(agent: &mut Agent, episodes: usize, seed: u64) {
         let g: Vec<f32> = (0..gd).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let ag_of = |s: &[f32]| -> Vec<f32> { t.goal_in_obs.iter().map(|&i| s[i]).collect() };
         agent.begin_episode(&s, &ag_of(&s), &g, Mode::Train).expect("begin_episode");
+        observer.begin(agent);
         let mut a = vec![0.0; ad];
         for step in 0..t.episode_len {
             agent.act(&s, &ag_of(&s), &g, &mut a).expect("act");
@@ -121,9 +132,12 @@ pub fn train(agent: &mut Agent, episodes: usize, seed: u64) {
                 done: step + 1 == t.episode_len,
             };
             agent.step(&tr).expect("step");
+            observer.step(agent);
             s = s2;
         }
         agent.update().expect("update");
+        observer.update(agent);
+        observer.end_episode(agent, false);
     }
 }
 

@@ -13,22 +13,25 @@ pub mod checkpoint;
 pub mod common;
 pub mod config;
 pub mod env_step;
+pub mod recording;
 pub mod safety;
 
 pub use abi::abi;
 pub use checkpoint::checkpoint;
 pub use config::config;
 pub use env_step::env_step;
+pub use recording::recording;
 pub use safety::safety;
 
 /// A target: a function of the input bytes that panics when a property breaks.
 pub type Target = fn(&[u8]);
 
 /// Every target by name, as the fuzz crate and the replay test name them.
-pub const TARGETS: [(&str, Target); 5] = [
+pub const TARGETS: [(&str, Target); 6] = [
     ("safety", safety),
     ("abi", abi),
     ("config", config),
     ("env_step", env_step),
     ("checkpoint", checkpoint),
+    ("recording", recording),
 ];

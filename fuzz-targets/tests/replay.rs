@@ -46,6 +46,11 @@ fn checkpoint() {
     replay("checkpoint", ites_fuzz_targets::checkpoint);
 }
 
+#[test]
+fn recording() {
+    replay("recording", ites_fuzz_targets::recording);
+}
+
 /// Every target survives the empty input and a few fixed pseudo-random ones.
 #[test]
 fn smoke() {
