@@ -5,7 +5,8 @@
 # 2. every crate's tests in the dev profile (our code at opt-level 2 with debug assertions,
 #    dependencies fully optimised): unit, property, gradient, learning, C/C++/MuJoCo hosts;
 # 3. recordings read by real readers (scripts/check-recordings.sh);
-# 4. every frozen-digest test again in an optimised build (profile `golden`), where it must
+# 4. the Python package's tests (scripts/python-test.sh);
+# 5. every frozen-digest test again in an optimised build (profile `golden`), where it must
 #    reproduce the same bits as in the dev build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,4 +33,7 @@ if [[ "${CI:-}" == "true" && ${#hosts[@]} -lt 4 ]]; then
   exit 1
 fi
 bash scripts/check-recordings.sh target/debug/ites "${hosts[@]/%/=host}"
+# The Python package: its wheel built and installed into a venv, pytest (the Ray sweep test
+# included), ites.train compared with the `ites` binary built above.
+ITES_PY_RAY=1 ITES_CLI="$PWD/target/debug/ites" bash scripts/python-test.sh
 cargo test --profile golden -p ites-kernel --all-targets -- golden determinis frozen

@@ -106,8 +106,9 @@ impl core::fmt::Display for SimError {
 
 impl std::error::Error for SimError {}
 
-/// A goal-conditioned, cost-constrained environment.
-pub trait Env {
+/// A goal-conditioned, cost-constrained environment. `Send + Sync`: a host may move it to
+/// another thread or share it read-only (the Python package does).
+pub trait Env: Send + Sync {
     fn spec(&self) -> &EnvSpec;
     /// Starts an episode. `rng` is the caller's reset stream; the environment forks the
     /// stream it uses inside the episode (new goals, ...) from it.
