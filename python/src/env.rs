@@ -42,12 +42,7 @@ impl PyEnv {
     #[pyo3(signature = (name, stream = "train.reset"))]
     fn new(name: &str, stream: &str) -> PyResult<PyEnv> {
         let env = registry::make(name).py()?;
-        Ok(PyEnv {
-            env,
-            rng: Rng::stream(0, stream),
-            stream: stream.to_string(),
-            seeded: false,
-        })
+        Ok(PyEnv { env, rng: Rng::stream(0, stream), stream: stream.to_string(), seeded: false })
     }
 
     /// Restarts the reset stream from `seed`.
