@@ -521,9 +521,7 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut rec = match &a.record {
         Some(path) => {
-            let mut r = record::open(path, &mut tr, &st.env, a.record_scene, a.resume.is_some())?;
-            r.set_step_metrics(a.record_steps);
-            Some(r)
+            Some(record::open(path, &mut tr, &st.env, a.record_scene, a.record_steps, a.resume.is_some())?)
         }
         None => None,
     };

@@ -6,46 +6,24 @@ use std::path::Path;
 use ites::ites::Mode;
 use ites::train::Trainer;
 use ites_record::layout::Message;
-use ites_record::log::Level;
-use ites_record::{Recorder, Recording, SceneFrames};
+use ites_record::{Recorder, Recording, SceneFrames, StepMetrics};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
-/// The version recorded for a built-in environment: its dynamics version.
-pub fn builtin_env_version(env: &str) -> Res<String> {
-    Ok(ites::sim::registry::version(env)?.to_string())
+/// Starts recording the run's agent into `path` (`ites_record::run::open`).
+pub fn open(
+    path: &Path,
+    tr: &mut Trainer,
+    env: &str,
+    frames: SceneFrames,
+    steps: StepMetrics,
+    resumed: bool,
+) -> Res<Recorder> {
+    Ok(ites_record::run::open(path, tr, env, frames, steps, resumed)
+        .map_err(|e| format!("--record {}: {e}", path.display()))?)
 }
 
-/// Starts recording the run's agent into `path`, drawing the episodes `frames` selects. A
-/// resumed run's recording starts from a checkpoint of the run, embedded in the file.
-pub fn open(path: &Path, tr: &mut Trainer, env: &str, frames: SceneFrames, resumed: bool) -> Res<Recorder> {
-    let start = if resumed { Some(tr.save_checkpoint(&[])?) } else { None };
-    let scene = tr.eval_scene();
-    let mut r = Recorder::create_from(path, &mut tr.agent, env, &builtin_env_version(env)?, start.as_deref())
-        .map_err(|e| format!("--record {}: {e}", path.display()))?;
-    r.draw_scenes(frames, &scene);
-    Ok(r)
-}
-
-/// Logs an evaluation's numbers (`foxglove.Log`, level info; warning when the mean episode
-/// cost is over the limit).
-pub fn log_eval(rec: &mut Recorder, r: &ites::train::EvalResult, lambda: f64, cost_limit: f64) {
-    let over = r.mean_cost > cost_limit;
-    let level = if over { Level::Warning } else { Level::Info };
-    let text = format!(
-        "evaluation at step {}: {} episodes, success {:.3}, goals {:.2}, reward {:.3}, cost {:.2}{}, cost rate {:.4}, lambda {:.4}",
-        r.step,
-        r.episodes,
-        r.success_rate,
-        r.goals_per_episode,
-        r.mean_reward,
-        r.mean_cost,
-        if over { format!(" (over the limit {cost_limit})") } else { String::new() },
-        r.cost_rate,
-        lambda
-    );
-    rec.log(level, "ites.eval", &text);
-}
+pub use ites_record::run::log_eval;
 
 /// The recorder's first write error, as an error of the run.
 pub fn check(rec: &Option<Recorder>) -> Res<()> {

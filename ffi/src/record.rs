@@ -12,64 +12,50 @@
 //! `ites_agent_recorder_close` (`ITES_IO_ERROR`).
 
 use core::ffi::{CStr, c_char};
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::PathBuf;
 
-use ites_record::{RecordError, Recorder};
+use ites_record::{RecordError, Recorder, Session};
 use kernel::ites::Agent;
-use kernel::math::AgentFpEnv;
 
 use crate::agent::ites_agent;
 use crate::checkpoint::path_arg;
 use crate::status::{Fail, fail, ites_status, ites_status::*, with_handle, with_handle_ref};
 
-/// An open recording of an agent (held by its handle).
-///
-/// The recorder's own arithmetic (an episode's sums of rewards and costs, in f64) runs in
-/// the agent's floating-point environment (round to nearest), as replay's does, so a host in
-/// another rounding mode records the sums replay computes.
+/// An open recording of an agent (held by its handle): the record crate's [`Session`]
+/// (episodes end at the next `begin_episode` or the close; the recorder's arithmetic in the
+/// agent's floating-point environment) and the file's path, for messages.
 pub(crate) struct Recording {
-    rec: Recorder,
-    /// The file, for messages.
+    session: Session<BufWriter<File>>,
     path: PathBuf,
-    /// An episode runs in the recording (its `BEGN` recorded, or running when the recorder
-    /// opened) and has not ended there (`EPND`).
-    episode_open: bool,
 }
 
 impl Recording {
-    /// After a successful `begin_episode`: ends the recorded episode that was running (its
-    /// `EPND`, success false) and records the new one's start. A write failure is kept by the
-    /// recorder (`status`, `close`).
+    /// After a successful `begin_episode`.
     pub(crate) fn begin(&mut self, agent: &Agent) {
-        AgentFpEnv::run(|| {
-            if self.episode_open {
-                let _ = self.rec.end_episode(agent, false);
-            }
-            self.rec.record_begin(agent);
-        });
-        self.episode_open = true;
+        self.session.begin(agent);
     }
 
     /// After a successful `step` (with the `act` before it).
     pub(crate) fn step(&mut self, agent: &Agent) {
-        AgentFpEnv::run(|| self.rec.record_step(agent));
+        self.session.step(agent);
     }
 
     /// After a successful `update` or `update_slice`.
     pub(crate) fn update(&mut self, agent: &Agent) {
-        AgentFpEnv::run(|| self.rec.record_update(agent));
+        self.session.update(agent);
     }
 
     /// Ends the open episode with the host's `success` and writes it.
     fn end(&mut self, agent: &Agent, success: bool) -> Result<(), Fail> {
-        self.episode_open = false;
-        let _ = AgentFpEnv::run(|| self.rec.end_episode(agent, success));
+        let _ = self.session.end_episode(agent, success);
         self.check()
     }
 
     /// The recorder's first write failure as a status.
     fn check(&self) -> Result<(), Fail> {
-        match self.rec.error() {
+        match self.session.error() {
             None => Ok(()),
             Some(e) => Err(fail!(
                 ITES_IO_ERROR,
@@ -80,13 +66,9 @@ impl Recording {
     }
 
     /// Ends the open episode (if any), writes the rest and the summary, closes the file.
-    pub(crate) fn finish(mut self, agent: &Agent) -> Result<(), Fail> {
-        if self.episode_open {
-            self.episode_open = false;
-            let _ = AgentFpEnv::run(|| self.rec.end_episode(agent, false));
-        }
+    pub(crate) fn finish(self, agent: &Agent) -> Result<(), Fail> {
         self.check()?;
-        match self.rec.finish() {
+        match self.session.finish(agent) {
             Ok(_) => Ok(()),
             Err(e) => Err(fail!(ITES_IO_ERROR, "recording {}: {}", self.path.display(), describe(&e))),
         }
@@ -95,7 +77,7 @@ impl Recording {
     /// Writes the rest and closes the file without an episode end (an agent that panicked
     /// is not asked for its digest).
     pub(crate) fn abandon(self) {
-        let _ = self.rec.finish();
+        self.session.abandon();
     }
 }
 
@@ -195,8 +177,8 @@ pub unsafe extern "C" fn ites_agent_recorder_open(
                     fail!(status, "recording {}: cannot start: {}", path.display(), describe(&e))
                 })?;
             // An episode running now ends in the file at the next begin_episode or the close.
-            let episode_open = h.in_episode;
-            h.recording = Some(Box::new(Recording { rec, path: path.to_path_buf(), episode_open }));
+            let session = Session::new(rec, h.in_episode);
+            h.recording = Some(Box::new(Recording { session, path: path.to_path_buf() }));
             Ok(())
         })
     }
@@ -224,7 +206,7 @@ pub unsafe extern "C" fn ites_agent_recorder_end_episode(
             let Some(r) = h.recording.as_deref_mut() else {
                 return Err(fail!(ITES_BAD_STATE, "no recorder is open on this agent"));
             };
-            if !r.episode_open {
+            if !r.session.episode_open() {
                 return Err(fail!(
                     ITES_BAD_STATE,
                     "no recorded episode to end (ended already, or none begun since the recorder opened)"

@@ -33,6 +33,7 @@ from ._ites import (
     default_preset,
     default_steps_for,
     presets,
+    replay,
 )
 from ._ites import envs as _envs
 from .errors import (
@@ -43,6 +44,7 @@ from .errors import (
     EnvError,
     Error,
     InputError,
+    RecordingError,
     StateError,
 )
 
@@ -57,7 +59,9 @@ __all__ = [
     "Error",
     "InputError",
     "KERNEL_VERSION",
+    "RecordingError",
     "StateError",
+    "replay",
     "Task",
     "TrainResult",
     "UpdateReport",
@@ -176,6 +180,7 @@ def train(
     checkpoint_every: int | None = None,
     keep_checkpoints: int = 2,
     resume: str | os.PathLike[str] | None = None,
+    record: str | os.PathLike[str] | None = None,
     verbose: bool = True,
     callback: Callable[[dict[str, float]], Any] | None = None,
 ) -> TrainResult:
@@ -184,7 +189,8 @@ def train(
     The arguments are those of ``ites train`` (``--env``, ``--algo``, ``--steps``, ``--seed``,
     ``--out``, ``--preset``, ``--reference-schedule``, ``--eval-every``, ``--eval-episodes``,
     ``--set`` — a dict ``{"field": value}`` or ``["field=value", ...]`` —,
-    ``--checkpoint-every``, ``--keep-checkpoints``, ``--resume``). It writes the same files to
+    ``--checkpoint-every``, ``--keep-checkpoints``, ``--resume``, ``--record``: an MCAP
+    recording of every episode, which :func:`ites.replay` re-runs). It writes the same files to
     ``out`` (default ``runs/<env>-<algo>-s<seed>``): summary.json, evaluations.csv, curves.png,
     trajectory.png, policy.itp and checkpoints/, which ``ites train --resume`` and ``ites eval``
     read; the same seed gives the same evaluations and final digest as the CLI.
@@ -208,6 +214,7 @@ def train(
         checkpoint_every=checkpoint_every,
         keep_checkpoints=keep_checkpoints,
         resume=None if resume is None else os.fspath(resume),
+        record=None if record is None else os.fspath(record),
         verbose=verbose,
         callback=callback,
     )

@@ -16,6 +16,7 @@ __all__ = [
     "AgentMemoryError",
     "DivergedError",
     "EnvError",
+    "RecordingError",
 ]
 
 
@@ -72,3 +73,11 @@ class DivergedError(Error, RuntimeError):
 
 class EnvError(Error, ValueError):
     """A built-in environment refused a call (unknown name, bad action, step before reset)."""
+
+
+class RecordingError(Error, OSError):
+    """A recording could not be written (an unwritable path, a full disk) or read.
+
+    The agent is never affected: it keeps training, and nothing more is recorded after a
+    failed write.
+    """

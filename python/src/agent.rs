@@ -1,5 +1,7 @@
 //! `ites.Agent` and `ites.UpdateReport`.
 
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::PathBuf;
 
 use ites::ites::checkpoint;
@@ -11,7 +13,8 @@ use pyo3::types::{PyBytes, PyDict};
 
 use crate::arrays::{input, output, slice, slice_mut, to_array};
 use crate::config::PyConfig;
-use crate::errors::AgentResult;
+use crate::errors::{AgentResult, raise, record_err};
+use ites_record::{Recorder, Session};
 
 /// What one `update` or `update_slice` did.
 #[pyclass(name = "UpdateReport", module = "ites", frozen)]
@@ -86,6 +89,37 @@ report_getters! {
 pub struct PyAgent {
     pub inner: Agent,
     info: ActInfo,
+    /// The open recording (`Agent.record`) and its path.
+    recording: Option<(Session<BufWriter<File>>, PathBuf)>,
+    /// Made by `Agent(config, seed)` and given no call yet: a recording of it needs no start
+    /// checkpoint.
+    fresh: bool,
+}
+
+impl PyAgent {
+    pub fn wrap(inner: Agent, fresh: bool) -> PyAgent {
+        PyAgent { inner, info: ActInfo { new_subgoal: false, warm_up: false }, recording: None, fresh }
+    }
+
+    fn recording_check(&self) -> PyResult<()> {
+        match &self.recording {
+            Some((s, path)) if s.error().is_some() => Err(raise(
+                "RecordingError",
+                format!("recording {}: {}", path.display(), s.error().unwrap_or_default()),
+                |_| Ok(()),
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Drop for PyAgent {
+    fn drop(&mut self) {
+        // An open recording is finished (its last episode ended, the summary written).
+        if let Some((s, _)) = self.recording.take() {
+            let _ = s.finish(&self.inner);
+        }
+    }
 }
 
 fn parse_mode(mode: &str) -> PyResult<Mode> {
@@ -128,7 +162,7 @@ impl PyAgent {
     #[pyo3(signature = (config, seed = 0))]
     fn new(config: PyRef<'_, PyConfig>, seed: u64) -> PyResult<PyAgent> {
         let agent = Agent::new(&config.inner, seed).py()?;
-        Ok(PyAgent { inner: agent, info: ActInfo { new_subgoal: false, warm_up: false } })
+        Ok(PyAgent::wrap(agent, true))
     }
 
     /// Starts an episode from the first observation; `mode` is 'train' (explores, learns)
@@ -143,7 +177,12 @@ impl PyAgent {
     ) -> PyResult<()> {
         let mode = parse_mode(mode)?;
         let (o, ag, g) = (input(obs, "obs")?, input(achieved_goal, "achieved_goal")?, input(goal, "goal")?);
-        self.inner.begin_episode(slice(&o), slice(&ag), slice(&g), mode).py()
+        self.inner.begin_episode(slice(&o), slice(&ag), slice(&g), mode).py()?;
+        self.fresh = false;
+        if let Some((s, _)) = &mut self.recording {
+            s.begin(&self.inner);
+        }
+        Ok(())
     }
 
     /// Chooses the action for the current state. With `out` (a float32 array of length
@@ -164,6 +203,7 @@ impl PyAgent {
                 let mut a = output(out, "out")?;
                 self.info = self.inner.act(slice(&o), slice(&ag), slice(&g), slice_mut(&mut a)).py()?;
                 drop(a);
+                self.fresh = false;
                 Ok(out.clone())
             }
             None => {
@@ -173,6 +213,7 @@ impl PyAgent {
                     let mut a = arr.readwrite();
                     self.info = self.inner.act(slice(&o), slice(&ag), slice(&g), slice_mut(&mut a)).py()?;
                 }
+                self.fresh = false;
                 Ok(arr.into_any())
             }
         }
@@ -189,7 +230,11 @@ impl PyAgent {
     ) -> PyResult<()> {
         let (o, ag) = (input(next_obs, "next_obs")?, input(next_achieved_goal, "next_achieved_goal")?);
         let tr = Transition { reward, cost, next_obs: slice(&o), next_achieved_goal: slice(&ag), done };
-        self.inner.step(&tr).py()
+        self.inner.step(&tr).py()?;
+        if let Some((s, _)) = &mut self.recording {
+            s.step(&self.inner);
+        }
+        Ok(())
     }
 
     /// Runs the training due at the end of a training episode (releases the GIL meanwhile).
@@ -197,6 +242,10 @@ impl PyAgent {
     fn update(&mut self, py: Python<'_>) -> PyResult<PyUpdateReport> {
         let agent = &mut self.inner;
         let r = py.detach(|| agent.update()).py()?;
+        self.fresh = false;
+        if let Some((s, _)) = &mut self.recording {
+            s.update(&self.inner);
+        }
         Ok(PyUpdateReport { r })
     }
 
@@ -205,7 +254,75 @@ impl PyAgent {
     fn update_slice(&mut self, py: Python<'_>, max_units: u64) -> PyResult<PyUpdateReport> {
         let agent = &mut self.inner;
         let r = py.detach(|| agent.update_slice(max_units)).py()?;
+        self.fresh = false;
+        if let Some((s, _)) = &mut self.recording {
+            s.update(&self.inner);
+        }
         Ok(PyUpdateReport { r })
+    }
+
+    /// Records everything this agent is given and produces from now on into the MCAP file
+    /// `path` (docs/recording.md; `ites replay FILE` re-runs it bit for bit). `env` and
+    /// `env_version` name the environment the host runs. A new agent is replayed from its
+    /// configuration and seed; any other from its checkpoint, embedded in the file. An episode
+    /// ends in the file when the next one begins, at `end_episode(success)`, or when the
+    /// recording closes (`close_recording`, or the agent is deleted). Not while an `act` waits
+    /// for its `step` or a sliced update is unfinished (StateError); a policy agent cannot be
+    /// recorded. Write failures raise RecordingError; the agent is never affected.
+    #[pyo3(signature = (path, env = "python", env_version = ""))]
+    fn record(&mut self, path: PathBuf, env: &str, env_version: &str) -> PyResult<()> {
+        let state = |m: &str| raise("StateError", m.to_string(), |_| Ok(()));
+        if self.recording.is_some() {
+            return Err(state("a recording is already open on this agent"));
+        }
+        let start = if self.fresh {
+            None
+        } else {
+            if self.inner.is_policy() {
+                return Err(state("a policy agent cannot be recorded (replay starts from a checkpoint)"));
+            }
+            if self.inner.awaiting_step() {
+                return Err(state("an act is waiting for its step: start recording after the step"));
+            }
+            if let Some(stage) = self.inner.update_stage() {
+                return Err(state(&format!("a sliced update is unfinished (at {stage}): finish it first")));
+            }
+            Some(self.inner.save_checkpoint(&[]).py()?)
+        };
+        let rec = Recorder::create_from(&path, &mut self.inner, env, env_version, start.as_deref())
+            .map_err(record_err)?;
+        self.recording = Some((Session::new(rec, self.inner.in_episode()), path));
+        Ok(())
+    }
+
+    /// Ends the recorded episode now with the host's `success` (for viewers; replay does not
+    /// check it) and writes it; after the episode's last step and, in training, its update.
+    fn end_episode(&mut self, success: bool) -> PyResult<()> {
+        match &mut self.recording {
+            None => Err(raise("StateError", "no recording is open".into(), |_| Ok(()))),
+            Some((s, _)) if !s.episode_open() => {
+                Err(raise("StateError", "no recorded episode is open".into(), |_| Ok(())))
+            }
+            Some((s, _)) => {
+                let _ = s.end_episode(&self.inner, success);
+                self.recording_check()
+            }
+        }
+    }
+
+    /// Finishes the recording (the open episode ended, the summary written) and closes the
+    /// file. Raises RecordingError if a write failed at any point. Nothing open: nothing done.
+    fn close_recording(&mut self) -> PyResult<()> {
+        let Some((s, path)) = self.recording.take() else { return Ok(()) };
+        s.finish(&self.inner)
+            .map(|_| ())
+            .map_err(|e| raise("RecordingError", format!("recording {}: {e}", path.display()), |_| Ok(())))
+    }
+
+    /// The path of the open recording, or None.
+    #[getter]
+    fn recording(&self) -> Option<PathBuf> {
+        self.recording.as_ref().map(|(_, p)| p.clone())
     }
 
     /// The probability that heading for `subgoal` (relative, goal space) from `obs` is unsafe.
@@ -230,18 +347,24 @@ impl PyAgent {
     /// Loads a checkpoint (bytes or a path) written by an agent of the same configuration;
     /// on an error the agent is unchanged.
     fn load_checkpoint(&mut self, source: &Bound<'_, PyAny>) -> PyResult<()> {
+        if self.recording.is_some() {
+            return Err(raise(
+                "StateError",
+                "a recording is open: close it before loading a checkpoint (replay could not follow)".into(),
+                |_| Ok(()),
+            ));
+        }
         let bytes = file_bytes(source)?;
-        self.inner.load_checkpoint(&bytes).py()
+        self.inner.load_checkpoint(&bytes).py()?;
+        self.fresh = false;
+        Ok(())
     }
 
     /// A new agent from a checkpoint (bytes or a path); its configuration is the file's.
     #[staticmethod]
     fn from_checkpoint(source: &Bound<'_, PyAny>) -> PyResult<PyAgent> {
         let bytes = file_bytes(source)?;
-        Ok(PyAgent {
-            inner: Agent::from_checkpoint(&bytes).py()?,
-            info: ActInfo { new_subgoal: false, warm_up: false },
-        })
+        Ok(PyAgent::wrap(Agent::from_checkpoint(&bytes).py()?, false))
     }
 
     /// The policy for deployment (the networks acting and `safety` need), as bytes or
@@ -257,10 +380,7 @@ impl PyAgent {
     #[staticmethod]
     fn from_policy(source: &Bound<'_, PyAny>) -> PyResult<PyAgent> {
         let bytes = file_bytes(source)?;
-        Ok(PyAgent {
-            inner: Agent::from_policy(&bytes).py()?,
-            info: ActInfo { new_subgoal: false, warm_up: false },
-        })
+        Ok(PyAgent::wrap(Agent::from_policy(&bytes).py()?, false))
     }
 
     /// Pickles through a checkpoint.

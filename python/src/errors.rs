@@ -70,6 +70,14 @@ pub fn agent_err(e: Error) -> PyErr {
     }
 }
 
+/// A recording error: the agent's own errors as theirs, the rest as `RecordingError`.
+pub fn record_err(e: ites_record::RecordError) -> PyErr {
+    match e {
+        ites_record::RecordError::Agent(e) => agent_err(e),
+        e => raise("RecordingError", e.to_string(), |_| Ok(())),
+    }
+}
+
 /// A simulation error as `ites.errors.EnvError`.
 pub fn sim_err(e: SimError) -> PyErr {
     raise("EnvError", e.to_string(), |_| Ok(()))

@@ -19,6 +19,45 @@ fn algos() -> Vec<(&'static str, &'static str)> {
     ALGOS.iter().map(|a| (a.name, a.description)).collect()
 }
 
+/// `ites replay [--resimulate] FILE`: re-runs a recording and compares every output bit for
+/// bit. Returns a dict: `identical`, `steps`, `updates`, `episodes`, `final_digest`,
+/// `truncated` (why, or None) and `difference` (a dict `at`, `step`, `field`, `recorded`,
+/// `replayed`, or None). A file that cannot be replayed raises RecordingError.
+#[pyfunction]
+#[pyo3(signature = (path, resimulate = false))]
+fn replay<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    resimulate: bool,
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    let r = py
+        .detach(|| {
+            let rec = ites_record::read_file(&path)?;
+            if resimulate { ites_record::resimulate(&rec) } else { ites_record::replay(&rec) }
+        })
+        .map_err(errors::record_err)?;
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("identical", r.difference.is_none())?;
+    d.set_item("steps", r.steps)?;
+    d.set_item("updates", r.updates)?;
+    d.set_item("episodes", r.episodes)?;
+    d.set_item("final_digest", r.final_digest)?;
+    d.set_item("truncated", r.truncated)?;
+    match r.difference {
+        None => d.set_item("difference", py.None())?,
+        Some(x) => {
+            let e = pyo3::types::PyDict::new(py);
+            e.set_item("at", x.at)?;
+            e.set_item("step", x.step)?;
+            e.set_item("field", x.field)?;
+            e.set_item("recorded", x.recorded)?;
+            e.set_item("replayed", x.replayed)?;
+            d.set_item("difference", e)?;
+        }
+    }
+    Ok(d)
+}
+
 /// The preset names.
 #[pyfunction]
 fn presets() -> Vec<&'static str> {
@@ -42,6 +81,7 @@ fn _ites(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("KERNEL_VERSION", ites::ites::checkpoint::KERNEL_VERSION)?;
     m.add_function(wrap_pyfunction!(algos, m)?)?;
+    m.add_function(wrap_pyfunction!(replay, m)?)?;
     m.add_function(wrap_pyfunction!(presets, m)?)?;
     m.add_function(wrap_pyfunction!(default_preset, m)?)?;
     m.add_function(wrap_pyfunction!(default_steps_for, m)?)?;

@@ -25,7 +25,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::config::{PyConfig, parse_algo, parse_preset};
-use crate::errors::{AgentResult, agent_err, train_err};
+use crate::errors::{AgentResult, agent_err, raise, record_err, train_err};
 
 #[allow(dead_code)]
 #[path = "../../cli/src/plot.rs"]
@@ -49,6 +49,7 @@ struct TrainArgs {
     checkpoint_every: Option<u64>,
     keep_checkpoints: usize,
     resume: Option<PathBuf>,
+    record: Option<PathBuf>,
     verbose: bool,
     callback: Option<Py<PyAny>>,
 }
@@ -398,6 +399,29 @@ fn run(a: TrainArgs) -> PyResult<(PathBuf, bool)> {
             (tr, st, out, cfg, preset)
         }
     };
+    // `ites train --record`: every training and evaluation episode (the scene of the first
+    // evaluation episode of each evaluation, with its per-step metrics).
+    let mut rec = match &a.record {
+        Some(path) => Some(
+            ites_record::run::open(
+                path,
+                &mut tr,
+                &st.env,
+                ites_record::SceneFrames::FirstEval,
+                ites_record::StepMetrics::Drawn,
+                a.resume.is_some(),
+            )
+            .map_err(record_err)?,
+        ),
+        None => None,
+    };
+    let rec_check = |rec: &Option<ites_record::Recorder>| -> PyResult<()> {
+        match rec.as_ref().and_then(|r| r.error()) {
+            Some(e) => Err(raise("RecordingError", format!("recording: {e}"), |_| Ok(()))),
+            None => Ok(()),
+        }
+    };
+    let cost_limit = cfg.task.cost_limit as f64;
     let steps = st.steps;
     say(
         v,
@@ -421,21 +445,26 @@ fn run(a: TrainArgs) -> PyResult<(PathBuf, bool)> {
     let eval_episodes = cfg.schedule.eval_episodes;
     let callback = a.callback.as_ref();
     // Runs an evaluation, prints its row and tells the callback; false: the callback asked to stop.
-    let eval_now = |tr: &mut Trainer, st: &mut RunState| -> PyResult<bool> {
-        let r = tr.evaluate(eval_episodes).map_err(train_err)?;
-        let (episodes, lambda) = (tr.train_episodes, tr.agent.lambda());
-        say(v, &eval_row(&r, episodes, lambda))?;
-        st.evals.push((r, episodes, lambda));
-        match callback {
-            None => Ok(true),
-            Some(cb) => Python::attach(|py| {
-                let res = cb.bind(py).call1((eval_dict(py, &r, episodes, lambda)?,))?;
-                // Only `False` stops the run (None, the usual return, goes on).
-                let stop = res.is_instance_of::<pyo3::types::PyBool>() && !res.is_truthy()?;
-                Ok(!stop)
-            }),
-        }
-    };
+    let eval_now =
+        |tr: &mut Trainer, st: &mut RunState, rec: &mut Option<ites_record::Recorder>| -> PyResult<bool> {
+            let r = tr.evaluate_with(eval_episodes, rec).map_err(train_err)?;
+            rec_check(rec)?;
+            if let Some(rec) = rec {
+                ites_record::run::log_eval(rec, &r, tr.agent.lambda(), cost_limit);
+            }
+            let (episodes, lambda) = (tr.train_episodes, tr.agent.lambda());
+            say(v, &eval_row(&r, episodes, lambda))?;
+            st.evals.push((r, episodes, lambda));
+            match callback {
+                None => Ok(true),
+                Some(cb) => Python::attach(|py| {
+                    let res = cb.bind(py).call1((eval_dict(py, &r, episodes, lambda)?,))?;
+                    // Only `False` stops the run (None, the usual return, goes on).
+                    let stop = res.is_instance_of::<pyo3::types::PyBool>() && !res.is_truthy()?;
+                    Ok(!stop)
+                }),
+            }
+        };
     let every = a.checkpoint_every;
     let mut next_ckpt = match every {
         Some(n) if n > 0 => (tr.agent.total_steps() / n + 1) * n,
@@ -444,10 +473,11 @@ fn run(a: TrainArgs) -> PyResult<(PathBuf, bool)> {
     let mut stopped = false;
     while tr.agent.total_steps() < steps {
         check_signals()?;
-        let (_, rep) = tr.train_episode().map_err(train_err)?;
+        let (_, rep) = tr.train_episode_with(&mut rec).map_err(train_err)?;
+        rec_check(&rec)?;
         let mut save = false;
         if rep.eval_due {
-            let go_on = eval_now(&mut tr, &mut st)?;
+            let go_on = eval_now(&mut tr, &mut st, &mut rec)?;
             st.seconds = seconds_before + started.elapsed().as_secs_f64();
             write_outputs(&out, &cfg, preset, &st, tr.agent.digest())?;
             save = every.is_none();
@@ -467,7 +497,10 @@ fn run(a: TrainArgs) -> PyResult<(PathBuf, bool)> {
         }
     }
     if st.evals.last().map(|e| e.0.step) != Some(tr.agent.total_steps()) {
-        eval_now(&mut tr, &mut st)?;
+        eval_now(&mut tr, &mut st, &mut rec)?;
+    }
+    if let Some(r) = rec.take() {
+        r.finish().map_err(record_err)?;
     }
     st.seconds = seconds_before + started.elapsed().as_secs_f64();
     if every != Some(0) {
@@ -506,7 +539,7 @@ fn run(a: TrainArgs) -> PyResult<(PathBuf, bool)> {
 #[pyo3(signature = (env = "PointGoal1".to_string(), algo = "ites".to_string(), steps = None, seed = 0,
                     out = None, preset = None, reference_schedule = false, eval_every = None,
                     eval_episodes = None, set = Vec::new(), checkpoint_every = None,
-                    keep_checkpoints = 2, resume = None, verbose = true, callback = None))]
+                    keep_checkpoints = 2, resume = None, record = None, verbose = true, callback = None))]
 #[allow(clippy::too_many_arguments)]
 fn train(
     py: Python<'_>,
@@ -523,6 +556,7 @@ fn train(
     checkpoint_every: Option<u64>,
     keep_checkpoints: usize,
     resume: Option<PathBuf>,
+    record: Option<PathBuf>,
     verbose: bool,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<(PathBuf, bool)> {
@@ -540,6 +574,7 @@ fn train(
         checkpoint_every,
         keep_checkpoints,
         resume,
+        record,
         verbose,
         callback,
     };

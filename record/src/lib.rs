@@ -24,13 +24,17 @@ pub mod log;
 mod reader;
 mod recorder;
 mod replay;
+#[cfg(feature = "sim")]
+pub mod run;
 pub mod scene;
+mod session;
 
 pub use reader::{Channel, Recording, read, read_file};
 pub use recorder::{Recorder, SceneFrames, StepMetrics};
 #[cfg(feature = "sim")]
 pub use replay::resimulate;
 pub use replay::{Difference, Replay, replay};
+pub use session::Session;
 
 /// The recording format's version (the metadata's `format_version`).
 pub const FORMAT_VERSION: u32 = 1;

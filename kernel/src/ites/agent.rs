@@ -467,6 +467,16 @@ impl Agent {
         })
     }
 
+    /// An episode is running (`begin_episode` called, its `done` step not yet given).
+    pub fn in_episode(&self) -> bool {
+        self.ep.in_episode
+    }
+
+    /// An `act` waits for its `step`.
+    pub fn awaiting_step(&self) -> bool {
+        self.ep.awaiting_step
+    }
+
     pub fn config(&self) -> &Config {
         &self.cfg
     }
