@@ -20,7 +20,7 @@
 
 use arbitrary::{Result, Unstructured};
 use ffi::ites_status::{self, *};
-use kernel::ites::{Agent, Error, Mode};
+use kernel::ites::{Agent, Error, Mode, Transition};
 
 use crate::common::{bits, checkpoints, floats, plains};
 
@@ -109,6 +109,24 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
             assert_eq!(s, ITES_OK);
             assert_eq!(bits(&x), bits(&y));
             assert_eq!(bits(&x), bits(&z));
+            // One act per step: the agent refuses a second act before the step (the
+            // transition stays in the same state, the episode goes on).
+            let tr =
+                Transition { reward: 0.0, cost: 0.0, next_obs: &obs, next_achieved_goal: &ag, done: false };
+            a.step(&tr).expect("step");
+            b.step(&tr).expect("step");
+            let t = ffi::ites_transition {
+                size: core::mem::size_of::<ffi::ites_transition>(),
+                reward: 0.0,
+                cost: 0.0,
+                next_obs: obs.as_ptr(),
+                next_obs_len: od,
+                next_achieved_goal: ag.as_ptr(),
+                next_achieved_goal_len: gd,
+                done: 0,
+            };
+            // SAFETY: a live handle and a valid transition.
+            assert_eq!(unsafe { ffi::ites_agent_step(c, &t) }, ITES_OK);
         }
     }
 
