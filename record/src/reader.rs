@@ -164,9 +164,14 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
         ("fresh", None) => None,
         (START_ATTACHMENT, Some(b)) => {
             // The start checkpoint must be of the recorded configuration.
-            let a = ites::ites::Agent::from_checkpoint(&b)
+            // Its header and configuration only: replay builds the agent (and reports a
+            // damaged section); reading allocates no agent.
+            let (kind, cfg) = ites::ites::Agent::file_config(&b)
                 .map_err(|e| RecordError::Corrupt(format!("the start checkpoint: {e}")))?;
-            if a.config().text_hash() != config.text_hash() {
+            if kind != ites::ites::checkpoint::Kind::Checkpoint {
+                return Err(RecordError::Corrupt("the start attachment is not a checkpoint".into()));
+            }
+            if cfg.text_hash() != config.text_hash() {
                 return Err(RecordError::Corrupt(
                     "the start checkpoint's configuration is not the recorded one".into(),
                 ));
