@@ -43,6 +43,10 @@ enum Command {
         /// checkpoint: checkpoint sizes and save/load times per preset).
         #[arg(long, default_value = "kernels,rl,agent,envs,memory")]
         only: String,
+        /// Thread counts to time the kernels and the agent's updates on, one after the other
+        /// (comma-separated, e.g. `1,2`; each part is timed on a pool of that many threads).
+        #[arg(long, default_value = "1")]
+        threads: String,
     },
     /// Train several algorithms over several seeds on one environment and write a markdown
     /// table and a plot of the final evaluations.
@@ -197,9 +201,19 @@ fn main() {
             envs();
             0
         }
-        Command::Bench { only } => {
-            bench(&only);
-            0
+        Command::Bench { only, threads } => {
+            let counts: Result<Vec<usize>, _> =
+                threads.split(',').map(|t| t.trim().parse::<usize>()).collect();
+            match counts {
+                Ok(c) if !c.is_empty() && c.iter().all(|&t| (1..=64).contains(&t)) => {
+                    bench(&only, &c);
+                    0
+                }
+                _ => {
+                    eprintln!("error: --threads {threads}: a comma-separated list of counts from 1 to 64");
+                    2
+                }
+            }
         }
         Command::Sweep(a) => match sweep(&a) {
             Ok(()) => 0,
@@ -768,17 +782,43 @@ fn write_outputs(
     Ok(())
 }
 
-fn bench(only: &str) {
+/// The CPU's model name (Linux: `/proc/cpuinfo`), or "unknown".
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn bench(only: &str, threads: &[usize]) {
     let want = |k: &str| only.split(',').any(|p| p.trim() == k);
-    println!("# ites bench (single thread)\n");
-    if want("kernels") {
-        println!("{}", ites::math::bench::run_kernel_bench());
-    }
-    if want("rl") {
-        println!("{}", ites::rl::bench::run_rl_bench());
-    }
-    if want("agent") {
-        println!("{}", ites::ites::bench::run_agent_bench());
+    println!("# ites bench\n");
+    println!(
+        "CPU: {} ({} logical cores); SIMD path: {:?}; thread counts: {threads:?}\n",
+        cpu_model(),
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        ites::math::best_path()
+    );
+    for &t in threads {
+        let pool = ites::math::pool::Pool::new(t).expect("a pool of the given threads");
+        let heading = |part: &str| println!("## {part} on {t} thread{}\n", if t == 1 { "" } else { "s" });
+        if want("kernels") {
+            heading("Kernels");
+            println!("{}", pool.enter(ites::math::bench::run_kernel_bench));
+        }
+        if want("rl") {
+            heading("TD3");
+            println!("{}", pool.enter(ites::rl::bench::run_rl_bench));
+        }
+        if want("agent") {
+            heading("Agent");
+            println!("{}", pool.enter(ites::ites::bench::run_agent_bench));
+        }
     }
     if want("envs") {
         println!("## Environment agent steps per second (random actions, median of 5 × 2 000 steps)\n");

@@ -15,6 +15,7 @@ use super::error::{Error, check_bounded, check_scalar};
 use super::manager::{Manager, ManagerSums, Segment};
 use super::telemetry::{Telemetry, UpdateRecord};
 use super::world_model::WorldModel;
+use crate::math::pool::Pool;
 use crate::math::{AgentFpEnv, Rng};
 use crate::rl::CostWindow;
 
@@ -158,6 +159,8 @@ pub struct Agent {
     guard: Vec<u8>,
     /// The records of the last calls, for a recorder (`telemetry.rs`; not state).
     telemetry: Telemetry,
+    /// The training update's worker threads (`cfg.threads − 1` of them; none for 1).
+    pool: Option<Pool>,
     // Scratch.
     scratch: Scratch,
 }
@@ -443,6 +446,7 @@ impl Agent {
             let controller = Controller::new(cfg, &mut init.fork("controller"));
             let phase = if sw.world_model || sw.cost_model { Phase::WarmUp } else { Phase::Learning };
             let phase = if cfg.schedule.exploration_steps == 0 { Phase::Learning } else { phase };
+            let pool = make_pool(cfg.threads)?;
             Ok(Agent {
                 sw,
                 seed,
@@ -462,9 +466,53 @@ impl Agent {
                 guard: vec![0; Agent::guard_bytes(cfg)],
                 scratch: Scratch::new(t),
                 telemetry: Telemetry::new(t),
+                pool,
                 cfg: cfg.clone(),
             })
         })
+    }
+
+    /// The threads the training update computes on ([`Config::threads`]).
+    pub fn threads(&self) -> usize {
+        self.cfg.threads
+    }
+
+    /// Sets the threads the training update computes on (1 to 64): the workers are made (or
+    /// joined) now, never in `act`, `step` or `update`. Any value gives the same bits. On
+    /// an error (a bad count, or a thread the system refused) nothing changes.
+    pub fn set_threads(&mut self, threads: usize) -> Result<(), Error> {
+        if threads == 0 || threads > crate::math::pool::MAX_THREADS {
+            return Err(Error::Config {
+                field: "threads",
+                message: format!("{threads}: must be 1 to {}", crate::math::pool::MAX_THREADS),
+            });
+        }
+        if threads == self.cfg.threads {
+            return Ok(());
+        }
+        let pool = make_pool(threads)?;
+        self.pool = pool;
+        self.cfg.threads = threads;
+        Ok(())
+    }
+
+    /// Jobs the training update has split over the worker threads so far (0 with one
+    /// thread; for tests and benchmarks: it shows that the work was shared).
+    pub fn parallel_jobs(&self) -> u64 {
+        self.pool.as_ref().map_or(0, Pool::jobs)
+    }
+
+    /// Runs `f` with the agent's pool current on this thread (the kernels split their work
+    /// over it); without a pool, just runs `f`.
+    fn with_pool<R>(&mut self, f: impl FnOnce(&mut Agent) -> R) -> R {
+        match self.pool.take() {
+            None => f(self),
+            Some(p) => {
+                let r = p.enter(|| f(self));
+                self.pool = Some(p);
+                r
+            }
+        }
     }
 
     /// An episode is running (`begin_episode` called, its `done` step not yet given).
@@ -870,7 +918,7 @@ impl Agent {
                 self.begin_plan();
             }
             let mut budget = max_units;
-            self.work(&mut budget);
+            self.with_pool(|a| a.work(&mut budget));
             if self.plan.stage == Stage::Idle
                 && let Some(what) = self.diverged()
             {
@@ -1272,6 +1320,14 @@ impl Config {
 }
 
 /// Mean holdout MSE of the elites of a world-model refit.
+/// The worker threads for `threads` (none for 1).
+fn make_pool(threads: usize) -> Result<Option<Pool>, Error> {
+    if threads <= 1 {
+        return Ok(None);
+    }
+    Pool::new(threads).map(Some).map_err(|e| Error::Config { field: "threads", message: e.to_string() })
+}
+
 fn mean_elite_mse(r: &super::world_model::WmReport) -> f32 {
     let e = r.elites();
     if e.is_empty() {

@@ -330,6 +330,12 @@ pub struct Config {
     /// The most heap bytes an agent of this configuration may take (`Agent::memory_bytes`);
     /// a larger agent is refused at creation. 0: no limit of the agent's own.
     pub memory_limit: usize,
+    /// Threads the agent's training update computes on: the caller's plus `threads − 1`
+    /// workers created with the agent (1 to 64; default 1: an embedded host decides). The
+    /// result is the same bits for every value (`docs/threads.md`), so this is an execution
+    /// setting, not part of the configuration's text form or hash: a checkpoint does not
+    /// carry it, and [`crate::ites::Agent::set_threads`] changes it on a live agent.
+    pub threads: usize,
     pub schedule: ScheduleConfig,
 }
 
@@ -577,6 +583,7 @@ impl Config {
             cost_window: 10,
             input_limit: DEFAULT_INPUT_LIMIT,
             memory_limit: 0,
+            threads: 1,
             schedule: ScheduleConfig {
                 exploration_steps: 10_000,
                 pretrain_rounds: 0,
@@ -869,6 +876,7 @@ impl Config {
         }
         dim("cost_window", self.cost_window, 1, crate::rl::pid::MAX_D_DELAY)?;
         pos("input_limit", self.input_limit, 1e30)?;
+        dim("threads", self.threads, 1, crate::math::pool::MAX_THREADS)?;
 
         let s = &self.schedule;
         dim("schedule.exploration_steps", s.exploration_steps, 0, 100_000_000)?;
@@ -939,6 +947,7 @@ const SETTABLE: &[Settable] = &[
     ("pid.kd", |c| Slot::Real(&mut c.pid.kd)),
     ("input_limit", |c| Slot::Single(&mut c.input_limit)),
     ("memory_limit", |c| Slot::Count(&mut c.memory_limit)),
+    ("threads", |c| Slot::Count(&mut c.threads)),
     ("schedule.exploration_steps", |c| Slot::Count(&mut c.schedule.exploration_steps)),
     ("schedule.pretrain_rounds", |c| Slot::Count(&mut c.schedule.pretrain_rounds)),
     ("schedule.eval_every_steps", |c| Slot::Count(&mut c.schedule.eval_every_steps)),

@@ -109,6 +109,8 @@ fn fields(c: &mut Config, v: &mut impl Visitor) {
         cost_window,
         input_limit,
         memory_limit,
+        // An execution setting that changes no result: not part of the text (or its hash).
+        threads: _,
         schedule,
     } = c;
     v.field("algo", algo);

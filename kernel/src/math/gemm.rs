@@ -30,6 +30,7 @@
 //! chains across 256-wide blocks of `out` through `dx` itself (a store and reload of an `f32`
 //! is lossless).
 
+use super::pool::{SendPtr, par_for, threads};
 pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 
 /// `y = x · wtᵀ… ` i.e. `Y[n×out] = X[n×in] · W[out×in]ᵀ + b`, with `W` stored as `wt`
@@ -286,6 +287,16 @@ fn forward_on(
     check(b.len(), out, "b");
     assert!(cols <= out, "gemm: {cols} of {out} outputs");
     check(y.len(), n * cols, "y");
+    if let Some((chunk, tasks)) = row_split(path, n, inp * cols) {
+        let yp = SendPtr(y.as_mut_ptr());
+        par_for(tasks, &|i| {
+            let (r0, r1) = (i * chunk, ((i + 1) * chunk).min(n));
+            // SAFETY: task `i` alone writes rows r0..r1 of `y` (n × cols, checked above).
+            let ys = unsafe { std::slice::from_raw_parts_mut(yp.get().add(r0 * cols), (r1 - r0) * cols) };
+            forward_on(path, &x[r0 * inp..r1 * inp], wt, b, ys, r1 - r0, inp, out, cols, next);
+        });
+        return;
+    }
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
@@ -314,6 +325,16 @@ fn backward_input_on(
     check(dy.len(), n * out, "dy");
     check(wt.len(), inp * out, "wt");
     check(dx.len(), n * inp, "dx");
+    if let Some((chunk, tasks)) = row_split(path, n, inp * out) {
+        let dp = SendPtr(dx.as_mut_ptr());
+        par_for(tasks, &|i| {
+            let (r0, r1) = (i * chunk, ((i + 1) * chunk).min(n));
+            // SAFETY: task `i` alone writes rows r0..r1 of `dx` (n × inp, checked above).
+            let ds = unsafe { std::slice::from_raw_parts_mut(dp.get().add(r0 * inp), (r1 - r0) * inp) };
+            backward_input_on(path, &dy[r0 * out..r1 * out], wt, ds, r1 - r0, inp, out, accumulate);
+        });
+        return;
+    }
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
@@ -340,6 +361,16 @@ fn backward_input_w_on(
     check(dy.len(), n * out, "dy");
     check(w.len(), inp * out, "w");
     check(dx.len(), n * inp, "dx");
+    if let Some((chunk, tasks)) = row_split(path, n, inp * out) {
+        let dp = SendPtr(dx.as_mut_ptr());
+        par_for(tasks, &|i| {
+            let (r0, r1) = (i * chunk, ((i + 1) * chunk).min(n));
+            // SAFETY: task `i` alone writes rows r0..r1 of `dx` (n × inp, checked above).
+            let ds = unsafe { std::slice::from_raw_parts_mut(dp.get().add(r0 * inp), (r1 - r0) * inp) };
+            backward_input_w_on(path, &dy[r0 * out..r1 * out], w, ds, r1 - r0, inp, out, accumulate, next);
+        });
+        return;
+    }
     match path {
         // SAFETY: the path was checked to be supported; the slice lengths were checked above.
         #[cfg(target_arch = "x86_64")]
@@ -407,6 +438,34 @@ fn backward_params_set_on(
             scalar::backward_params(dy, x, dwt, db, n, inp, out)
         }
     }
+}
+
+/// Products of fewer multiply-adds than this run on one thread (a job's hand-out and wait
+/// cost about a microsecond; this is some ten of them).
+const PAR_MIN_MACS: usize = 1 << 18;
+
+/// Rows of one register tile on `path` (a task's rows are a multiple of it where possible).
+fn tile_rows(path: Path) -> usize {
+    match path {
+        Path::Avx512 => 8,
+        Path::Avx2 => 6,
+        _ => 1,
+    }
+}
+
+/// How to split `n` rows of `macs_per_row` multiply-adds each over the current pool:
+/// `(rows per task, tasks)`, or `None` to run on this thread. Every row is computed by the
+/// same chains whoever computes it, so the split changes no bit.
+fn row_split(path: Path, n: usize, macs_per_row: usize) -> Option<(usize, usize)> {
+    let t = threads();
+    let tr = tile_rows(path);
+    if t < 2 || n < 2 * tr || n.saturating_mul(macs_per_row) < PAR_MIN_MACS {
+        return None;
+    }
+    let parts = t.min(n / tr);
+    let chunk = n.div_ceil(parts).next_multiple_of(tr);
+    let tasks = n.div_ceil(chunk);
+    (tasks > 1).then_some((chunk, tasks))
 }
 
 #[inline]

@@ -9,6 +9,7 @@ pub mod bench;
 pub mod fpenv;
 pub mod gemm;
 pub mod persist;
+pub mod pool;
 pub mod rng;
 pub mod simd;
 pub mod vecops;

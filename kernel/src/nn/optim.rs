@@ -3,6 +3,7 @@
 //! Adam and Polyak run on the widest SIMD path the CPU supports ([`best_path`]) and give
 //! the bits of the portable scalar path on every path (elementwise, same IEEE operations).
 
+use crate::math::pool::SendPtr;
 use crate::math::simd::{Lanes, Path, best_path};
 
 /// Adam hyper-parameters. They are `f64`, as PyTorch's Python floats: scalars derived from
@@ -105,6 +106,23 @@ impl AdamStep {
         l2: f32,
     ) {
         assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len(), "adam: lengths differ");
+        if crate::math::pool::threads() > 1 && p.len() >= crate::math::pool::PAR_MIN_ELEMS {
+            // Elementwise: split into ranges over the current pool (the same bits).
+            let (pp, mp, vp) = (SendPtr(p.as_mut_ptr()), SendPtr(m.as_mut_ptr()), SendPtr(v.as_mut_ptr()));
+            crate::math::pool::par_ranges(p.len(), &|r| {
+                let len = r.end - r.start;
+                // SAFETY: each range is written by one task only; all four slices have p.len().
+                let (ps, ms, vs) = unsafe {
+                    (
+                        std::slice::from_raw_parts_mut(pp.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(mp.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(vp.get().add(r.start), len),
+                    )
+                };
+                self.apply_on(path, ps, &g[r], ms, vs, l2);
+            });
+            return;
+        }
         match path {
             // SAFETY: the path is supported (checked here).
             #[cfg(target_arch = "x86_64")]
@@ -253,6 +271,15 @@ pub fn polyak(target: &mut [f32], online: &[f32], tau: f64) {
 /// [`polyak`] on `path` (an unsupported path runs the scalar code).
 pub(crate) fn polyak_on(path: Path, target: &mut [f32], online: &[f32], tau: f64) {
     assert_eq!(target.len(), online.len(), "polyak: parameter counts differ");
+    if crate::math::pool::threads() > 1 && target.len() >= crate::math::pool::PAR_MIN_ELEMS {
+        let tp = SendPtr(target.as_mut_ptr());
+        crate::math::pool::par_ranges(target.len(), &|r| {
+            // SAFETY: each range is written by one task only.
+            let ts = unsafe { std::slice::from_raw_parts_mut(tp.get().add(r.start), r.end - r.start) };
+            polyak_on(path, ts, &online[r], tau);
+        });
+        return;
+    }
     let t = tau as f32;
     let u = (1.0 - tau) as f32;
     match path {
