@@ -579,6 +579,14 @@ typedef struct ites_config {
    * overhead); a larger agent gets `ITES_OUT_OF_MEMORY` at creation. 0: no limit.
    */
   uint64_t memory_limit;
+  /**
+   * Threads the training update (`ites_agent_update`, `ites_agent_update_slice`) computes
+   * on: the calling thread plus `threads - 1` workers created with the agent and joined by
+   * `ites_agent_free` (1 to 64; default 1: the host decides). Every count gives the same
+   * bits. Not part of a checkpoint: an agent made from one has 1 (see
+   * `ites_agent_set_threads`).
+   */
+  uint32_t threads;
 } ites_config;
 
 /**
@@ -950,6 +958,18 @@ ites_status ites_agent_digest(const struct ites_agent *agent, uint64_t *out);
 ites_status ites_agent_subgoal(const struct ites_agent *agent, float *out, size_t len);
 
 /**
+ * Sets the threads the training update computes on (1 to 64): the workers are started or
+ * joined now, never inside act, step or update. Every count gives the same bits. A bad
+ * count is `ITES_CONFIG_INVALID`, a thread the system refused too (the message says
+ * which); the agent keeps its threads then. An agent in a caller block stays at 1
+ * (`ITES_INVALID_ARGUMENT` for more).
+ *
+ * # Safety
+ * `agent` is a live agent handle.
+ */
+ites_status ites_agent_set_threads(struct ites_agent *agent, uint32_t threads);
+
+/**
  * Test hook: panics inside the panic boundary, so the agent becomes poisoned. Not for
  * production use; it exists so tests can check `ITES_PANIC` and `ITES_POISONED`.
  *
@@ -964,6 +984,12 @@ ites_status ites_debug_panic(struct ites_agent *agent);
  * whether the calls in between allocated.
  */
 uint64_t ites_debug_alloc_count(void);
+
+/**
+ * Test hook: the number of allocation calls libites' allocator has served on every thread
+ * so far (the agents' worker threads included).
+ */
+uint64_t ites_debug_alloc_count_all(void);
 
 /**
  * The size in bytes of the agent's checkpoint (what `ites_agent_save_checkpoint` writes).

@@ -161,6 +161,10 @@ struct TrainArgs {
     /// `/ites/episode` every episode either way.
     #[arg(long, value_name = "WHICH", default_value = "drawn", value_parser = parse_steps)]
     record_steps: ites_record::StepMetrics,
+    /// Threads the training updates compute on (default: the machine's cores). Every count
+    /// gives the same bits (docs/threads.md); a checkpoint does not carry it.
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 fn parse_steps(s: &str) -> Result<ites_record::StepMetrics, String> {
@@ -533,6 +537,9 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
             (tr, st, out, cfg, preset)
         }
     };
+    let threads =
+        a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()).min(64));
+    tr.agent.set_threads(threads)?;
     let mut rec = match &a.record {
         Some(path) => {
             Some(record::open(path, &mut tr, &st.env, a.record_scene, a.record_steps, a.resume.is_some())?)
@@ -542,13 +549,15 @@ fn train(a: &TrainArgs) -> Result<(), Box<dyn std::error::Error>> {
     let steps = st.steps;
     let cost_limit = cfg.task.cost_limit as f64;
     println!(
-        "ites train: {} on {} ({} steps, seed {}, preset {}), cost limit {}, out {}",
+        "ites train: {} on {} ({} steps, seed {}, preset {}), cost limit {}, {} thread{}, out {}",
         cfg.algo.name(),
         st.env,
         steps,
         st.seed,
         preset.name(),
         cost_limit,
+        threads,
+        if threads == 1 { "" } else { "s" },
         out.display()
     );
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(steps) };
@@ -906,6 +915,8 @@ fn sweep_run(a: &SweepArgs, algo: Algo, seed: u64) -> Result<(EvalResult, Vec<Ev
         record: None,
         record_scene: ites_record::SceneFrames::Off,
         record_steps: ites_record::StepMetrics::All,
+        // A sweep runs its jobs side by side, one thread each.
+        threads: Some(1),
     };
     let (cfg, steps, _) = run_config(&args)?;
     let episodes = cfg.schedule.eval_episodes;

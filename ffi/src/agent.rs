@@ -258,6 +258,15 @@ pub unsafe extern "C" fn ites_agent_create_in(
         // SAFETY: caller's contract. The configuration is converted before the arena is
         // active, so its heap copy does not use block space.
         let cfg = unsafe { read_config(config)? };
+        if cfg.threads > 1 {
+            return Err(fail!(
+                ITES_INVALID_ARGUMENT,
+                "config.threads = {}: an agent in a caller block computes on the calling thread \
+                 only (worker threads take stacks and memory outside the block); use \
+                 ites_agent_create, or threads = 1",
+                cfg.threads
+            ));
+        }
         let lower = cfg.memory_bytes();
         // The size that always suffices (what `ites_agent_memory_size` reports).
         let enough = alloc::arena_bytes_for(lower) + ITES_BLOCK_ALIGN;
@@ -639,6 +648,30 @@ pub unsafe extern "C" fn ites_agent_subgoal(
     }
 }
 
+/// Sets the threads the training update computes on (1 to 64): the workers are started or
+/// joined now, never inside act, step or update. Every count gives the same bits. A bad
+/// count is `ITES_INVALID_CONFIG`, a thread the system refused too (the message says
+/// which); the agent keeps its threads then. An agent in a caller block stays at 1
+/// (`ITES_INVALID_ARGUMENT` for more).
+///
+/// # Safety
+/// `agent` is a live agent handle.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ites_agent_set_threads(agent: *mut ites_agent, threads: u32) -> ites_status {
+    // SAFETY: caller's contract.
+    unsafe {
+        with_handle(agent, |h| {
+            if threads > 1 && alloc::in_caller_block(h as *const _ as usize) {
+                return Err(fail!(
+                    ITES_INVALID_ARGUMENT,
+                    "threads = {threads}: an agent in a caller block computes on the calling thread only"
+                ));
+            }
+            h.agent.set_threads(threads as usize).map_err(Into::into)
+        })
+    }
+}
+
 /// Test hook: panics inside the panic boundary, so the agent becomes poisoned. Not for
 /// production use; it exists so tests can check `ITES_PANIC` and `ITES_POISONED`.
 ///
@@ -656,4 +689,11 @@ pub unsafe extern "C" fn ites_debug_panic(agent: *mut ites_agent) -> ites_status
 #[unsafe(no_mangle)]
 pub extern "C" fn ites_debug_alloc_count() -> u64 {
     alloc::thread_alloc_count()
+}
+
+/// Test hook: the number of allocation calls libites' allocator has served on every thread
+/// so far (the agents' worker threads included).
+#[unsafe(no_mangle)]
+pub extern "C" fn ites_debug_alloc_count_all() -> u64 {
+    alloc::total_alloc_count()
 }

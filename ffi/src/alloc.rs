@@ -155,6 +155,7 @@ fn arena_alloc(layout: Layout) -> Option<*mut u8> {
 #[inline]
 fn count() {
     let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+    TOTAL.fetch_add(1, Ordering::Relaxed);
 }
 
 /// Notes `delta` bytes taken from (positive) or given back to (negative) the system
@@ -231,6 +232,18 @@ pub(crate) fn thread_live_bytes() -> i64 {
 }
 
 /// Allocation calls made so far by the calling thread through libites' allocator.
+/// Allocation calls served on every thread.
+static TOTAL: core::sync::atomic::AtomicU64 = core::sync::atomic::AtomicU64::new(0);
+
+pub(crate) fn total_alloc_count() -> u64 {
+    TOTAL.load(Ordering::Relaxed)
+}
+
+/// Whether `p` lies inside a caller block of a live agent.
+pub(crate) fn in_caller_block(p: usize) -> bool {
+    in_block(p)
+}
+
 pub(crate) fn thread_alloc_count() -> u64 {
     COUNT.try_with(|c| c.get()).unwrap_or(0)
 }

@@ -313,6 +313,12 @@ pub struct ites_config {
     /// The most heap bytes the agent may take (`ites_agent_memory_size` without the block
     /// overhead); a larger agent gets `ITES_OUT_OF_MEMORY` at creation. 0: no limit.
     pub memory_limit: u64,
+    /// Threads the training update (`ites_agent_update`, `ites_agent_update_slice`) computes
+    /// on: the calling thread plus `threads - 1` workers created with the agent and joined by
+    /// `ites_agent_free` (1 to 64; default 1: the host decides). Every count gives the same
+    /// bits. Not part of a checkpoint: an agent made from one has 1 (see
+    /// `ites_agent_set_threads`).
+    pub threads: u32,
 }
 
 fn layers_to_c(h: &[usize]) -> ites_layers {
@@ -519,6 +525,7 @@ pub(crate) fn config_to_c(c: &Config, preset: Preset) -> ites_config {
         cost_window: sat(c.cost_window),
         input_limit: c.input_limit,
         memory_limit: c.memory_limit as u64,
+        threads: sat(c.threads),
         schedule: ites_schedule {
             exploration_steps: sat(c.schedule.exploration_steps),
             pretrain_rounds: sat(c.schedule.pretrain_rounds),
@@ -621,6 +628,7 @@ pub(crate) fn config_from_c(c: &ites_config) -> Result<Config, Fail> {
     cfg.cost_window = c.cost_window as usize;
     cfg.input_limit = c.input_limit;
     cfg.memory_limit = usize::try_from(c.memory_limit).unwrap_or(usize::MAX);
+    cfg.threads = c.threads as usize;
     let s = &c.schedule;
     cfg.schedule = ScheduleConfig {
         exploration_steps: s.exploration_steps as usize,

@@ -323,3 +323,12 @@ fn keep(file: &std::path::Path, name: &str) {
         std::fs::copy(file, dir.join(name)).expect("copy the recording");
     }
 }
+
+/// A C host's agents on 2 threads and on 1 then 3 threads train with the bits of a
+/// one-thread twin, allocation-free on every thread; bad counts and a threaded agent in a
+/// caller block are refused (tests/ffi_threads.c).
+#[test]
+fn c11_threads_same_bits_no_allocation() {
+    let out = run(&build("ffi_threads.c", false, Link::Static));
+    assert!(out.contains("ffi_threads: ok"), "{out}");
+}
