@@ -30,7 +30,7 @@
 //! chains across 256-wide blocks of `out` through `dx` itself (a store and reload of an `f32`
 //! is lossless).
 
-use super::pool::{SendPtr, par_for, threads};
+use super::pool::{PAR_MIN_MACS, SendPtr, par_for, threads};
 pub use super::simd::{Path, PathUnavailable, available_paths, best_path};
 
 /// `y = x · wtᵀ… ` i.e. `Y[n×out] = X[n×in] · W[out×in]ᵀ + b`, with `W` stored as `wt`
@@ -439,10 +439,6 @@ fn backward_params_set_on(
         }
     }
 }
-
-/// Products of fewer multiply-adds than this run on one thread (a job's hand-out and wait
-/// cost about a microsecond; this is some ten of them).
-const PAR_MIN_MACS: usize = 1 << 18;
 
 /// Rows of one register tile on `path` (a task's rows are a multiple of it where possible).
 fn tile_rows(path: Path) -> usize {

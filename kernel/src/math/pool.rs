@@ -361,6 +361,10 @@ pub fn par_for(tasks: usize, f: &(dyn Fn(usize) + Sync)) {
     }
 }
 
+/// Products (or passes through a layer stack) of fewer multiply-adds than this run on one
+/// thread: handing out a job and waiting for it cost about a microsecond, this is some ten.
+pub const PAR_MIN_MACS: usize = 1 << 18;
+
 /// Elementwise work of fewer elements than this runs on one thread.
 pub const PAR_MIN_ELEMS: usize = 1 << 14;
 

@@ -6,9 +6,10 @@ use super::activation::OutAct;
 use super::mlp::{NO_ROWS, SlotInfo, adam_blocks, head_floats, l2_penalty_blocks, slot_table};
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
+use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows, macs_per_row, row_chunks};
 use crate::math::Rng;
 use crate::math::persist::{Persist, PersistError, Reader, Writer};
+use crate::math::pool::{PAR_MIN_MACS, SendPtr, par_for, threads};
 
 /// How a backward pass treats the parameter gradients.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -354,6 +355,39 @@ impl Ensemble {
         let sl = &mut rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let bounds = &self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        let out = self.slot_out[slot];
+        let macs = macs_per_row(&self.shape);
+        let with_rows = (0..e_n).filter(|&e| bounds[e + 1] > bounds[e]).count();
+        let total = bounds[e_n] - bounds[0];
+        // Over the pool: one task per member with rows, or the rows of a lone member in
+        // chunks. Each task writes only its own rows of the slot.
+        if threads() > 1 && total.saturating_mul(macs) >= PAR_MIN_MACS {
+            let (slp, sl_len, shape, cap) = (SendPtr(sl.as_mut_ptr()), sl.len(), &self.shape, s.cap);
+            let h = &*h;
+            if with_rows >= 2 {
+                par_for(e_n, &|e| {
+                    let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
+                    if cnt > 0 {
+                        // SAFETY: member `e` owns rows r0 .. r0 + cnt of the slot's buffers.
+                        let sl = unsafe { std::slice::from_raw_parts_mut(slp.get(), sl_len) };
+                        forward_rows(shape, acts, &h[e * np..(e + 1) * np], None, out, sl, cap, r0, cnt);
+                    }
+                });
+                return;
+            }
+            if let Some(e) = (0..e_n).find(|&e| bounds[e + 1] > bounds[e])
+                && let Some((chunk, tasks)) = row_chunks(total, macs)
+            {
+                let r0 = bounds[e];
+                par_for(tasks, &|i| {
+                    let (c0, c) = (r0 + i * chunk, chunk.min(total - i * chunk));
+                    // SAFETY: the task owns rows c0 .. c0 + c of the slot's buffers.
+                    let sl = unsafe { std::slice::from_raw_parts_mut(slp.get(), sl_len) };
+                    forward_rows(shape, acts, &h[e * np..(e + 1) * np], None, out, sl, cap, c0, c);
+                });
+                return;
+            }
+        }
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt > 0 {
@@ -361,7 +395,7 @@ impl Ensemble {
                 let next_params =
                     (e + 1..e_n).find(|&f| bounds[f + 1] > bounds[f]).map(|f| &h[f * np..(f + 1) * np]);
                 let p = &h[e * np..(e + 1) * np];
-                forward_rows(&self.shape, acts, p, next_params, self.slot_out[slot], sl, s.cap, r0, cnt);
+                forward_rows(&self.shape, acts, p, next_params, out, sl, s.cap, r0, cnt);
             }
         }
     }
@@ -457,6 +491,74 @@ impl Ensemble {
         } else {
             None
         };
+        // Over the pool, one task per member when two or more have rows: a member's rows,
+        // its gradient block, its rows of the scratch buffers (at `max_width` per sorted row)
+        // and its rows of `dx` are its own.
+        let with_rows = (0..e_n).filter(|&e| bounds[e + 1] > bounds[e]).count();
+        if threads() > 1 && with_rows >= 2 && n.saturating_mul(macs_per_row(&self.shape)) >= PAR_MIN_MACS {
+            let mw = self.shape.max_width;
+            let (gap, gbp, gp) =
+                (SendPtr(ga.as_mut_ptr()), SendPtr(gb.as_mut_ptr()), SendPtr(grads.as_mut_ptr()));
+            let dxp = dx.as_deref_mut().map(|d| SendPtr(d.as_mut_ptr()));
+            let (shape, cap, pm) = (&self.shape, s.cap, &*params_and_moments);
+            par_for(e_n, &|e| {
+                let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
+                // SAFETY: member `e`'s gradient block is written by this task only.
+                let g_e = unsafe { std::slice::from_raw_parts_mut(gp.get().add(e * np), np) };
+                if cnt == 0 {
+                    if grads_mode == Grads::SetAll {
+                        g_e.fill(0.0);
+                    }
+                    return;
+                }
+                // SAFETY: sorted rows r0 .. r0 + cnt belong to member `e` alone; the scratch
+                // holds `scratch_rows ≥ n` rows of `max_width`.
+                let (ga, gb) = unsafe {
+                    (
+                        std::slice::from_raw_parts_mut(gap.get().add(r0 * mw), cnt * mw),
+                        std::slice::from_raw_parts_mut(gbp.get().add(r0 * mw), cnt * mw),
+                    )
+                };
+                let rows = &perm[r0..r0 + cnt];
+                for (i, &r) in rows.iter().enumerate() {
+                    ga[i * out..(i + 1) * out].copy_from_slice(&dy[r * out..(r + 1) * out]);
+                }
+                let mode = if dxp.is_some() { DxOut::Scratch } else { DxOut::None };
+                let w_member = w_untransposed.map(|w| &w[e * np..(e + 1) * np]);
+                backward_rows(
+                    shape,
+                    acts,
+                    &pm[e * np..(e + 1) * np],
+                    w_member,
+                    None,
+                    out,
+                    param_grads.then_some(g_e),
+                    set,
+                    sl,
+                    cap,
+                    r0,
+                    cnt,
+                    ga,
+                    gb,
+                    mode,
+                );
+                if let Some(dp) = dxp {
+                    for (i, &r) in rows.iter().enumerate() {
+                        let src = &gb[i * inp..(i + 1) * inp];
+                        // SAFETY: original row `r` is routed to member `e` only.
+                        let dst = unsafe { std::slice::from_raw_parts_mut(dp.get().add(r * inp), inp) };
+                        if accumulate_dx {
+                            for (a, &b) in dst.iter_mut().zip(src) {
+                                *a += b;
+                            }
+                        } else {
+                            dst.copy_from_slice(src);
+                        }
+                    }
+                }
+            });
+            return;
+        }
         for e in 0..e_n {
             let (r0, cnt) = (bounds[e], bounds[e + 1] - bounds[e]);
             if cnt == 0 {

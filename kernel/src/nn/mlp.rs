@@ -5,9 +5,10 @@ use core::fmt;
 
 use super::optim::{AdamConfig, AdamStep, digest, polyak};
 use super::spec::{MlpSizes, MlpSpec, Shape, init_params};
-use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows};
+use super::stack::{Acts, DxOut, UntransposedCopy, backward_rows, forward_rows, macs_per_row, row_chunks};
 use crate::math::Rng;
 use crate::math::persist::{Persist, PersistError, Reader, Writer, slice_bytes};
+use crate::math::pool::{SendPtr, par_for};
 
 /// Row capacity and arena offset of one activation slot; `rows` is the batch of the last
 /// forward pass (`NO_ROWS` before the first).
@@ -267,7 +268,20 @@ impl Mlp {
         let sl = &mut rest[s.off - head..s.off - head + s.cap * self.shape.slot_cols];
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
         let out = self.spec.outputs;
-        forward_rows(&self.shape, acts, &h[..self.shape.n_params], None, out, sl, s.cap, 0, n);
+        let params = &h[..self.shape.n_params];
+        match row_chunks(n, macs_per_row(&self.shape)) {
+            Some((chunk, tasks)) => {
+                let (slp, sl_len, shape, cap) = (SendPtr(sl.as_mut_ptr()), sl.len(), &self.shape, s.cap);
+                par_for(tasks, &|i| {
+                    let (c0, c) = (i * chunk, chunk.min(n - i * chunk));
+                    // SAFETY: the task reads and writes only rows c0 .. c0 + c of each of the
+                    // slot's buffers; no other task touches them.
+                    let sl = unsafe { std::slice::from_raw_parts_mut(slp.get(), sl_len) };
+                    forward_rows(shape, acts, params, None, out, sl, cap, c0, c);
+                });
+            }
+            None => forward_rows(&self.shape, acts, params, None, out, sl, s.cap, 0, n),
+        }
         self.slots[slot].rows = n;
         self.output(slot)
     }
@@ -299,7 +313,7 @@ impl Mlp {
         self.backward_impl(slot, dy, DxOut::Direct(dx, true), param_grads);
     }
 
-    fn backward_impl(&mut self, slot: usize, dy: &[f32], dx: DxOut<'_>, param_grads: bool) {
+    fn backward_impl(&mut self, slot: usize, dy: &[f32], mut dx: DxOut<'_>, param_grads: bool) {
         let s = self.slot(slot);
         assert!(s.rows != NO_ROWS, "Mlp::backward: slot {slot} has no forward pass");
         let n = s.rows;
@@ -319,9 +333,7 @@ impl Mlp {
         let (params_and_moments, rest) = h.split_at_mut(3 * np);
         let (grads, scratch) = rest.split_at_mut(np);
         let (ga, gb) = scratch.split_at_mut(sw);
-        ga[..n * out].copy_from_slice(dy);
         let acts = Acts { hidden: self.spec.hidden_act, out: &self.spec.out_act };
-        let grads = if param_grads { Some(grads) } else { None };
         // Input gradients from the untransposed copy when there is one (brought up to date
         // here, once per change of the parameters).
         let w_untransposed = if matches!(dx, DxOut::None) {
@@ -329,6 +341,51 @@ impl Mlp {
         } else {
             self.untransposed.current(&self.shape, &params_and_moments[..np])
         };
+        // The input-gradient chain alone is independent row by row: split over the pool.
+        if !param_grads
+            && let DxOut::Direct(d, acc) = &mut dx
+            && let Some((chunk, tasks)) = row_chunks(n, macs_per_row(&self.shape))
+        {
+            let mw = self.shape.max_width;
+            let acc = *acc;
+            let (gap, gbp, dp) =
+                (SendPtr(ga.as_mut_ptr()), SendPtr(gb.as_mut_ptr()), SendPtr(d.as_mut_ptr()));
+            let (shape, cap, params, outputs) =
+                (&self.shape, s.cap, &params_and_moments[..np], self.spec.outputs);
+            par_for(tasks, &|i| {
+                let (c0, c) = (i * chunk, chunk.min(n - i * chunk));
+                // SAFETY: the task uses only its rows: c0 .. c0 + c of the scratch buffers (at
+                // `max_width` per row, within `scratch_rows ≥ n`) and of `d`.
+                let (ga, gb, d) = unsafe {
+                    (
+                        std::slice::from_raw_parts_mut(gap.get().add(c0 * mw), c * mw),
+                        std::slice::from_raw_parts_mut(gbp.get().add(c0 * mw), c * mw),
+                        std::slice::from_raw_parts_mut(dp.get().add(c0 * inp), c * inp),
+                    )
+                };
+                ga[..c * out].copy_from_slice(&dy[c0 * out..(c0 + c) * out]);
+                backward_rows(
+                    shape,
+                    acts,
+                    params,
+                    w_untransposed,
+                    None,
+                    outputs,
+                    None,
+                    false,
+                    sl,
+                    cap,
+                    c0,
+                    c,
+                    ga,
+                    gb,
+                    DxOut::Direct(d, acc),
+                );
+            });
+            return;
+        }
+        ga[..n * out].copy_from_slice(dy);
+        let grads = if param_grads { Some(grads) } else { None };
         backward_rows(
             &self.shape,
             acts,

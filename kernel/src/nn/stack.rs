@@ -8,6 +8,24 @@ use crate::math::gemm::{
     linear_backward_params_set, linear_forward_head,
 };
 
+/// Multiply-adds per row of one pass through the stack.
+pub(crate) fn macs_per_row(shape: &Shape) -> usize {
+    shape.layers.iter().map(|l| l.inp * l.out).sum()
+}
+
+/// How to split `cnt` rows of a pass through a stack over the current pool: `(rows per
+/// task, tasks)`, or `None` to run on this thread. Rows are independent through a forward
+/// pass and through the input-gradient chain of a backward pass, so the split changes no bit.
+pub(crate) fn row_chunks(cnt: usize, macs_per_row: usize) -> Option<(usize, usize)> {
+    let t = crate::math::pool::threads();
+    if t < 2 || cnt < 8 || cnt.saturating_mul(macs_per_row) < crate::math::pool::PAR_MIN_MACS {
+        return None;
+    }
+    let chunk = cnt.div_ceil(t).next_multiple_of(4);
+    let tasks = cnt.div_ceil(chunk);
+    (tasks > 1).then_some((chunk, tasks))
+}
+
 /// The activations of a stack.
 #[derive(Clone, Copy)]
 pub(crate) struct Acts<'a> {
