@@ -116,6 +116,28 @@ fn every_path_matches_scalar_bits_on_benchmark_shapes() {
     }
 }
 
+/// Shapes past the packed kernels' block sizes and thresholds: row counts around the packed
+/// forward's minimum, chains longer than one packed block (and exactly one or two), thin
+/// column and row tails.
+#[test]
+fn every_path_matches_scalar_bits_on_packed_shapes() {
+    for (n, inp, out) in [
+        (23, 50, 33),
+        (24, 50, 33),
+        (25, 1, 17),
+        (31, 384, 24),
+        (26, 385, 40),
+        (40, 769, 9),
+        (29, 1000, 31),
+        (64, 40, 200),
+        (30, 38, 8),
+        (27, 24, 1),
+        (48, 7, 300),
+    ] {
+        compare_paths(n, inp, out);
+    }
+}
+
 #[test]
 fn random_shapes_match_scalar_bits() {
     let mut rng = Rng::stream(3, "gemm.shapes");

@@ -786,6 +786,96 @@ mod simd {
         unsafe { matmul::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
     }
 
+    /// Rows from which the AVX2 forward kernel packs its panels of `wt` (below, the packing
+    /// costs more than the strided reads of `wt` it saves).
+    const PACKED_MIN_ROWS: usize = 24;
+    /// Steps (`k`) per packed block of a panel.
+    const PACK_K: usize = 384;
+    /// Widest packed panel, floats.
+    const PACK_N: usize = 16;
+
+    /// [`super::linear_forward_head`] with each `VM·N`-wide panel of `wt` copied, `PACK_K`
+    /// rows at a time, into a contiguous stack block that every tile of rows then reads
+    /// from the L1 cache (strided rows of a wide `wt` would not stay there). Chains longer
+    /// than a block continue from the partial sums stored in `y` (a store and reload of an
+    /// `f32` is lossless), so each is the same chain in the same order.
+    ///
+    /// # Safety
+    ///
+    /// As [`forward`], and `VM·N ≤ PACK_N`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn forward_packed<S: Lanes, const RM: usize, const VM: usize>(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        cols_all: usize,
+        next: Option<Next<'_>>,
+    ) {
+        let _ = next;
+        let w = VM * S::N;
+        debug_assert!(w <= PACK_N);
+        if inp == 0 {
+            // Chains of no terms: the bias.
+            for r in 0..n {
+                y[r * cols_all..(r + 1) * cols_all].copy_from_slice(&b[..cols_all]);
+            }
+            return;
+        }
+        let mut pack = MaybeUninit::<[f32; PACK_K * PACK_N]>::uninit();
+        let pp = pack.as_mut_ptr() as *mut f32;
+        let mut o0 = 0;
+        while o0 < cols_all {
+            let cols = w.min(cols_all - o0);
+            let nv = cols.div_ceil(S::N);
+            let mut m = [S::first(S::N); 4];
+            m[nv - 1] = S::first(cols - (nv - 1) * S::N);
+            let mut k0 = 0;
+            while k0 < inp {
+                let kc = PACK_K.min(inp - k0);
+                // P[t][j] = wt[k0 + t][o0 + j] (zero for j >= cols).
+                for t in 0..kc {
+                    let src = wt.as_ptr().wrapping_add((k0 + t) * out + o0);
+                    for v in 0..VM {
+                        // SAFETY: the lanes of `m[v]` (none for v ≥ nv) are columns < cols
+                        // of row k0 + t of wt; the store is inside the `kc × w` pack.
+                        unsafe {
+                            let lanes = if v < nv { S::load_m(src.add(v * S::N), m[v]) } else { S::zero() };
+                            S::store(pp.add(t * w + v * S::N), lanes);
+                        }
+                    }
+                }
+                let init = if k0 == 0 { Init::Row(b[o0..].as_ptr()) } else { Init::Load };
+                let mut r0 = 0;
+                while r0 < n {
+                    let rows = RM.min(n - r0);
+                    let op = Operands {
+                        a: x.as_ptr().wrapping_add(r0 * inp + k0),
+                        a_row_stride: inp,
+                        a_step_stride: 1,
+                        b: pp,
+                        b_step_stride: w,
+                        steps: kc,
+                        c: y[r0 * cols_all + o0..].as_mut_ptr(),
+                        c_row_stride: cols_all,
+                        init,
+                        prefetch: Prefetch::NONE,
+                    };
+                    // SAFETY: A and C are in bounds (clipped), B reads the initialised
+                    // `kc × w` packed block.
+                    unsafe { block::<S, VM>(rows, cols, op) };
+                    r0 += rows;
+                }
+                k0 += kc;
+            }
+            o0 += cols;
+        }
+    }
+
     /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
     /// order) for the columns from `o0` on, starting from the bias row `bias`, from the
     /// current `c` (`load`) or from zero.
@@ -1134,7 +1224,11 @@ mod simd {
         cols: usize,
         next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
+        if n >= PACKED_MIN_ROWS {
+            unsafe { forward_packed::<__m256, 6, 2>(x, wt, b, y, n, inp, out, cols, next) }
+        } else {
+            unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
+        }
     }
 
     /// # Safety
