@@ -1012,7 +1012,12 @@ mod simd {
                 let ob = PACK_O.min(out - o0);
                 // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols), gathered one vector of
                 // j at a time.
-                if gather {
+                if S::N == 8 {
+                    // AVX2 (a compile-time branch): 8 × 8 register transposes, cheaper than
+                    // gathers on this path's CPUs.
+                    // SAFETY: as the gathers below (the same elements read and written).
+                    unsafe { pack_transposed_avx2(wt.as_ptr(), out, k0, cols, o0, ob, w, pp) };
+                } else if gather {
                     for v in 0..VM {
                         let j0 = v * S::N;
                         let m = S::first(cols.saturating_sub(j0));
@@ -1056,6 +1061,81 @@ mod simd {
                 o0 += ob;
             }
             k0 += cols;
+        }
+    }
+
+    /// `P[t][j] = wt[(k0 + j)·out + o0 + t]` for `t < ob`, `j < w` (zero for `j ≥ cols`), by
+    /// 8 × 8 transposes in AVX registers.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and the caller is compiled with it enabled; `w` is a multiple of
+    /// 8, `cols ≤ w`, rows `k0..k0 + cols` of `wt` (row length `out`) hold the columns
+    /// `o0..o0 + ob`, and `p` is valid for `ob × w` writes.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn pack_transposed_avx2(
+        wt: *const f32,
+        out: usize,
+        k0: usize,
+        cols: usize,
+        o0: usize,
+        ob: usize,
+        w: usize,
+        p: *mut f32,
+    ) {
+        use std::arch::x86_64::*;
+        unsafe {
+            let mut j0 = 0;
+            while j0 < w {
+                let mut t0 = 0;
+                while t0 < ob {
+                    let tn = 8.min(ob - t0);
+                    let m = <__m256 as Lanes>::first(tn);
+                    let mut r = [_mm256_setzero_ps(); 8];
+                    for (l, rl) in r.iter_mut().enumerate() {
+                        if j0 + l < cols {
+                            let src = wt.add((k0 + j0 + l) * out + o0 + t0);
+                            *rl = if tn == 8 {
+                                _mm256_loadu_ps(src)
+                            } else {
+                                <__m256 as Lanes>::load_m(src, m)
+                            };
+                        }
+                    }
+                    let t0v = _mm256_unpacklo_ps(r[0], r[1]);
+                    let t1v = _mm256_unpackhi_ps(r[0], r[1]);
+                    let t2v = _mm256_unpacklo_ps(r[2], r[3]);
+                    let t3v = _mm256_unpackhi_ps(r[2], r[3]);
+                    let t4v = _mm256_unpacklo_ps(r[4], r[5]);
+                    let t5v = _mm256_unpackhi_ps(r[4], r[5]);
+                    let t6v = _mm256_unpacklo_ps(r[6], r[7]);
+                    let t7v = _mm256_unpackhi_ps(r[6], r[7]);
+                    let s0 = _mm256_shuffle_ps::<0x44>(t0v, t2v);
+                    let s1 = _mm256_shuffle_ps::<0xEE>(t0v, t2v);
+                    let s2 = _mm256_shuffle_ps::<0x44>(t1v, t3v);
+                    let s3 = _mm256_shuffle_ps::<0xEE>(t1v, t3v);
+                    let s4 = _mm256_shuffle_ps::<0x44>(t4v, t6v);
+                    let s5 = _mm256_shuffle_ps::<0xEE>(t4v, t6v);
+                    let s6 = _mm256_shuffle_ps::<0x44>(t5v, t7v);
+                    let s7 = _mm256_shuffle_ps::<0xEE>(t5v, t7v);
+                    let c = [
+                        _mm256_permute2f128_ps::<0x20>(s0, s4),
+                        _mm256_permute2f128_ps::<0x20>(s1, s5),
+                        _mm256_permute2f128_ps::<0x20>(s2, s6),
+                        _mm256_permute2f128_ps::<0x20>(s3, s7),
+                        _mm256_permute2f128_ps::<0x31>(s0, s4),
+                        _mm256_permute2f128_ps::<0x31>(s1, s5),
+                        _mm256_permute2f128_ps::<0x31>(s2, s6),
+                        _mm256_permute2f128_ps::<0x31>(s3, s7),
+                    ];
+                    for (i, ci) in c.iter().enumerate().take(tn) {
+                        _mm256_storeu_ps(p.add((t0 + i) * w + j0), *ci);
+                    }
+                    t0 += 8;
+                }
+                j0 += 8;
+            }
         }
     }
 
