@@ -852,7 +852,7 @@ mod simd {
                 let init = if k0 == 0 { Init::Row(b[o0..].as_ptr()) } else { Init::Load };
                 let mut r0 = 0;
                 while r0 < n {
-                    let rows = RM.min(n - r0);
+                    let rows = tile_rows::<S, RM>(n - r0);
                     let op = Operands {
                         a: x.as_ptr().wrapping_add(r0 * inp + k0),
                         a_row_stride: inp,
@@ -958,6 +958,15 @@ mod simd {
         }
     }
 
+    /// Rows of the next tile when `rem` rows are left, tiles of at most `RM` rows: on AVX2 (a
+    /// compile-time branch) the rows spread evenly over the tiles left (38 rows as
+    /// 6, 6, 6, 5, 5, 5, 5 rather than six 6s and a 2, whose few accumulators would wait on
+    /// the fma latency), otherwise `RM` while it lasts.
+    #[inline(always)]
+    fn tile_rows<S: Lanes, const RM: usize>(rem: usize) -> usize {
+        if S::N == 8 { rem.div_ceil(rem.div_ceil(RM)) } else { RM.min(rem) }
+    }
+
     /// Floats per cache line.
     const LINE: usize = 16;
 
@@ -1040,7 +1049,7 @@ mod simd {
                 let init = if o0 == 0 && !accumulate { Init::Zero } else { Init::Load };
                 let mut r0 = 0;
                 while r0 < n {
-                    let rows = RM.min(n - r0);
+                    let rows = tile_rows::<S, RM>(n - r0);
                     let op = Operands {
                         a: dy[r0 * out + o0..].as_ptr(),
                         a_row_stride: out,
@@ -1216,7 +1225,7 @@ mod simd {
                 let cols = w.min(out - o0);
                 let mut k0 = 0;
                 while k0 < inp {
-                    let rows = RM.min(inp - k0);
+                    let rows = tile_rows::<S, RM>(inp - k0);
                     let from = tile * steps * LINE;
                     let pf = if from < next_len {
                         Prefetch { p: x.as_ptr().wrapping_add(next * inp + from), stride: LINE, steps }
