@@ -841,6 +841,96 @@ mod simd {
         unsafe { matmul::<S, RM, VM>(x, wt, out, Some(b), y, n, inp, cols, o0, false, next) }
     }
 
+    /// Rows from which the AVX2 forward kernel packs its panels of `wt` (below, the packing
+    /// costs more than the strided reads of `wt` it saves).
+    const PACKED_MIN_ROWS: usize = 24;
+    /// Steps (`k`) per packed block of a panel.
+    const PACK_K: usize = 384;
+    /// Widest packed panel, floats.
+    const PACK_N: usize = 16;
+
+    /// [`super::linear_forward_head`] with each `VM·N`-wide panel of `wt` copied, `PACK_K`
+    /// rows at a time, into a contiguous stack block that every tile of rows then reads
+    /// from the L1 cache (strided rows of a wide `wt` would not stay there). Chains longer
+    /// than a block continue from the partial sums stored in `y` (a store and reload of an
+    /// `f32` is lossless), so each is the same chain in the same order.
+    ///
+    /// # Safety
+    ///
+    /// As [`forward`], and `VM·N ≤ PACK_N`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn forward_packed<S: Lanes, const RM: usize, const VM: usize>(
+        x: &[f32],
+        wt: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n: usize,
+        inp: usize,
+        out: usize,
+        cols_all: usize,
+        next: Option<Next<'_>>,
+    ) {
+        let _ = next;
+        let w = VM * S::N;
+        debug_assert!(w <= PACK_N);
+        if inp == 0 {
+            // Chains of no terms: the bias.
+            for r in 0..n {
+                y[r * cols_all..(r + 1) * cols_all].copy_from_slice(&b[..cols_all]);
+            }
+            return;
+        }
+        let mut pack = MaybeUninit::<[f32; PACK_K * PACK_N]>::uninit();
+        let pp = pack.as_mut_ptr() as *mut f32;
+        let mut o0 = 0;
+        while o0 < cols_all {
+            let cols = w.min(cols_all - o0);
+            let nv = cols.div_ceil(S::N);
+            let mut m = [S::first(S::N); 4];
+            m[nv - 1] = S::first(cols - (nv - 1) * S::N);
+            let mut k0 = 0;
+            while k0 < inp {
+                let kc = PACK_K.min(inp - k0);
+                // P[t][j] = wt[k0 + t][o0 + j] (zero for j >= cols).
+                for t in 0..kc {
+                    let src = wt.as_ptr().wrapping_add((k0 + t) * out + o0);
+                    for v in 0..VM {
+                        // SAFETY: the lanes of `m[v]` (none for v ≥ nv) are columns < cols
+                        // of row k0 + t of wt; the store is inside the `kc × w` pack.
+                        unsafe {
+                            let lanes = if v < nv { S::load_m(src.add(v * S::N), m[v]) } else { S::zero() };
+                            S::store(pp.add(t * w + v * S::N), lanes);
+                        }
+                    }
+                }
+                let init = if k0 == 0 { Init::Row(b[o0..].as_ptr()) } else { Init::Load };
+                let mut r0 = 0;
+                while r0 < n {
+                    let rows = tile_rows::<S, RM>(n - r0);
+                    let op = Operands {
+                        a: x.as_ptr().wrapping_add(r0 * inp + k0),
+                        a_row_stride: inp,
+                        a_step_stride: 1,
+                        b: pp,
+                        b_step_stride: w,
+                        steps: kc,
+                        c: y[r0 * cols_all + o0..].as_mut_ptr(),
+                        c_row_stride: cols_all,
+                        init,
+                        prefetch: Prefetch::NONE,
+                    };
+                    // SAFETY: A and C are in bounds (clipped), B reads the initialised
+                    // `kc × w` packed block.
+                    unsafe { block::<S, VM>(rows, cols, op) };
+                    r0 += rows;
+                }
+                k0 += kc;
+            }
+            o0 += cols;
+        }
+    }
+
     /// `C[n×cols] = A[n×steps] · B[steps×cols]` (row-major, chains over the steps in
     /// order) for the columns from `o0` on, starting from the bias row `bias`, from the
     /// current `c` (`load`) or from zero.
@@ -923,6 +1013,15 @@ mod simd {
         }
     }
 
+    /// Rows of the next tile when `rem` rows are left, tiles of at most `RM` rows: on AVX2 (a
+    /// compile-time branch) the rows spread evenly over the tiles left (38 rows as
+    /// 6, 6, 6, 5, 5, 5, 5 rather than six 6s and a 2, whose few accumulators would wait on
+    /// the fma latency), otherwise `RM` while it lasts.
+    #[inline(always)]
+    fn tile_rows<S: Lanes, const RM: usize>(rem: usize) -> usize {
+        if S::N == 8 { rem.div_ceil(rem.div_ceil(RM)) } else { RM.min(rem) }
+    }
+
     /// Floats per cache line.
     const LINE: usize = 16;
 
@@ -977,7 +1076,12 @@ mod simd {
                 let ob = PACK_O.min(out - o0);
                 // P[t][j] = wt[k0 + j][o0 + t] (zero for j >= cols), gathered one vector of
                 // j at a time.
-                if gather {
+                if S::N == 8 {
+                    // AVX2 (a compile-time branch): 8 × 8 register transposes, cheaper than
+                    // gathers on this path's CPUs.
+                    // SAFETY: as the gathers below (the same elements read and written).
+                    unsafe { pack_transposed_avx2(wt.as_ptr(), out, k0, cols, o0, ob, w, pp) };
+                } else if gather {
                     for v in 0..VM {
                         let j0 = v * S::N;
                         let m = S::first(cols.saturating_sub(j0));
@@ -1000,7 +1104,7 @@ mod simd {
                 let init = if o0 == 0 && !accumulate { Init::Zero } else { Init::Load };
                 let mut r0 = 0;
                 while r0 < n {
-                    let rows = RM.min(n - r0);
+                    let rows = tile_rows::<S, RM>(n - r0);
                     let op = Operands {
                         a: dy[r0 * out + o0..].as_ptr(),
                         a_row_stride: out,
@@ -1021,6 +1125,81 @@ mod simd {
                 o0 += ob;
             }
             k0 += cols;
+        }
+    }
+
+    /// `P[t][j] = wt[(k0 + j)·out + o0 + t]` for `t < ob`, `j < w` (zero for `j ≥ cols`), by
+    /// 8 × 8 transposes in AVX registers.
+    ///
+    /// # Safety
+    ///
+    /// The CPU supports AVX2 and the caller is compiled with it enabled; `w` is a multiple of
+    /// 8, `cols ≤ w`, rows `k0..k0 + cols` of `wt` (row length `out`) hold the columns
+    /// `o0..o0 + ob`, and `p` is valid for `ob × w` writes.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn pack_transposed_avx2(
+        wt: *const f32,
+        out: usize,
+        k0: usize,
+        cols: usize,
+        o0: usize,
+        ob: usize,
+        w: usize,
+        p: *mut f32,
+    ) {
+        use std::arch::x86_64::*;
+        unsafe {
+            let mut j0 = 0;
+            while j0 < w {
+                let mut t0 = 0;
+                while t0 < ob {
+                    let tn = 8.min(ob - t0);
+                    let m = <__m256 as Lanes>::first(tn);
+                    let mut r = [_mm256_setzero_ps(); 8];
+                    for (l, rl) in r.iter_mut().enumerate() {
+                        if j0 + l < cols {
+                            let src = wt.add((k0 + j0 + l) * out + o0 + t0);
+                            *rl = if tn == 8 {
+                                _mm256_loadu_ps(src)
+                            } else {
+                                <__m256 as Lanes>::load_m(src, m)
+                            };
+                        }
+                    }
+                    let t0v = _mm256_unpacklo_ps(r[0], r[1]);
+                    let t1v = _mm256_unpackhi_ps(r[0], r[1]);
+                    let t2v = _mm256_unpacklo_ps(r[2], r[3]);
+                    let t3v = _mm256_unpackhi_ps(r[2], r[3]);
+                    let t4v = _mm256_unpacklo_ps(r[4], r[5]);
+                    let t5v = _mm256_unpackhi_ps(r[4], r[5]);
+                    let t6v = _mm256_unpacklo_ps(r[6], r[7]);
+                    let t7v = _mm256_unpackhi_ps(r[6], r[7]);
+                    let s0 = _mm256_shuffle_ps::<0x44>(t0v, t2v);
+                    let s1 = _mm256_shuffle_ps::<0xEE>(t0v, t2v);
+                    let s2 = _mm256_shuffle_ps::<0x44>(t1v, t3v);
+                    let s3 = _mm256_shuffle_ps::<0xEE>(t1v, t3v);
+                    let s4 = _mm256_shuffle_ps::<0x44>(t4v, t6v);
+                    let s5 = _mm256_shuffle_ps::<0xEE>(t4v, t6v);
+                    let s6 = _mm256_shuffle_ps::<0x44>(t5v, t7v);
+                    let s7 = _mm256_shuffle_ps::<0xEE>(t5v, t7v);
+                    let c = [
+                        _mm256_permute2f128_ps::<0x20>(s0, s4),
+                        _mm256_permute2f128_ps::<0x20>(s1, s5),
+                        _mm256_permute2f128_ps::<0x20>(s2, s6),
+                        _mm256_permute2f128_ps::<0x20>(s3, s7),
+                        _mm256_permute2f128_ps::<0x31>(s0, s4),
+                        _mm256_permute2f128_ps::<0x31>(s1, s5),
+                        _mm256_permute2f128_ps::<0x31>(s2, s6),
+                        _mm256_permute2f128_ps::<0x31>(s3, s7),
+                    ];
+                    for (i, ci) in c.iter().enumerate().take(tn) {
+                        _mm256_storeu_ps(p.add((t0 + i) * w + j0), *ci);
+                    }
+                    t0 += 8;
+                }
+                j0 += 8;
+            }
         }
     }
 
@@ -1101,7 +1280,7 @@ mod simd {
                 let cols = w.min(out - o0);
                 let mut k0 = 0;
                 while k0 < inp {
-                    let rows = RM.min(inp - k0);
+                    let rows = tile_rows::<S, RM>(inp - k0);
                     let from = tile * steps * LINE;
                     let pf = if from < next_len {
                         Prefetch { p: x.as_ptr().wrapping_add(next * inp + from), stride: LINE, steps }
@@ -1189,7 +1368,11 @@ mod simd {
         cols: usize,
         next: Option<Next<'_>>,
     ) {
-        unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
+        if n >= PACKED_MIN_ROWS {
+            unsafe { forward_packed::<__m256, 6, 2>(x, wt, b, y, n, inp, out, cols, next) }
+        } else {
+            unsafe { forward::<__m256, 6, 2, 12>(x, wt, b, y, n, inp, out, cols, next) }
+        }
     }
 
     /// # Safety
