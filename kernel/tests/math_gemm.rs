@@ -347,3 +347,40 @@ fn wrong_lengths_are_rejected() {
     let mut y = [0.0f32; 3];
     gemm::linear_forward(&[1.0, 2.0], &[0.0; 5], &[0.0; 3], &mut y, 1, 2, 3);
 }
+
+/// Every kernel split over a pool of 2, 3 and 4 threads (by rows, or by column ranges for the
+/// weight gradient) gives the bits of the one-thread run, on every SIMD path, for shapes large
+/// enough to split and for ones that are not.
+#[test]
+fn every_thread_count_gives_the_one_thread_bits() {
+    use ites::math::pool::Pool;
+    let shapes = [
+        (128, 300, 300),
+        (256, 38, 200),
+        (21, 200, 200),
+        (13, 200, 60),
+        (97, 41, 150),
+        (64, 64, 64),
+        (7, 300, 300),
+    ];
+    for &path in available_paths() {
+        for &(n, inp, out) in &shapes {
+            let one = run_all(path, 5, n, inp, out);
+            for threads in [2, 3, 4] {
+                let pool = Pool::new(threads).unwrap();
+                let got = pool.enter(|| run_all(path, 5, n, inp, out));
+                for (k, (a, b)) in one.iter().zip(&got).enumerate() {
+                    assert_eq!(
+                        bits(a),
+                        bits(b),
+                        "{path:?} {n}×{inp}×{out}, {threads} threads: output {k} differs"
+                    );
+                }
+                assert!(
+                    pool.jobs() > 0 || n * inp * out < 1 << 18,
+                    "{path:?} {n}×{inp}×{out}: nothing was split"
+                );
+            }
+        }
+    }
+}

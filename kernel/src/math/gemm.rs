@@ -400,13 +400,80 @@ fn backward_params_on(
     check(x.len(), n * inp, "x");
     check(dwt.len(), inp * out, "dwt");
     check(db.len(), out, "db");
-    match path {
-        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
+    params_on(path, false, dy, x, dwt, db, n, inp, out);
+}
+
+/// The weight-gradient kernels, split over the current pool by column ranges of `dwt` and
+/// `db` when the product is large enough (each chain is one column's, whole, in row order,
+/// so the split changes no bit). `set`: [`linear_backward_params_set`].
+#[allow(clippy::too_many_arguments)]
+fn params_on(
+    path: Path,
+    set: bool,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+) {
+    // Column ranges on multiples of 48 (a whole number of AVX-512 and AVX2 tiles).
+    const ALIGN: usize = 48;
+    let t = threads();
+    let simd = matches!(path, Path::Avx512 | Path::Avx2);
+    if simd && t > 1 && out >= 2 * ALIGN && n.saturating_mul(inp * out) >= PAR_MIN_MACS {
+        let chunk = out.div_ceil(t.min(out / ALIGN)).next_multiple_of(ALIGN);
+        let tasks = out.div_ceil(chunk);
+        let (wp, bp, wl) = (SendPtr(dwt.as_mut_ptr()), SendPtr(db.as_mut_ptr()), dwt.len());
+        par_for(tasks, &|i| {
+            let cols = (i * chunk, ((i + 1) * chunk).min(out));
+            // SAFETY: the task reads and writes only columns cols.0 .. cols.1 of `dwt` and
+            // `db`; no other task touches them.
+            let (dwt, db) = unsafe {
+                (std::slice::from_raw_parts_mut(wp.get(), wl), std::slice::from_raw_parts_mut(bp.get(), out))
+            };
+            params_cols(path, set, dy, x, dwt, db, n, inp, out, cols);
+        });
+        return;
+    }
+    params_cols(path, set, dy, x, dwt, db, n, inp, out, (0, out));
+}
+
+/// The weight-gradient kernel on the columns `cols` of `dwt` and `db` (all of them for the
+/// scalar path).
+#[allow(clippy::too_many_arguments)]
+fn params_cols(
+    path: Path,
+    set: bool,
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    cols: (usize, usize),
+) {
+    match (path, set) {
+        // SAFETY: the path was checked to be supported; the slice lengths were checked by the
+        // caller.
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { simd::backward_params_avx512(dy, x, dwt, db, n, inp, out) },
+        (Path::Avx512, false) => unsafe { simd::backward_params_avx512(dy, x, dwt, db, n, inp, out, cols) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { simd::backward_params_avx2(dy, x, dwt, db, n, inp, out) },
-        _ => scalar::backward_params(dy, x, dwt, db, n, inp, out),
+        (Path::Avx2, false) => unsafe { simd::backward_params_avx2(dy, x, dwt, db, n, inp, out, cols) },
+        #[cfg(target_arch = "x86_64")]
+        (Path::Avx512, true) => unsafe {
+            simd::backward_params_set_avx512(dy, x, dwt, db, n, inp, out, cols)
+        },
+        #[cfg(target_arch = "x86_64")]
+        (Path::Avx2, true) => unsafe { simd::backward_params_set_avx2(dy, x, dwt, db, n, inp, out, cols) },
+        (_, false) => scalar::backward_params(dy, x, dwt, db, n, inp, out),
+        (_, true) => {
+            dwt.fill(0.0);
+            db.fill(0.0);
+            scalar::backward_params(dy, x, dwt, db, n, inp, out)
+        }
     }
 }
 
@@ -426,18 +493,7 @@ fn backward_params_set_on(
     check(x.len(), n * inp, "x");
     check(dwt.len(), inp * out, "dwt");
     check(db.len(), out, "db");
-    match path {
-        // SAFETY: the path was checked to be supported; the slice lengths were checked above.
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { simd::backward_params_set_avx512(dy, x, dwt, db, n, inp, out) },
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { simd::backward_params_set_avx2(dy, x, dwt, db, n, inp, out) },
-        _ => {
-            dwt.fill(0.0);
-            db.fill(0.0);
-            scalar::backward_params(dy, x, dwt, db, n, inp, out)
-        }
-    }
+    params_on(path, true, dy, x, dwt, db, n, inp, out);
 }
 
 /// Rows of one register tile on `path` (a task's rows are a multiple of it where possible).
@@ -1257,10 +1313,15 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: (usize, usize),
     ) {
+        // Only the columns `oa .. ob` of `dwt` and `db` (all of them, or one task's share).
+        let (oa, ob) = cols;
         if SET && n == 0 {
-            dwt.fill(0.0);
-            db.fill(0.0);
+            for k in 0..inp {
+                dwt[k * out + oa..k * out + ob].fill(0.0);
+            }
+            db[oa..ob].fill(0.0);
             return;
         }
         let w = VM * S::N;
@@ -1275,9 +1336,9 @@ mod simd {
             let next = t0 + steps;
             let next_len = PARAMS_T.min(n - next) * inp;
             let mut tile = 0;
-            let mut o0 = 0;
-            while o0 < out {
-                let cols = w.min(out - o0);
+            let mut o0 = oa;
+            while o0 < ob {
+                let cols = w.min(ob - o0);
                 let mut k0 = 0;
                 while k0 < inp {
                     let rows = tile_rows::<S, RM>(inp - k0);
@@ -1312,9 +1373,9 @@ mod simd {
             t0 += steps;
         }
         // db[o] += dy[0][o] + dy[1][o] + … (plain additions in row order).
-        let mut o0 = 0;
-        while o0 < out {
-            let cols = S::N.min(out - o0);
+        let mut o0 = oa;
+        while o0 < ob {
+            let cols = S::N.min(ob - o0);
             let m = S::first(cols);
             // SAFETY: the lanes selected by `m` are db[o0..o0+cols] and dy[r][o0..o0+cols].
             unsafe {
@@ -1463,8 +1524,9 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: (usize, usize),
     ) {
-        unsafe { backward_params::<__m512, 8, 3, false>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m512, 8, 3, false>(dy, x, dwt, db, n, inp, out, cols) }
     }
 
     /// # Safety
@@ -1481,8 +1543,9 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: (usize, usize),
     ) {
-        unsafe { backward_params::<__m256, 6, 2, false>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m256, 6, 2, false>(dy, x, dwt, db, n, inp, out, cols) }
     }
 
     /// # Safety
@@ -1499,8 +1562,9 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: (usize, usize),
     ) {
-        unsafe { backward_params::<__m512, 8, 3, true>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m512, 8, 3, true>(dy, x, dwt, db, n, inp, out, cols) }
     }
 
     /// # Safety
@@ -1517,7 +1581,8 @@ mod simd {
         n: usize,
         inp: usize,
         out: usize,
+        cols: (usize, usize),
     ) {
-        unsafe { backward_params::<__m256, 6, 2, true>(dy, x, dwt, db, n, inp, out) }
+        unsafe { backward_params::<__m256, 6, 2, true>(dy, x, dwt, db, n, inp, out, cols) }
     }
 }
