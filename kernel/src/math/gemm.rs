@@ -418,12 +418,15 @@ fn params_on(
     inp: usize,
     out: usize,
 ) {
-    // Column ranges on multiples of 48 (a whole number of AVX-512 and AVX2 tiles).
-    const ALIGN: usize = 48;
+    // Column ranges on whole register tiles (AVX-512: 48 columns, AVX2: 16).
+    let align = match path {
+        Path::Avx512 => 48,
+        Path::Avx2 => 16,
+        _ => 0,
+    };
     let t = threads();
-    let simd = matches!(path, Path::Avx512 | Path::Avx2);
-    if simd && t > 1 && out >= 2 * ALIGN && n.saturating_mul(inp * out) >= PAR_MIN_MACS {
-        let chunk = out.div_ceil(t.min(out / ALIGN)).next_multiple_of(ALIGN);
+    if align > 0 && t > 1 && out >= 2 * align && n.saturating_mul(inp * out) >= PAR_MIN_MACS {
+        let chunk = out.div_ceil(t.min(out / align)).next_multiple_of(align);
         let tasks = out.div_ceil(chunk);
         let (wp, bp, wl) = (SendPtr(dwt.as_mut_ptr()), SendPtr(db.as_mut_ptr()), dwt.len());
         par_for(tasks, &|i| {

@@ -3,6 +3,7 @@
 
 use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
 use super::spec::Shape;
+use crate::math::pool::SendPtr;
 use crate::math::gemm::{
     Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
     linear_backward_params_set, linear_forward_head,
@@ -207,17 +208,6 @@ pub(crate) fn backward_rows(
         }
         let dz = &a[..cnt * lo];
         let wt = &params[ly.w_off..ly.w_off + ly.inp * ly.out];
-        if let Some(g) = grads.as_deref_mut() {
-            assert!(lo == ly.out, "backward_rows: parameter gradients of a head of the outputs");
-            let xb = cap * ly.col_in;
-            let x = &slot[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
-            let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
-            if set_grads {
-                linear_backward_params_set(dz, x, gw, gbias, cnt, ly.inp, ly.out);
-            } else {
-                linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
-            }
-        }
         // The untransposed rows of the outputs computed (`lo × inp`, the first rows).
         let w_u = w_untransposed.map(|w| &w[ly.w_off..ly.w_off + ly.inp * lo]);
         // The untransposed weights of the layer below, or of the next stack's last layer.
@@ -241,16 +231,58 @@ pub(crate) fn backward_rows(
                 linear_backward_input(dz, wt, dx, cnt, ly.inp, ly.out, acc)
             }
         };
-        if l > 0 {
-            input_grad(&mut b[..cnt * ly.inp], false);
-            core::mem::swap(&mut a, &mut b);
-            in_b = !in_b;
+        let xb = cap * ly.col_in;
+        let x = &slot[xb + r0 * ly.inp..xb + (r0 + cnt) * ly.inp];
+        let weight_grad = |g: &mut [f32]| {
+            assert!(lo == ly.out, "backward_rows: parameter gradients of a head of the outputs");
+            let (gw, gbias) = g[ly.w_off..ly.b_off + ly.out].split_at_mut(ly.inp * ly.out);
+            if set_grads {
+                linear_backward_params_set(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+            } else {
+                linear_backward_params(dz, x, gw, gbias, cnt, ly.inp, ly.out);
+            }
+        };
+        // Where this layer's input gradient goes: the other scratch buffer below the first
+        // layer, else the caller's choice.
+        let target: Option<(&mut [f32], bool)> = if l > 0 {
+            Some((&mut b[..cnt * ly.inp], false))
         } else {
             match &mut dx {
-                DxOut::None => {}
-                DxOut::Direct(d, acc) => input_grad(d, *acc),
-                DxOut::Scratch => input_grad(&mut b[..cnt * ly.inp], false),
+                DxOut::None => None,
+                DxOut::Direct(d, acc) => Some((&mut **d, *acc)),
+                DxOut::Scratch => Some((&mut b[..cnt * ly.inp], false)),
             }
+        };
+        match (grads.as_deref_mut(), target) {
+            // On two threads the weight gradient and the input gradient, both products of
+            // `dz` alone, run side by side, one per thread (each whole, so the same bits).
+            (Some(g), Some((t, acc)))
+                if crate::math::pool::threads() == 2
+                    && cnt.saturating_mul(ly.inp * ly.out) >= crate::math::pool::PAR_MIN_MACS =>
+            {
+                let (gp, gl) = (SendPtr(g.as_mut_ptr()), g.len());
+                let (tp, tl) = (SendPtr(t.as_mut_ptr()), t.len());
+                crate::math::pool::par_for(2, &|i| {
+                    // SAFETY: task 0 alone writes the gradient block, task 1 alone the target.
+                    if i == 0 {
+                        weight_grad(unsafe { std::slice::from_raw_parts_mut(gp.get(), gl) });
+                    } else {
+                        input_grad(unsafe { std::slice::from_raw_parts_mut(tp.get(), tl) }, acc);
+                    }
+                });
+            }
+            (g, t) => {
+                if let Some(g) = g {
+                    weight_grad(g);
+                }
+                if let Some((t, acc)) = t {
+                    input_grad(t, acc);
+                }
+            }
+        }
+        if l > 0 {
+            core::mem::swap(&mut a, &mut b);
+            in_b = !in_b;
         }
     }
     // With `DxOut::Scratch` the input gradient is in `b`: the caller's `gb` after an even
