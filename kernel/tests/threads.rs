@@ -125,3 +125,51 @@ fn threads_can_change_on_a_live_agent() {
     // The configuration's text (and hash) does not carry the thread count.
     assert_eq!(c.to_text(), wide(Algo::Ites, 1).to_text());
 }
+
+fn values(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect()
+}
+
+/// A network's and an ensemble's passes at sizes that split every way (rows, members,
+/// column ranges, side-by-side gradients, elementwise ranges) give the one-thread bits.
+#[test]
+fn network_passes_same_bits_on_1_2_3_4_threads() {
+    use ites::math::pool::Pool;
+    use ites::nn::{Activation, Ensemble, Mlp, MlpSpec, OutAct};
+    let run = |threads: usize| -> Vec<u32> {
+        let pool = Pool::new(threads).unwrap();
+        pool.enter(|| {
+            let mut rng = Rng::stream(3, "threads.nets");
+            let mut out = Vec::new();
+            let spec = MlpSpec::new(40, &[200, 200], 8)
+                .hidden_act(Activation::Swish)
+                .out_act(OutAct::ScaledTanh(vec![2.0; 8]));
+            let mut mlp = Mlp::new(&spec, 256, 1, &mut rng);
+            let (n, x) = (256, values(&mut rng, 256 * 40));
+            let y = mlp.forward(0, &x, n).to_vec();
+            let dy = values(&mut rng, n * 8);
+            let mut dx = vec![0.0; n * 40];
+            mlp.backward(0, &dy, Some(&mut dx), true);
+            let mut dx2 = vec![0.0; n * 40];
+            mlp.backward(0, &dy, Some(&mut dx2), false);
+            out.extend(y.iter().chain(&dx).chain(&dx2).chain(mlp.grads()).map(|v| v.to_bits()));
+            let espec = MlpSpec::new(38, &[200, 200, 200], 60).hidden_act(Activation::Swish);
+            let mut ens = Ensemble::new(&espec, 7, 300, 2, &mut rng);
+            let route: Vec<u8> = (0..300).map(|i| ((i * 7919) % 5) as u8).collect();
+            let (x, dy) = (values(&mut rng, 300 * 38), values(&mut rng, 300 * 60));
+            let mut y = vec![0.0; 300 * 60];
+            ens.forward_routed(1, &x, &route, 300, &mut y);
+            let mut dx = vec![0.0; 300 * 38];
+            ens.backward_routed(1, &dy, Some(&mut dx), true);
+            let y1 = ens.forward_member(3, 0, &x[..256 * 38], 256).to_vec();
+            ens.backward_member_set_grads(0, &dy[..256 * 60]);
+            out.extend(y.iter().chain(&dx).chain(&y1).chain(ens.grads()).map(|v| v.to_bits()));
+            assert!(threads == 1 || pool.jobs() > 10, "{threads} threads: {} jobs", pool.jobs());
+            out
+        })
+    };
+    let one = run(1);
+    for t in [2, 3, 4] {
+        assert!(one == run(t), "{t} threads differ from one");
+    }
+}

@@ -3,11 +3,11 @@
 
 use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out_backward, out_forward};
 use super::spec::Shape;
-use crate::math::pool::SendPtr;
 use crate::math::gemm::{
     Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
     linear_backward_params_set, linear_forward_head,
 };
+use crate::math::pool::SendPtr;
 
 /// Multiply-adds per row of one pass through the stack.
 pub(crate) fn macs_per_row(shape: &Shape) -> usize {
@@ -203,6 +203,16 @@ pub(crate) fn backward_rows(
         let dz = &mut a[..cnt * lo];
         if l == nl - 1 {
             out_backward(acts.out, post, aux, dz);
+        } else if crate::math::pool::threads() > 1 && dz.len() >= crate::math::pool::PAR_MIN_ELEMS {
+            // Elementwise: in ranges over the pool (a lone network's backward pass with
+            // parameter gradients; passes split by rows or members run here inside a task).
+            let (dp, has_aux) = (SendPtr(dz.as_mut_ptr()), !aux.is_empty());
+            crate::math::pool::par_ranges(dz.len(), &|r| {
+                // SAFETY: each range of `dz` is written by one task only.
+                let d = unsafe { std::slice::from_raw_parts_mut(dp.get().add(r.start), r.end - r.start) };
+                let ax = if has_aux { &aux[r.clone()] } else { &[][..] };
+                hidden_backward(acts.hidden, &post[r], ax, d);
+            });
         } else {
             hidden_backward(acts.hidden, post, aux, dz);
         }
