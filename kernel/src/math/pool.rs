@@ -70,6 +70,8 @@ struct Shared {
     quit: AtomicBool,
     /// Workers asleep (or about to be) on `wake`.
     sleepers: AtomicUsize,
+    /// Workers that have started (whatever a new thread allocates for itself is done by then).
+    ready: AtomicUsize,
     lock: Mutex<()>,
     wake: Condvar,
 }
@@ -181,6 +183,7 @@ impl Pool {
             panicked: AtomicBool::new(false),
             quit: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
+            ready: AtomicUsize::new(0),
             lock: Mutex::new(()),
             wake: Condvar::new(),
         });
@@ -199,6 +202,11 @@ impl Pool {
                 .spawn(move || worker(&s))
                 .map_err(PoolError::Spawn)?;
             pool.workers.push(h);
+        }
+        // The workers' own start-up (thread-locals, the thread handle) happens now, not in
+        // the first job.
+        while pool.shared.ready.load(Ordering::Acquire) < threads - 1 {
+            std::thread::yield_now();
         }
         Ok(pool)
     }
@@ -295,6 +303,9 @@ fn noop(_: usize) {}
 /// A worker's life: wait for a generation, work on its tasks, repeat.
 fn worker(s: &Shared) {
     super::AgentFpEnv::run(|| {
+        // Touch what a first job would: the thread-local of the ambient pool.
+        let _ = threads();
+        s.ready.fetch_add(1, Ordering::Release);
         let mut seen = 0u64;
         loop {
             // Wait for a new generation: spin a little, then sleep.
