@@ -218,6 +218,51 @@ pub fn linear_backward_params(
     backward_params_on(best_path(), dy, x, dwt, db, n, inp, out);
 }
 
+/// The weight gradient on the columns `cols.0 .. cols.1` of `dwt` and `db` only (overwriting
+/// them when `set`, as [`linear_backward_params_set`], else adding as
+/// [`linear_backward_params`]): each column's chains are those of the whole product, so the
+/// same bits. For a caller that shares the product out between threads itself; on the scalar
+/// path the columns must be all of them. Always on this thread.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward_params_cols(
+    dy: &[f32],
+    x: &[f32],
+    dwt: &mut [f32],
+    db: &mut [f32],
+    n: usize,
+    inp: usize,
+    out: usize,
+    cols: (usize, usize),
+    set: bool,
+) {
+    check(dy.len(), n * out, "dy");
+    check(x.len(), n * inp, "x");
+    check(dwt.len(), inp * out, "dwt");
+    check(db.len(), out, "db");
+    let path = best_path();
+    assert!(cols.0 <= cols.1 && cols.1 <= out, "gemm: columns {cols:?} of {out}");
+    assert!(
+        matches!(path, Path::Avx512 | Path::Avx2) || cols == (0, out),
+        "gemm: the scalar weight gradient runs on all columns"
+    );
+    params_cols(path, set, dy, x, dwt, db, n, inp, out, cols);
+}
+
+/// Column ranges of a weight gradient over `parts` tasks on whole register tiles of the
+/// running path: `(columns per task, tasks)` (one task on the scalar path).
+pub fn params_col_split(out: usize, parts: usize) -> (usize, usize) {
+    let align = match best_path() {
+        Path::Avx512 => 48,
+        Path::Avx2 => 16,
+        _ => return (out.max(1), 1),
+    };
+    if out < 2 * align || parts < 2 {
+        return (out.max(1), 1);
+    }
+    let chunk = out.div_ceil(parts.min(out / align)).next_multiple_of(align);
+    (chunk, out.div_ceil(chunk))
+}
+
 /// [`linear_backward_params`] into zeroed gradients, without reading them: `dwt = Xᵀ·dY`,
 /// `db = Σ_rows dY` (the same chains from `+0`, so the same bits as zeroing `dwt` and `db`
 /// and then accumulating).

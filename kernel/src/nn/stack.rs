@@ -5,7 +5,7 @@ use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out
 use super::spec::Shape;
 use crate::math::gemm::{
     Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
-    linear_backward_params_set, linear_forward_head,
+    linear_backward_params_cols, linear_backward_params_set, linear_forward_head, params_col_split,
 };
 use crate::math::pool::SendPtr;
 
@@ -267,17 +267,39 @@ pub(crate) fn backward_rows(
             // On two threads the weight gradient and the input gradient, both products of
             // `dz` alone, run side by side, one per thread (each whole, so the same bits).
             (Some(g), Some((t, acc)))
-                if crate::math::pool::threads() == 2
+                if crate::math::pool::threads() > 1
                     && cnt.saturating_mul(ly.inp * ly.out) >= crate::math::pool::PAR_MIN_MACS =>
             {
+                // The weight gradient (by column ranges) and the input gradient (by rows),
+                // both products of `dz` alone, shared out as one job: `threads` parts of each.
+                assert!(lo == ly.out, "backward_rows: parameter gradients of a head of the outputs");
+                let nt = crate::math::pool::threads();
+                let (cchunk, ctasks) = params_col_split(ly.out, nt);
+                let rchunk = cnt.div_ceil(nt).max(1);
+                let rtasks = cnt.div_ceil(rchunk);
                 let (gp, gl) = (SendPtr(g.as_mut_ptr()), g.len());
-                let (tp, tl) = (SendPtr(t.as_mut_ptr()), t.len());
-                crate::math::pool::par_for(2, &|i| {
-                    // SAFETY: task 0 alone writes the gradient block, task 1 alone the target.
-                    if i == 0 {
-                        weight_grad(unsafe { std::slice::from_raw_parts_mut(gp.get(), gl) });
+                let tp = SendPtr(t.as_mut_ptr());
+                let (inp, out) = (ly.inp, ly.out);
+                crate::math::pool::par_for(ctasks + rtasks, &|i| {
+                    if i < ctasks {
+                        let cols = (i * cchunk, ((i + 1) * cchunk).min(out));
+                        // SAFETY: this task alone writes columns `cols` of the layer's
+                        // gradient (the rest of the block is not touched).
+                        let g = unsafe { std::slice::from_raw_parts_mut(gp.get(), gl) };
+                        let (gw, gbias) = g[ly.w_off..ly.b_off + out].split_at_mut(inp * out);
+                        linear_backward_params_cols(dz, x, gw, gbias, cnt, inp, out, cols, set_grads);
                     } else {
-                        input_grad(unsafe { std::slice::from_raw_parts_mut(tp.get(), tl) }, acc);
+                        let j = i - ctasks;
+                        let (r0, r1) = (j * rchunk, ((j + 1) * rchunk).min(cnt));
+                        // SAFETY: this task alone writes rows r0 .. r1 of the target.
+                        let d = unsafe {
+                            std::slice::from_raw_parts_mut(tp.get().add(r0 * inp), (r1 - r0) * inp)
+                        };
+                        let dzr = &dz[r0 * lo..r1 * lo];
+                        match w_u {
+                            Some(w) => linear_backward_input_wt_next(dzr, w, d, r1 - r0, inp, lo, acc, next),
+                            None => linear_backward_input(dzr, wt, d, r1 - r0, inp, out, acc),
+                        }
                     }
                 });
             }
