@@ -960,7 +960,7 @@ ites_status ites_agent_subgoal(const struct ites_agent *agent, float *out, size_
 /**
  * Sets the threads the training update computes on (1 to 64): the workers are started or
  * joined now, never inside act, step or update. Every count gives the same bits. A bad
- * count is `ITES_CONFIG_INVALID`, a thread the system refused too (the message says
+ * count is `ITES_INVALID_CONFIG`, a thread the system refused too (the message says
  * which); the agent keeps its threads then. An agent in a caller block stays at 1
  * (`ITES_INVALID_ARGUMENT` for more).
  *

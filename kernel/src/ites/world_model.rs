@@ -373,7 +373,7 @@ impl WorldModel {
             scratch: Scratch {
                 x: vec![0.0; z.rows0 * inp],
                 y: vec![0.0; z.rows0 * d],
-                grad: vec![0.0; cfg.batch * 2 * d],
+                grad: vec![0.0; z.rows0 * 2 * d],
                 perms: vec![0; cfg.members * z.train_max],
                 ix: vec![0.0; imagine_rows * inp],
                 iout: vec![0.0; imagine_rows * d],
@@ -403,7 +403,7 @@ impl WorldModel {
             + Ensemble::untransposed_weights_bytes_of(&net, cfg.members);
         let ring = ReplayRing::memory_bytes(2 * obs_dim + action_dim, cfg.capacity);
         let scaler = 2 * inp * f + 2 * d * f;
-        let train = (z.rows0 * inp + z.rows0 * d + cfg.batch * 2 * d) * f
+        let train = (z.rows0 * inp + z.rows0 * d + z.rows0 * 2 * d) * f
             + (z.data_max + cfg.members * z.train_max) * size_of::<u32>();
         let imagine = (2 * imagine_rows * inp + imagine_rows * d) * f;
         ens + ring + scaler + train + imagine
@@ -647,13 +647,24 @@ impl WorldModel {
                     *budget -= 1;
                     let n_train = r.n_train;
                     let cnt = self.sizes.batch.min(n_train - start);
-                    let loss = self.minibatch_member(member, start, cnt, n_train);
+                    // On a pool, two members at once (two units), side by side.
+                    let pair = *budget > 0 && self.pair_fits(member, cnt);
+                    let (loss, done) = if pair {
+                        *budget -= 1;
+                        (self.minibatch_pair(member, start, cnt, n_train), 2)
+                    } else {
+                        (self.minibatch_member(member, start, cnt, n_train), 1)
+                    };
                     // The members' losses of one minibatch are summed before they join the
-                    // epoch's sum (the order of one `minibatch` call).
+                    // epoch's sum (the order of one `minibatch` call); a pair's loss is its
+                    // two members' losses summed in member order, so the same sum.
                     let r = &mut self.refit;
-                    r.batch_loss = if member == 0 { loss } else { r.batch_loss + loss };
-                    if member + 1 < e_n {
-                        r.step = RefitStep::Batch { start, member: member + 1 };
+                    r.batch_loss = if member == 0 { loss[0] } else { r.batch_loss + loss[0] };
+                    if done == 2 {
+                        r.batch_loss += loss[1];
+                    }
+                    if member + done < e_n {
+                        r.step = RefitStep::Batch { start, member: member + done };
                         continue;
                     }
                     self.ens.adam_step(&self.adam);
@@ -804,16 +815,67 @@ impl WorldModel {
     #[cfg(feature = "bench")]
     fn minibatch(&mut self, start: usize, cnt: usize, n_train: usize) -> f64 {
         let mut loss = 0.0f64;
-        for e in 0..self.sizes.members {
-            loss += self.minibatch_member(e, start, cnt, n_train);
+        let mut e = 0;
+        while e < self.sizes.members {
+            if self.pair_fits(e, cnt) {
+                let l = self.minibatch_pair(e, start, cnt, n_train);
+                loss += l[0];
+                loss += l[1];
+                e += 2;
+            } else {
+                loss += self.minibatch_member(e, start, cnt, n_train)[0];
+                e += 1;
+            }
         }
         self.ens.adam_step(&self.adam);
         loss
     }
 
+    /// Whether members `e` and `e + 1` can train side by side on `cnt` rows each: a pool is
+    /// current and both members' rows fit the training slot.
+    fn pair_fits(&self, e: usize, cnt: usize) -> bool {
+        crate::math::pool::threads() > 1 && e + 1 < self.sizes.members && 2 * cnt <= self.sizes.rows0
+    }
+
+    /// Members `e` and `e + 1`'s parts of a minibatch at once: each member's rows staged
+    /// (member `e`'s first), one forward pass of the two members side by side, each member's
+    /// Gaussian NLL on its own rows, one backward pass into both members' gradients. The same
+    /// bits as [`WorldModel::minibatch_member`] for `e` then `e + 1`; returns their losses.
+    fn minibatch_pair(&mut self, e: usize, start: usize, cnt: usize, n_train: usize) -> [f64; 2] {
+        let (d, inp) = (self.sizes.obs, self.sizes.inputs());
+        let mut x = core::mem::take(&mut self.scratch.x);
+        let mut y = core::mem::take(&mut self.scratch.y);
+        for m in 0..2 {
+            let base = (e + m) * n_train + start;
+            let perm = &self.scratch.perms[base..base + cnt];
+            for (i, &k) in perm.iter().enumerate() {
+                let rec = self.data[self.n_hold + k as usize] as usize;
+                let row = m * cnt + i;
+                self.stage(rec, &mut x[row * inp..(row + 1) * inp], &mut y[row * d..(row + 1) * d]);
+            }
+        }
+        let out = self.ens.forward_members(e, 2, 0, &x[..2 * cnt * inp], cnt);
+        let mut loss = [0.0f64; 2];
+        for (m, l) in loss.iter_mut().enumerate() {
+            let (o, g) = (m * cnt * 2 * d, (m + 1) * cnt * 2 * d);
+            *l = crate::nn::loss::gaussian_nll(
+                &out[o..g],
+                &y[m * cnt * d..(m + 1) * cnt * d],
+                d,
+                &self.max_lv,
+                &self.min_lv,
+                &mut self.scratch.grad[o..g],
+            ) as f64;
+        }
+        self.ens.backward_member_set_grads(0, &self.scratch.grad[..2 * cnt * 2 * d]);
+        self.scratch.x = x;
+        self.scratch.y = y;
+        loss
+    }
+
     /// Member `e`'s part of [`WorldModel::minibatch`]: its rows staged, forward, Gaussian NLL
     /// and backward into its gradients (the Adam step follows the last member).
-    fn minibatch_member(&mut self, e: usize, start: usize, cnt: usize, n_train: usize) -> f64 {
+    fn minibatch_member(&mut self, e: usize, start: usize, cnt: usize, n_train: usize) -> [f64; 2] {
         let (d, inp) = (self.sizes.obs, self.sizes.inputs());
         let mut x = core::mem::take(&mut self.scratch.x);
         let mut y = core::mem::take(&mut self.scratch.y);
@@ -834,7 +896,7 @@ impl WorldModel {
         self.ens.backward_member_set_grads(0, &self.scratch.grad[..cnt * 2 * d]);
         self.scratch.x = x;
         self.scratch.y = y;
-        loss
+        [loss, 0.0]
     }
 
     /// Adds holdout rows `start .. start + cnt` to member `e`'s squared-error sum of its mean

@@ -345,6 +345,49 @@ impl Ensemble {
         &self.arena[ob..ob + n * out]
     }
 
+    /// Forward pass of `count` consecutive members from `first`, each on its own `rows`
+    /// consecutive rows of `x` (`count · rows × inputs`: member `first`'s rows, then the
+    /// next member's, …), in `slot`; returns the `count · rows × outputs` outputs in that
+    /// order. Each member's rows go through the same chains as in [`Ensemble::forward_member`]
+    /// (so the same bits); on a pool the members run side by side. Back-propagate with
+    /// [`Ensemble::backward_member_set_grads`], which then overwrites the gradients of these
+    /// members only.
+    pub fn forward_members(
+        &mut self,
+        first: usize,
+        count: usize,
+        slot: usize,
+        x: &[f32],
+        rows: usize,
+    ) -> &[f32] {
+        let s = self.slot(slot);
+        let (inp, out, e_n) = (self.spec.inputs, self.spec.outputs, self.members);
+        assert!(count >= 1 && first + count <= e_n, "Ensemble: members {first}..{} of {e_n}", first + count);
+        let n = count * rows;
+        assert!(n <= s.cap, "Ensemble: {n} rows exceed slot {slot}'s capacity {}", s.cap);
+        assert_eq!(
+            x.len(),
+            n * inp,
+            "Ensemble::forward_members: x has {} entries, expected {n} × {inp}",
+            x.len()
+        );
+        let bounds = &mut self.bounds[slot * (e_n + 1)..(slot + 1) * (e_n + 1)];
+        for (e, b) in bounds.iter_mut().enumerate() {
+            *b = e.saturating_sub(first).min(count) * rows;
+        }
+        let perm = &mut self.perm[self.perm_off[slot]..self.perm_off[slot] + n];
+        for (p, v) in perm.iter_mut().enumerate() {
+            *v = p;
+        }
+        self.arena[s.off..s.off + n * inp].copy_from_slice(x);
+        self.slot_out[slot] = out;
+        self.run_members(slot);
+        self.slots[slot].rows = n;
+        let ly = self.shape.layers.last().expect("at least one layer");
+        let ob = s.off + s.cap * ly.col_post;
+        &self.arena[ob..ob + n * out]
+    }
+
     /// Runs every member on its block of sorted rows (the inputs are in the slot already).
     fn run_members(&mut self, slot: usize) {
         let s = self.slots[slot];
