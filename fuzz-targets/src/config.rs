@@ -146,7 +146,7 @@ fn mutate(u: &mut Unstructured<'_>, c: &mut Config) -> Result<()> {
             }
         }};
     }
-    const FIELDS: usize = 82;
+    const FIELDS: usize = 83;
     fields! {
         count task.obs_dim; count task.goal_dim; count task.action_dim; singles task.action_scale;
         indices task.goal_in_obs; flag task.controller_sees_xy; singles task.subgoal_scale;
@@ -174,14 +174,14 @@ fn mutate(u: &mut Unstructured<'_>, c: &mut Config) -> Result<()> {
         single adjacency.margin_pos; single adjacency.margin_neg; count adjacency.trajectory_capacity;
         real pid.kp; real pid.ki; real pid.kd; count pid.d_delay; real pid.alpha_p; real pid.alpha_d;
         real pid.init; real pid.cost_limit;
-        count cost_window; single input_limit;
+        count cost_window; single input_limit; count threads;
         count schedule.exploration_steps; count schedule.pretrain_rounds;
         count schedule.cm_pretrain_iterations; count schedule.eval_every_steps; count schedule.eval_episodes;
     }
     Ok(())
 }
 
-const SECTIONS: [&str; 12] = [
+const SECTIONS: [&str; 13] = [
     "task.",
     "manager.",
     "controller.",
@@ -193,6 +193,7 @@ const SECTIONS: [&str; 12] = [
     "cost_window",
     "input_limit",
     "memory_limit",
+    "threads",
     // `Config::set` with a key that names no settable field.
     "set",
 ];
@@ -269,8 +270,22 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
     c_struct(u)
 }
 
-/// Creates an agent of a valid configuration and checks its memory.
+/// Creates an agent of a valid configuration and checks its memory. With `threads > 1` the
+/// agent's own memory is checked on its one-thread twin (a worker thread's stack is not heap,
+/// and what std keeps for a thread is allocated on one thread and freed on another, which a
+/// per-thread count cannot settle), and the threaded agent must then be created and dropped.
 fn create(c: &Config, seed: u64) {
+    if c.threads > 1 {
+        let mut one = c.clone();
+        one.threads = 1;
+        create(&one, seed);
+        if Agent::memory_bytes(c) <= c.memory_limit {
+            let agent = Agent::new(c, seed).expect("a valid configuration within the memory limit");
+            assert_eq!(agent.threads(), c.threads);
+            assert_eq!(Agent::memory_bytes(c), Agent::memory_bytes(&one));
+        }
+        return;
+    }
     let needed = Agent::memory_bytes(c);
     let before = thread_live_bytes();
     let made = Agent::new(c, seed);

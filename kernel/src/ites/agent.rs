@@ -1286,7 +1286,9 @@ impl Agent {
 impl Agent {
     /// Heap bytes [`Agent::new`] allocates for `cfg`, computed without allocating: the sum of
     /// its parts' own counts, each derived from the sizes its constructor uses. The
-    /// configuration should be valid.
+    /// configuration should be valid. Worker threads (`cfg.threads > 1`) are not counted:
+    /// their stacks are the system's memory, not the heap, and std's bookkeeping for a thread
+    /// is a few hundred bytes; the count is the same for every thread count.
     pub fn memory_bytes(cfg: &Config) -> usize {
         let sw = cfg.switches();
         let t = &cfg.task;
