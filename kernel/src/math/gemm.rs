@@ -248,19 +248,49 @@ pub fn linear_backward_params_cols(
     params_cols(path, set, dy, x, dwt, db, n, inp, out, cols);
 }
 
-/// Column ranges of a weight gradient over `parts` tasks on whole register tiles of the
-/// running path: `(columns per task, tasks)` (one task on the scalar path).
-pub fn params_col_split(out: usize, parts: usize) -> (usize, usize) {
-    let align = match best_path() {
-        Path::Avx512 => 48,
-        Path::Avx2 => 16,
-        _ => return (out.max(1), 1),
-    };
-    if out < 2 * align || parts < 2 {
-        return (out.max(1), 1);
+/// How a weight gradient of `out` columns is shared out over `parts` tasks on the running
+/// path: the number of tasks (one on the scalar path, or when `out` is too narrow to give each
+/// task two vectors of columns). Task `i` takes [`params_col_range`]`(out, tasks, i)`.
+pub fn params_col_split(out: usize, parts: usize) -> usize {
+    params_tasks(best_path(), out, parts)
+}
+
+/// The columns of task `i` of `tasks` (see [`params_col_split`]): boundaries on whole
+/// vectors of the running path, as near as they can be to equal shares, so that the tasks
+/// take about the same time (a split on whole register tiles left one task 72 % of a
+/// 200-column gradient on AVX-512). Every column's chain is the whole product's, so the
+/// split changes no bit.
+pub fn params_col_range(out: usize, tasks: usize, i: usize) -> (usize, usize) {
+    col_range(lanes(best_path()), out, tasks, i)
+}
+
+/// Floats per vector of `path` (0 on the scalar path).
+fn lanes(path: Path) -> usize {
+    match path {
+        Path::Avx512 => 16,
+        Path::Avx2 => 8,
+        _ => 0,
     }
-    let chunk = out.div_ceil(parts.min(out / align)).next_multiple_of(align);
-    (chunk, out.div_ceil(chunk))
+}
+
+fn params_tasks(path: Path, out: usize, parts: usize) -> usize {
+    let n = lanes(path);
+    if n == 0 || parts < 2 {
+        return 1;
+    }
+    parts.min(out / (2 * n)).max(1)
+}
+
+fn col_range(n: usize, out: usize, tasks: usize, i: usize) -> (usize, usize) {
+    let bound = |k: usize| {
+        if k >= tasks {
+            out
+        } else {
+            // The vector boundary nearest to k/tasks of the columns.
+            ((k * out + tasks * n / 2) / (tasks * n) * n).min(out)
+        }
+    };
+    (bound(i), bound(i + 1))
 }
 
 /// [`linear_backward_params`] into zeroed gradients, without reading them: `dwt = Xᵀ·dY`,
@@ -463,19 +493,12 @@ fn params_on(
     inp: usize,
     out: usize,
 ) {
-    // Column ranges on whole register tiles (AVX-512: 48 columns, AVX2: 16).
-    let align = match path {
-        Path::Avx512 => 48,
-        Path::Avx2 => 16,
-        _ => 0,
-    };
-    let t = threads();
-    if align > 0 && t > 1 && out >= 2 * align && n.saturating_mul(inp * out) >= PAR_MIN_MACS {
-        let chunk = out.div_ceil(t.min(out / align)).next_multiple_of(align);
-        let tasks = out.div_ceil(chunk);
+    // Column ranges on whole vectors, as near to equal as they can be.
+    let tasks = params_tasks(path, out, threads());
+    if tasks > 1 && n.saturating_mul(inp * out) >= PAR_MIN_MACS {
         let (wp, bp, wl) = (SendPtr(dwt.as_mut_ptr()), SendPtr(db.as_mut_ptr()), dwt.len());
         par_for(tasks, &|i| {
-            let cols = (i * chunk, ((i + 1) * chunk).min(out));
+            let cols = col_range(lanes(path), out, tasks, i);
             // SAFETY: the task reads and writes only columns cols.0 .. cols.1 of `dwt` and
             // `db`; no other task touches them.
             let (dwt, db) = unsafe {

@@ -5,7 +5,8 @@ use super::activation::{Activation, OutAct, hidden_backward, hidden_forward, out
 use super::spec::Shape;
 use crate::math::gemm::{
     Next, linear_backward_input, linear_backward_input_wt_next, linear_backward_params,
-    linear_backward_params_cols, linear_backward_params_set, linear_forward_head, params_col_split,
+    linear_backward_params_cols, linear_backward_params_set, linear_forward_head, params_col_range,
+    params_col_split,
 };
 use crate::math::pool::SendPtr;
 
@@ -274,7 +275,7 @@ pub(crate) fn backward_rows(
                 // both products of `dz` alone, shared out as one job: `threads` parts of each.
                 assert!(lo == ly.out, "backward_rows: parameter gradients of a head of the outputs");
                 let nt = crate::math::pool::threads();
-                let (cchunk, ctasks) = params_col_split(ly.out, nt);
+                let ctasks = params_col_split(ly.out, nt);
                 let rchunk = cnt.div_ceil(nt).max(1);
                 let rtasks = cnt.div_ceil(rchunk);
                 let (gp, gl) = (SendPtr(g.as_mut_ptr()), g.len());
@@ -282,7 +283,7 @@ pub(crate) fn backward_rows(
                 let (inp, out) = (ly.inp, ly.out);
                 crate::math::pool::par_for(ctasks + rtasks, &|i| {
                     if i < ctasks {
-                        let cols = (i * cchunk, ((i + 1) * cchunk).min(out));
+                        let cols = params_col_range(out, ctasks, i);
                         // SAFETY: this task alone writes columns `cols` of the layer's
                         // gradient (the rest of the block is not touched).
                         let g = unsafe { std::slice::from_raw_parts_mut(gp.get(), gl) };
