@@ -57,6 +57,65 @@ pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
     read(&std::fs::read(path)?)
 }
 
+/// MCAP's opcode of a chunk record.
+const OP_CHUNK: u8 = 0x06;
+/// An MCAP record's opcode and length prefix.
+const RECORD_HEAD: usize = 9;
+
+fn le_u64(b: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(b.get(at..at.checked_add(8)?)?.try_into().ok()?))
+}
+
+fn le_u32(b: &[u8], at: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(b.get(at..at.checked_add(4)?)?.try_into().ok()?))
+}
+
+/// The offset of the first top-level chunk whose uncompressed records do not fit inside it
+/// (a record head or body that runs past the chunk's records), and why. Walks the top-level
+/// records from the magic on and stops, without a finding, where the framing itself ends or
+/// breaks: the mcap reader reports those as it always does.
+fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+    let mut off = mcap::MAGIC.len();
+    while let Some(len) = le_u64(bytes, off + 1) {
+        let body = off + RECORD_HEAD;
+        let end =
+            usize::try_from(len).ok().and_then(|l| body.checked_add(l)).filter(|&e| e <= bytes.len())?;
+        if bytes[off] == OP_CHUNK {
+            // message_start_time, message_end_time, uncompressed_size (u64 each),
+            // uncompressed_crc (u32), compression (u32-prefixed string), records (u64-prefixed).
+            let bad = |why: String| Some((off, format!("the chunk at byte {off}: {why}")));
+            let Some(clen) = le_u32(bytes, body + 28).map(|c| c as usize).filter(|&c| body + 40 + c <= end)
+            else {
+                return bad("its fields run past its end".into());
+            };
+            let rlen_at = body + 32 + clen;
+            let rlen = le_u64(bytes, rlen_at).unwrap_or(u64::MAX);
+            let recs = rlen_at + 8;
+            let Some(recs_end) =
+                usize::try_from(rlen).ok().and_then(|l| recs.checked_add(l)).filter(|&e| e <= end)
+            else {
+                return bad(format!("its records ({rlen} bytes) run past its end"));
+            };
+            if clen == 0 {
+                let mut r = recs;
+                while r < recs_end {
+                    let left = recs_end - r;
+                    let fits = left >= RECORD_HEAD
+                        && le_u64(bytes, r + 1).is_some_and(|l| l <= (left - RECORD_HEAD) as u64);
+                    if !fits {
+                        return bad(format!(
+                            "its record at byte {r} runs past the chunk's end (byte {recs_end})"
+                        ));
+                    }
+                    r += RECORD_HEAD + le_u64(bytes, r + 1).unwrap_or(0) as usize;
+                }
+            }
+        }
+        off = end;
+    }
+    None
+}
+
 fn meta<'a>(m: &'a BTreeMap<String, String>, key: &str) -> Result<&'a str, RecordError> {
     m.get(key).map(String::as_str).ok_or_else(|| RecordError::Corrupt(format!("the metadata has no {key}")))
 }
@@ -71,7 +130,13 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
     if bytes.len() < mcap::MAGIC.len() || bytes[..mcap::MAGIC.len()] != *mcap::MAGIC {
         return Err(RecordError::Mcap("no MCAP magic at the start".into()));
     }
-    let mut records = ChunkFlattener::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
+    // The mcap reader (0.26) trusts the lengths of the records inside an uncompressed chunk:
+    // one that overruns its chunk underflows the chunk's remaining count (a panic where
+    // overflow is checked, a read past the chunk where it is not). Such a file reads up to
+    // the damaged chunk, as any damaged file does.
+    let bad_chunk = first_bad_chunk(bytes);
+    let readable = bad_chunk.as_ref().map_or(bytes, |(at, _)| &bytes[..*at]);
+    let mut records = ChunkFlattener::new_with_options(readable, Options::IgnoreEndMagic.into())?;
     let mut metadata: Option<BTreeMap<String, String>> = None;
     let mut channels: Vec<Channel> = Vec::new();
     let mut raw: Vec<(u64, u16, Vec<u8>)> = Vec::new();
@@ -84,10 +149,14 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
             None => break,
             Some(Ok(r)) => r,
             Some(Err(e)) => {
+                let why = match &bad_chunk {
+                    Some((_, why)) => why.clone(),
+                    None => crate::describe(&e),
+                };
                 if first {
-                    return Err(RecordError::Mcap(crate::describe(&e)));
+                    return Err(RecordError::Mcap(why));
                 }
-                stopped = Some(crate::describe(&e));
+                stopped = Some(why);
                 break;
             }
         };
