@@ -70,16 +70,26 @@ fn le_u32(b: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_le_bytes(b.get(at..at.checked_add(4)?)?.try_into().ok()?))
 }
 
-/// The offset of the first top-level chunk whose uncompressed records do not fit inside it
-/// (a record head or body that runs past the chunk's records), and why. Walks the top-level
-/// records from the magic on and stops, without a finding, where the framing itself ends or
-/// breaks: the mcap reader reports those as it always does.
-fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+/// The offset of the first damaged top-level record, and why: a record that runs past the end
+/// of the file (a truncated file, or a length field that is garbage), or a chunk whose fields
+/// or uncompressed records do not fit inside it. Walks the top-level records from the magic
+/// on; `None` when every record up to the end (or up to a final fragment shorter than a record
+/// head, which the mcap reader reports as an early end) is whole.
+fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
     let mut off = mcap::MAGIC.len();
     while let Some(len) = le_u64(bytes, off + 1) {
         let body = off + RECORD_HEAD;
-        let end =
-            usize::try_from(len).ok().and_then(|l| body.checked_add(l)).filter(|&e| e <= bytes.len())?;
+        let Some(end) =
+            usize::try_from(len).ok().and_then(|l| body.checked_add(l)).filter(|&e| e <= bytes.len())
+        else {
+            return Some((
+                off,
+                format!(
+                    "the record at byte {off} claims {len} bytes, past the end of the file ({} bytes)",
+                    bytes.len()
+                ),
+            ));
+        };
         if bytes[off] == OP_CHUNK {
             // message_start_time, message_end_time, uncompressed_size (u64 each),
             // uncompressed_crc (u32), compression (u32-prefixed string), records (u64-prefixed).
@@ -130,11 +140,18 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
     if bytes.len() < mcap::MAGIC.len() || bytes[..mcap::MAGIC.len()] != *mcap::MAGIC {
         return Err(RecordError::Mcap("no MCAP magic at the start".into()));
     }
-    // The mcap reader (0.26) trusts the lengths of the records inside an uncompressed chunk:
-    // one that overruns its chunk underflows the chunk's remaining count (a panic where
-    // overflow is checked, a read past the chunk where it is not). Such a file reads up to
-    // the damaged chunk, as any damaged file does.
-    let bad_chunk = first_bad_chunk(bytes);
+    // The mcap reader (0.26, `ChunkFlattener`) trusts record lengths: a length near 2⁶⁴
+    // overflows `9 + len` (a panic where overflow is checked, a slice out of range where it
+    // is not), and a record that overruns its uncompressed chunk underflows the chunk's
+    // remaining count. So the framing is checked first, and a file reads up to its first
+    // damaged record, as any damaged file does.
+    let bad_chunk = first_damage(bytes);
+    if let Some((at, why)) = &bad_chunk
+        && *at == mcap::MAGIC.len()
+    {
+        // Not even the header record is whole.
+        return Err(RecordError::Mcap(why.clone()));
+    }
     let readable = bad_chunk.as_ref().map_or(bytes, |(at, _)| &bytes[..*at]);
     let mut records = ChunkFlattener::new_with_options(readable, Options::IgnoreEndMagic.into())?;
     let mut metadata: Option<BTreeMap<String, String>> = None;
@@ -149,8 +166,10 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
             None => break,
             Some(Ok(r)) => r,
             Some(Err(e)) => {
+                // Where the file was cut before damage, the reader's error is (or comes
+                // before) the cut: say both.
                 let why = match &bad_chunk {
-                    Some((_, why)) => why.clone(),
+                    Some((_, damage)) => format!("{}; {damage}", crate::describe(&e)),
                     None => crate::describe(&e),
                 };
                 if first {
@@ -198,6 +217,9 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
             }
             _ => {}
         }
+    }
+    if !complete && stopped.is_none() {
+        stopped = bad_chunk.map(|(_, why)| why);
     }
     let Some(metadata) = metadata else {
         return Err(match stopped {
