@@ -110,14 +110,16 @@ fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
                 let mut r = recs;
                 while r < recs_end {
                     let left = recs_end - r;
-                    let fits = left >= RECORD_HEAD
-                        && le_u64(bytes, r + 1).is_some_and(|l| l <= (left - RECORD_HEAD) as u64);
-                    if !fits {
+                    let len = (left >= RECORD_HEAD)
+                        .then(|| le_u64(bytes, r + 1))
+                        .flatten()
+                        .filter(|&l| l <= (left - RECORD_HEAD) as u64);
+                    let Some(len) = len else {
                         return bad(format!(
                             "its record at byte {r} runs past the chunk's end (byte {recs_end})"
                         ));
-                    }
-                    r += RECORD_HEAD + le_u64(bytes, r + 1).unwrap_or(0) as usize;
+                    };
+                    r += RECORD_HEAD + len as usize;
                 }
             }
         }
@@ -145,14 +147,14 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
     // is not), and a record that overruns its uncompressed chunk underflows the chunk's
     // remaining count. So the framing is checked first, and a file reads up to its first
     // damaged record, as any damaged file does.
-    let bad_chunk = first_damage(bytes);
-    if let Some((at, why)) = &bad_chunk
+    let damage = first_damage(bytes);
+    if let Some((at, why)) = &damage
         && *at == mcap::MAGIC.len()
     {
         // Not even the header record is whole.
         return Err(RecordError::Mcap(why.clone()));
     }
-    let readable = bad_chunk.as_ref().map_or(bytes, |(at, _)| &bytes[..*at]);
+    let readable = damage.as_ref().map_or(bytes, |(at, _)| &bytes[..*at]);
     let mut records = ChunkFlattener::new_with_options(readable, Options::IgnoreEndMagic.into())?;
     let mut metadata: Option<BTreeMap<String, String>> = None;
     let mut channels: Vec<Channel> = Vec::new();
@@ -168,8 +170,8 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
             Some(Err(e)) => {
                 // Where the file was cut before damage, the reader's error is (or comes
                 // before) the cut: say both.
-                let why = match &bad_chunk {
-                    Some((_, damage)) => format!("{}; {damage}", crate::describe(&e)),
+                let why = match &damage {
+                    Some((_, what)) => format!("{}; {what}", crate::describe(&e)),
                     None => crate::describe(&e),
                 };
                 if first {
@@ -219,7 +221,7 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
         }
     }
     if !complete && stopped.is_none() {
-        stopped = bad_chunk.map(|(_, why)| why);
+        stopped = damage.map(|(_, why)| why);
     }
     let Some(metadata) = metadata else {
         return Err(match stopped {
