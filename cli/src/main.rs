@@ -1,6 +1,7 @@
 //! The `ites` command: train, list environments, benchmark.
 
 mod ckpt_bench;
+mod curves;
 mod latency;
 mod plot;
 mod png;
@@ -64,6 +65,27 @@ enum Command {
         /// train`) with the replayed actions and compare its outputs with the recorded inputs.
         #[arg(long)]
         resimulate: bool,
+    },
+    /// Draw learning curves (evaluation metric and episode cost against steps) of runs: the
+    /// runs under one label are averaged over their seeds.
+    Plot {
+        /// Runs: `ites train` output directories, their `evaluations.csv` files, or CSVs with
+        /// `algo` and `seed` columns (`ites sweep`, scripts/long-runs.sh). A run's label is its
+        /// name without the seed (`ites-s3` is `ites`); `LABEL=PATH` sets it.
+        #[arg(required = true)]
+        runs: Vec<String>,
+        /// The PNG to write.
+        #[arg(long, default_value = "curves.png")]
+        out: PathBuf,
+        /// Left panel: reward, success or goals (per episode).
+        #[arg(long, default_value = "reward")]
+        metric: String,
+        /// Cost limit line (default: the one the runs' summary.json states).
+        #[arg(long)]
+        limit: Option<f64>,
+        /// Also draw every run's own curve, thin, under the means.
+        #[arg(long)]
+        each: bool,
     },
     /// Summarise a recording: channels, counts, configuration, episodes, size.
     Inspect {
@@ -240,6 +262,19 @@ fn main() {
                 1
             }
         },
+        Command::Plot { runs, out, metric, limit, each } => {
+            let r = match curves::Metric::parse(&metric) {
+                Some(m) => curves::plot(&runs, &out, m, limit, each),
+                None => Err(format!("--metric {metric}: one of reward, success, goals")),
+            };
+            match r {
+                Ok(()) => 0,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    1
+                }
+            }
+        }
         Command::Inspect { file } => match record::inspect(&file) {
             Ok(()) => 0,
             Err(e) => {
@@ -772,7 +807,7 @@ fn write_outputs(
         450,
         360,
         &perf_title,
-        &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200] }],
+        &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200], faint: false }],
         None,
     );
     plot::panel(
@@ -782,7 +817,7 @@ fn write_outputs(
         450,
         360,
         "EPISODE COST",
-        &[plot::Series { label: cfg.algo.name(), points: &cost, color: [230, 120, 0] }],
+        &[plot::Series { label: cfg.algo.name(), points: &cost, color: [230, 120, 0], faint: false }],
         Some((cfg.task.cost_limit as f64, "LIMIT")),
     );
     let png = png::encode_rgb(c.width, c.height, &c.rgb);
@@ -1065,12 +1100,22 @@ fn sweep(a: &SweepArgs) -> Result<(), Box<dyn std::error::Error>> {
     let perf_s: Vec<plot::Series> = curves
         .iter()
         .enumerate()
-        .map(|(i, (al, p, _))| plot::Series { label: al.name(), points: p, color: colors[i % colors.len()] })
+        .map(|(i, (al, p, _))| plot::Series {
+            label: al.name(),
+            points: p,
+            color: colors[i % colors.len()],
+            faint: false,
+        })
         .collect();
     let cost_s: Vec<plot::Series> = curves
         .iter()
         .enumerate()
-        .map(|(i, (al, _, c))| plot::Series { label: al.name(), points: c, color: colors[i % colors.len()] })
+        .map(|(i, (al, _, c))| plot::Series {
+            label: al.name(),
+            points: c,
+            color: colors[i % colors.len()],
+            faint: false,
+        })
         .collect();
     let mut c = plot::Canvas::new(900, 360);
     plot::panel(&mut c, 0, 0, 450, 360, "EPISODE REWARD", &perf_s, None);

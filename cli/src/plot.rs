@@ -62,6 +62,8 @@ pub struct Series<'a> {
     pub label: &'a str,
     pub points: &'a [(f64, f64)],
     pub color: [u8; 3],
+    /// Drawn thin and without a label (e.g. single seeds under their mean).
+    pub faint: bool,
 }
 
 /// Draws a panel with axes into `canvas` at pixel rectangle (x, y, w, h).
@@ -123,7 +125,13 @@ pub fn panel(
         canvas.dashed(left, right, sy(v), [200, 30, 30]);
         canvas.text(right as i64 - 6 * label.len() as i64, sy(v) as i64 - 10, label, [200, 30, 30]);
     }
-    for (k, s) in series.iter().enumerate() {
+    // Faint series first, so that the others are drawn over them.
+    for s in series.iter().filter(|s| s.faint) {
+        for win in s.points.windows(2) {
+            canvas.line(sx(win[0].0), sy(win[0].1), sx(win[1].0), sy(win[1].1), s.color, 1);
+        }
+    }
+    for (k, s) in series.iter().filter(|s| !s.faint).enumerate() {
         for win in s.points.windows(2) {
             canvas.line(sx(win[0].0), sy(win[0].1), sx(win[1].0), sy(win[1].1), s.color, 2);
         }
@@ -220,7 +228,7 @@ mod tests {
             400,
             300,
             "COST",
-            &[Series { label: "ITES", points: &pts, color: [0, 90, 200] }],
+            &[Series { label: "ITES", points: &pts, color: [0, 90, 200], faint: false }],
             Some((0.8, "LIMIT")),
         );
         let count = |col: [u8; 3]| c.rgb.chunks(3).filter(|p| *p == col).count();
