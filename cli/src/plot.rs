@@ -33,6 +33,18 @@ impl Canvas {
         }
     }
 
+    /// A one-pixel line, drawn only inside the rectangle (x0, y0, x1, y1).
+    fn line_in(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, c: [u8; 3], clip: (f64, f64, f64, f64)) {
+        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil().min(1e5) as usize).max(1);
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            let (x, y) = (x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
+            if x >= clip.0 && y >= clip.1 && x <= clip.2 && y <= clip.3 {
+                self.put(x.round() as i64, y.round() as i64, c);
+            }
+        }
+    }
+
     fn dashed(&mut self, x0: f64, x1: f64, y: f64, c: [u8; 3]) {
         let mut x = x0;
         while x < x1 {
@@ -80,7 +92,10 @@ pub fn panel(
 ) {
     let (left, right, top, bottom) =
         (x as f64 + 60.0, (x + w) as f64 - 15.0, y as f64 + 25.0, (y + h) as f64 - 30.0);
-    let pts = series.iter().flat_map(|s| s.points.iter());
+    // The scale is set by the series that are not faint (when there are any): a faint
+    // curve far outside them is clipped to the plot rather than squeezing the others.
+    let scaled = |s: &&Series<'_>| !s.faint || series.iter().all(|s| s.faint);
+    let pts = series.iter().filter(scaled).flat_map(|s| s.points.iter());
     let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(px, py) in pts {
         if px.is_finite() && py.is_finite() {
@@ -126,9 +141,10 @@ pub fn panel(
         canvas.text(right as i64 - 6 * label.len() as i64, sy(v) as i64 - 10, label, [200, 30, 30]);
     }
     // Faint series first, so that the others are drawn over them.
+    let clip = (left, top, right, bottom);
     for s in series.iter().filter(|s| s.faint) {
         for win in s.points.windows(2) {
-            canvas.line(sx(win[0].0), sy(win[0].1), sx(win[1].0), sy(win[1].1), s.color, 1);
+            canvas.line_in(sx(win[0].0), sy(win[0].1), sx(win[1].0), sy(win[1].1), s.color, clip);
         }
     }
     for (k, s) in series.iter().filter(|s| !s.faint).enumerate() {
@@ -235,5 +251,24 @@ mod tests {
         assert!(count([0, 90, 200]) > 300, "series pixels");
         assert!(count([200, 30, 30]) > 100, "limit line pixels");
         assert!(count([255, 255, 255]) > 300 * 400 / 2, "mostly background");
+    }
+
+    #[test]
+    fn faint_series_do_not_set_the_scale_and_are_clipped() {
+        let mut c = Canvas::new(400, 300);
+        let mean = [(0.0, 0.0), (1.0, 1.0)];
+        let wild = [(0.0, 0.5), (0.5, 1000.0), (1.0, 0.5)];
+        let series = [
+            Series { label: "", points: &wild, color: [250, 0, 250], faint: true },
+            Series { label: "MEAN", points: &mean, color: [0, 90, 200], faint: false },
+        ];
+        panel(&mut c, 0, 0, 400, 300, "T", &series, None);
+        // The mean's scale: the wild seed's spike leaves the plot at its top edge (y = 25 px)
+        // instead of stretching the axis to 1000.
+        let faint_rows: Vec<usize> =
+            c.rgb.chunks(3).enumerate().filter(|(_, p)| *p == [250, 0, 250]).map(|(i, _)| i / 400).collect();
+        assert!(!faint_rows.is_empty() && faint_rows.iter().all(|&y| y >= 25), "clipped at the top");
+        let blue = c.rgb.chunks(3).filter(|p| *p == [0, 90, 200]).count();
+        assert!(blue > 400, "the mean spans the panel: {blue} pixels");
     }
 }
