@@ -5,7 +5,8 @@
 # interrupted run continues from its newest checkpoint (`ites train --resume`, bit for bit
 # the uninterrupted run). At the end it prints a markdown table of the finished runs
 # (final value = mean of the last two evaluations; mean ± std over seeds) and writes it, with
-# every run's evaluations, to OUT/table.md and OUT/evaluations.csv.
+# every run's evaluations, to OUT/table.md and OUT/evaluations.csv, and draws their learning
+# curves (`ites plot --each`: each algorithm's mean over seeds, every seed thin) to OUT/curves.png.
 #
 #   bash scripts/long-runs.sh OUT ENV STEPS "ALGOS" "SEEDS" [JOBS] [-- extra ites train args]
 #   e.g. bash scripts/long-runs.sh runs/pg1-1e6 PointGoal1 1000000 "ites hrac hrac-lag td3-lag" "0 1 2 3 4" 2
@@ -83,3 +84,6 @@ if rows:
         w.writeheader()
         w.writerows(rows)
 PY
+if [[ -f "$out/evaluations.csv" ]]; then
+  "$bin" plot --each --out "$out/curves.png" "$out/evaluations.csv"
+fi
