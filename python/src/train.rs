@@ -330,7 +330,7 @@ fn write_outputs(out: &Path, cfg: &Config, preset: Preset, st: &RunState, digest
         450,
         360,
         &perf_title,
-        &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200] }],
+        &[plot::Series { label: cfg.algo.name(), points: &perf, color: [0, 90, 200], faint: false }],
         None,
     );
     plot::panel(
@@ -340,7 +340,7 @@ fn write_outputs(out: &Path, cfg: &Config, preset: Preset, st: &RunState, digest
         450,
         360,
         "EPISODE COST",
-        &[plot::Series { label: cfg.algo.name(), points: &cost, color: [230, 120, 0] }],
+        &[plot::Series { label: cfg.algo.name(), points: &cost, color: [230, 120, 0], faint: false }],
         Some((cfg.task.cost_limit as f64, "LIMIT")),
     );
     let png = png::encode_rgb(c.width, c.height, &c.rgb);
@@ -593,12 +593,22 @@ fn sweep_plot(
     let perf_s: Vec<plot::Series> = curves
         .iter()
         .enumerate()
-        .map(|(i, (al, p, _))| plot::Series { label: al, points: p, color: colors[i % colors.len()] })
+        .map(|(i, (al, p, _))| plot::Series {
+            label: al,
+            points: p,
+            color: colors[i % colors.len()],
+            faint: false,
+        })
         .collect();
     let cost_s: Vec<plot::Series> = curves
         .iter()
         .enumerate()
-        .map(|(i, (al, _, c))| plot::Series { label: al, points: c, color: colors[i % colors.len()] })
+        .map(|(i, (al, _, c))| plot::Series {
+            label: al,
+            points: c,
+            color: colors[i % colors.len()],
+            faint: false,
+        })
         .collect();
     let mut c = plot::Canvas::new(900, 360);
     plot::panel(&mut c, 0, 0, 450, 360, "EPISODE REWARD", &perf_s, None);
