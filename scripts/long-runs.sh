@@ -11,7 +11,9 @@
 #   bash scripts/long-runs.sh OUT ENV STEPS "ALGOS" "SEEDS" [JOBS] [-- extra ites train args]
 #   e.g. bash scripts/long-runs.sh runs/pg1-1e6 PointGoal1 1000000 "ites hrac hrac-lag td3-lag" "0 1 2 3 4" 2
 #
-# ITES_BIN: an `ites` binary to use instead of building one.
+# ITES_BIN: an `ites` binary to use instead of building one. ITES_THREADS: threads per run
+# (`ites train --threads`; default the machine's cores): 1 when JOBS runs share the cores, so
+# that no run's threads wait on each other across the others' time slices (same bits either way).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=$1 env=$2 steps=$3 algos=$4 seeds=$5 jobs=${6:-2}
@@ -19,6 +21,8 @@ shift $(( $# >= 6 ? 6 : $# ))
 [[ "${1:-}" == "--" ]] && shift
 extra=("$@")
 bin="${ITES_BIN:-}"
+threads=()
+if [[ -n "${ITES_THREADS:-}" ]]; then threads=(--threads "$ITES_THREADS"); fi
 if [[ -z "$bin" ]]; then
   cargo build --release -q -p ites-cli
   bin=target/release/ites
@@ -34,11 +38,11 @@ sys.exit(0 if json.load(open(sys.argv[1]))["steps"] >= int(sys.argv[2]) else 1)'
       continue
     fi
     if compgen -G "$dir/checkpoints/*.ckpt" >/dev/null; then
-      "$bin" train --resume "$dir" --steps "$steps" --quiet >>"$dir.log" 2>&1 &
+      "$bin" train --resume "$dir" --steps "$steps" --quiet "${threads[@]}" >>"$dir.log" 2>&1 &
     else
       rm -rf "$dir"
       "$bin" train --env "$env" --algo "$algo" --seed "$seed" --steps "$steps" --quiet --out "$dir" \
-        "${extra[@]}" >"$dir.log" 2>&1 &
+        "${threads[@]}" "${extra[@]}" >"$dir.log" 2>&1 &
     fi
     while (( $(jobs -rp | wc -l) >= jobs )); do wait -n || true; done
   done
