@@ -88,6 +88,13 @@ if rows:
         w.writeheader()
         w.writerows(rows)
 PY
-if [[ -f "$out/evaluations.csv" ]]; then
-  "$bin" plot --each --out "$out/curves.png" "$out/evaluations.csv"
+# The run directories, not OUT/evaluations.csv: their summaries carry the cost limit line.
+runs=()
+for algo in $algos; do
+  for seed in $seeds; do
+    if [[ -f "$out/$algo-s$seed/evaluations.csv" ]]; then runs+=("$out/$algo-s$seed"); fi
+  done
+done
+if (( ${#runs[@]} > 0 )); then
+  "$bin" plot --each --out "$out/curves.png" "${runs[@]}"
 fi
