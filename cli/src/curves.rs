@@ -5,9 +5,11 @@
 //! beside it if there is one), or a CSV with `algo` and `seed` columns holding many runs (`ites
 //! sweep`'s and `scripts/long-runs.sh`'s `evaluations.csv`). A run's label is its name without
 //! the seed (`ites-s3` → `ites`), or the `LABEL` of a `LABEL=PATH` argument. The runs under one
-//! label are averaged at the evaluation steps they all have.
+//! label are averaged at the evaluations they all have: evaluations of different runs count as
+//! one when they lie within half the group's median evaluation interval of each other, one per
+//! run (a run evaluates at the first episode end once its interval has passed, so on a task
+//! whose episodes end early the seeds evaluate a few steps apart), drawn at their mean step.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::plot;
@@ -62,7 +64,8 @@ pub struct Run {
 pub struct Group {
     pub label: String,
     pub runs: usize,
-    /// (step, mean metric) and (step, mean cost) at the steps every run of the group has.
+    /// (step, mean metric) and (step, mean cost) at the evaluations every run of the group has
+    /// (the mean step of evaluations within half the median evaluation interval).
     pub metric: Vec<(f64, f64)>,
     pub cost: Vec<(f64, f64)>,
 }
@@ -170,8 +173,8 @@ pub fn load(arg: &str, metric: Metric) -> Result<Vec<Run>, String> {
     Ok(runs)
 }
 
-/// Groups runs by label (in order of first appearance) and averages each group at the steps
-/// all of its runs have.
+/// Groups runs by label (in order of first appearance) and averages each group at the
+/// evaluations all of its runs have (see the module documentation).
 pub fn group(runs: &[Run]) -> Vec<Group> {
     let mut order: Vec<&str> = Vec::new();
     for r in runs {
@@ -183,22 +186,46 @@ pub fn group(runs: &[Run]) -> Vec<Group> {
         .into_iter()
         .map(|label| {
             let members: Vec<&Run> = runs.iter().filter(|r| r.label == label).collect();
-            let mut at: BTreeMap<u64, (usize, f64, f64)> = BTreeMap::new();
-            for r in &members {
-                for &(s, m, c) in &r.points {
-                    let e = at.entry(s).or_insert((0, 0.0, 0.0));
-                    *e = (e.0 + 1, e.1 + m, e.2 + c);
-                }
-            }
             let n = members.len();
-            let common = at.into_iter().filter(|(_, (k, _, _))| *k == n);
+            // Half the group's median interval between two evaluations of one run (an odd
+            // extra evaluation, e.g. the last one of a budget a resumed run went past, does not
+            // shrink it).
+            let mut gaps: Vec<u64> =
+                members.iter().flat_map(|r| r.points.windows(2).map(|w| w[1].0 - w[0].0)).collect();
+            gaps.sort_unstable();
+            let tol = gaps.get(gaps.len() / 2).map_or(0, |g| g / 2);
+            // Every evaluation of the group as (step, run, metric, cost), in step order. A
+            // window opens at the earliest evaluation not yet taken and takes the ones after it
+            // up to `tol` steps on, until a run would come twice; it is a point of the mean
+            // when every run is in it.
+            let mut all: Vec<(u64, usize, f64, f64)> = members
+                .iter()
+                .enumerate()
+                .flat_map(|(i, r)| r.points.iter().map(move |&(s, m, c)| (s, i, m, c)))
+                .collect();
+            all.sort_by_key(|&(s, i, _, _)| (s, i));
             let (mut metric, mut cost) = (Vec::new(), Vec::new());
-            for (s, (_, m, c)) in common {
-                let (m, c) = (m / n as f64, c / n as f64);
-                if m.is_finite() && c.is_finite() {
-                    metric.push((s as f64, m));
-                    cost.push((s as f64, c));
+            let mut k = 0;
+            while k < all.len() {
+                let start = all[k].0;
+                let mut seen = vec![false; n];
+                let j = k + all[k..]
+                    .iter()
+                    .take_while(|p| p.0 - start <= tol && !std::mem::replace(&mut seen[p.1], true))
+                    .count();
+                let window = &all[k..j];
+                if window.len() == n {
+                    let (mut s, mut m, mut c) = (0.0, 0.0, 0.0);
+                    for p in window {
+                        (s, m, c) = (s + p.0 as f64, m + p.2, c + p.3);
+                    }
+                    let (s, m, c) = (s / n as f64, m / n as f64, c / n as f64);
+                    if m.is_finite() && c.is_finite() {
+                        metric.push((s, m));
+                        cost.push((s, c));
+                    }
                 }
+                k = j;
             }
             Group { label: label.to_string(), runs: n, metric, cost }
         })
@@ -322,6 +349,36 @@ mod tests {
         assert_eq!(g[0].metric, vec![(100.0, 1.5), (200.0, 3.5)]);
         assert_eq!(g[0].cost, vec![(100.0, 20.0), (200.0, 30.0)]);
         assert_eq!(g[1].metric, vec![(100.0, 1.0), (200.0, 3.0), (300.0, 5.0)]);
+    }
+
+    #[test]
+    fn seeds_that_evaluate_a_few_steps_apart_are_averaged_at_their_mean_step() {
+        // Evaluations at the first episode end past each multiple of 25 000 (SafePusher's
+        // episodes end early); the third run misses the second evaluation.
+        // The first run also has an extra evaluation 300 steps after its second (the end of a
+        // budget it was resumed past): it pairs with nothing, and its neighbour with the others.
+        let a = format!(
+            "{HEADER}\n25076,1,0,0,9,-25.0,0,100\n50159,2,0,0,0,-44.0,0,100\n50459,5,0,0,0,-99.0,0,100\n75238,3,0,0,0,-39.0,0,100\n"
+        );
+        let b = format!(
+            "{HEADER}\n25000,1,0,0,0,-27.0,0,100\n50079,2,0,0,0,-34.0,0,100\n75079,3,0,0,0,-47.0,0,100\n"
+        );
+        let c = format!("{HEADER}\n25082,1,0,0,6,-41.0,0,100\n75271,3,0,0,3,-31.0,0,100\n");
+        let mut runs = Vec::new();
+        for t in [&a, &b, &c] {
+            runs.extend(parse_csv(t, "hrac", Metric::Reward).unwrap());
+        }
+        let g = group(&runs);
+        assert_eq!(g.len(), 1);
+        let step = |v: &[f64]| v.iter().sum::<f64>() / 3.0;
+        assert_eq!(
+            g[0].metric,
+            vec![(step(&[25076.0, 25000.0, 25082.0]), -31.0), (step(&[75238.0, 75079.0, 75271.0]), -39.0)]
+        );
+        assert_eq!(g[0].cost[0].1, 5.0);
+        // Two of them share the second evaluation.
+        let g = group(&runs[..2]);
+        assert_eq!(g[0].metric.iter().map(|p| p.1).collect::<Vec<_>>(), vec![-26.0, -39.0, -43.0]);
     }
 
     #[test]

@@ -92,9 +92,10 @@ pub fn panel(
 ) {
     let (left, right, top, bottom) =
         (x as f64 + 60.0, (x + w) as f64 - 15.0, y as f64 + 25.0, (y + h) as f64 - 30.0);
-    // The scale is set by the series that are not faint (when there are any): a faint
+    // The scale is set by the series that are not faint (when they have any points): a faint
     // curve far outside them is clipped to the plot rather than squeezing the others.
-    let scaled = |s: &&Series<'_>| !s.faint || series.iter().all(|s| s.faint);
+    let bold_points = series.iter().any(|s| !s.faint && !s.points.is_empty());
+    let scaled = |s: &&Series<'_>| !s.faint || !bold_points;
     let pts = series.iter().filter(scaled).flat_map(|s| s.points.iter());
     let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(px, py) in pts {
@@ -270,5 +271,20 @@ mod tests {
         assert!(!faint_rows.is_empty() && faint_rows.iter().all(|&y| y >= 25), "clipped at the top");
         let blue = c.rgb.chunks(3).filter(|p| *p == [0, 90, 200]).count();
         assert!(blue > 400, "the mean spans the panel: {blue} pixels");
+    }
+
+    #[test]
+    fn faint_series_set_the_scale_when_the_others_have_no_points() {
+        // A mean with no points (its runs share no evaluation) must not leave the seeds'
+        // curves off a default 0..1 scale.
+        let mut c = Canvas::new(400, 300);
+        let seed = [(25_000.0, -40.0), (50_000.0, -30.0), (75_000.0, -35.0)];
+        let series = [
+            Series { label: "", points: &seed, color: [250, 0, 250], faint: true },
+            Series { label: "MEAN", points: &[], color: [0, 90, 200], faint: false },
+        ];
+        panel(&mut c, 0, 0, 400, 300, "T", &series, None);
+        let faint = c.rgb.chunks(3).filter(|p| *p == [250, 0, 250]).count();
+        assert!(faint > 300, "the seed's curve spans the panel: {faint} pixels");
     }
 }
