@@ -90,6 +90,9 @@ fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
                 ),
             ));
         };
+        if let Some(why) = field_damage(bytes[off], &bytes[body..end]) {
+            return Some((off, format!("the record at byte {off} (opcode {:#04x}): {why}", bytes[off])));
+        }
         if bytes[off] == OP_CHUNK {
             // message_start_time, message_end_time, uncompressed_size (u64 each),
             // uncompressed_crc (u32), compression (u32-prefixed string), records (u64-prefixed).
@@ -119,6 +122,10 @@ fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
                             "its record at byte {r} runs past the chunk's end (byte {recs_end})"
                         ));
                     };
+                    let inner = &bytes[r + RECORD_HEAD..r + RECORD_HEAD + len as usize];
+                    if let Some(why) = field_damage(bytes[r], inner) {
+                        return bad(format!("its record at byte {r} (opcode {:#04x}): {why}", bytes[r]));
+                    }
                     r += RECORD_HEAD + len as usize;
                 }
             }
@@ -126,6 +133,107 @@ fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
         off = end;
     }
     None
+}
+
+/// One field of an MCAP record, as far as its length goes.
+#[derive(Clone, Copy)]
+enum F {
+    /// So many fixed bytes.
+    Fixed(usize),
+    /// A u32-prefixed string or byte array.
+    Str,
+    /// A u64-prefixed byte array.
+    Bytes8,
+    /// A u32-prefixed (in bytes) map of string keys and values.
+    StrMap,
+    /// A u32-prefixed (in bytes) map or array of fixed-size entries.
+    Table,
+    /// The rest of the record.
+    Rest,
+}
+
+/// The fields of the record types the mcap reader decodes (MCAP specification, v0).
+fn fields(op: u8) -> &'static [F] {
+    use F::*;
+    match op {
+        0x01 => &[Str, Str],                                        // Header
+        0x03 => &[Fixed(2), Str, Str, Str],                         // Schema
+        0x04 => &[Fixed(4), Str, Str, StrMap],                      // Channel
+        0x07 => &[Fixed(2), Table],                                 // MessageIndex
+        0x08 => &[Fixed(32), Table, Fixed(8), Str, Fixed(16)],      // ChunkIndex
+        0x09 => &[Fixed(16), Str, Str, Bytes8, Fixed(4)],           // Attachment
+        0x0A => &[Fixed(40), Str, Str],                             // AttachmentIndex
+        0x0B => &[Fixed(8), Fixed(2), Fixed(16), Fixed(16), Table], // Statistics
+        0x0C => &[Str, StrMap],                                     // Metadata
+        0x0D => &[Fixed(16), Str],                                  // MetadataIndex
+        _ => &[Rest],
+    }
+}
+
+/// Why a record's length-prefixed fields do not fit in its body, if they do not. The mcap
+/// reader (0.26, through binrw) reserves a string's or an array's claimed length before it
+/// reads it, so a claimed length must be checked against the record's own before mcap sees
+/// it: a Channel claiming a 2.7·10⁹-byte topic in a 60-byte record is damage, not a request
+/// for 2.7 GB (fuzz/regressions/recording/mcap-channel-string-length-reserved-unchecked).
+fn field_damage(op: u8, body: &[u8]) -> Option<String> {
+    let mut at = 0usize;
+    let take = |at: &mut usize, n: u64, what: &str| -> Result<(), String> {
+        let left = (body.len() - *at) as u64;
+        if n > left {
+            return Err(format!("a {what} of {n} bytes at byte {} of {} in the record", *at, body.len()));
+        }
+        *at += n as usize;
+        Ok(())
+    };
+    let prefix4 = |at: &mut usize| -> Result<u64, String> {
+        let v = le_u32(body, *at).ok_or_else(|| format!("a length prefix cut off at byte {}", *at))?;
+        *at += 4;
+        Ok(v as u64)
+    };
+    let mut walk = || -> Result<(), String> {
+        for f in fields(op) {
+            match *f {
+                F::Fixed(n) => take(&mut at, n as u64, "fixed field")?,
+                F::Str => {
+                    let n = prefix4(&mut at)?;
+                    take(&mut at, n, "string")?;
+                }
+                F::Bytes8 => {
+                    let n =
+                        le_u64(body, at).ok_or_else(|| format!("a length prefix cut off at byte {at}"))?;
+                    at += 8;
+                    take(&mut at, n, "byte array")?;
+                }
+                F::Table => {
+                    let n = prefix4(&mut at)?;
+                    take(&mut at, n, "table")?;
+                }
+                F::StrMap => {
+                    let n = prefix4(&mut at)?;
+                    let start = at;
+                    take(&mut at, n, "map")?;
+                    let end = at;
+                    let mut e = start;
+                    while e < end {
+                        for what in ["map key", "map value"] {
+                            let k = le_u32(body, e)
+                                .filter(|_| e + 4 <= end)
+                                .ok_or_else(|| format!("a {what}'s length prefix cut off at byte {e}"))?
+                                as usize;
+                            e += 4;
+                            if k > end - e {
+                                return Err(format!("a {what} of {k} bytes at byte {e}, past its map's end"));
+                            }
+                            e += k;
+                        }
+                    }
+                }
+                F::Rest => at = body.len(),
+            }
+        }
+        Ok(())
+    };
+    walk().err()
 }
 
 fn meta<'a>(m: &'a BTreeMap<String, String>, key: &str) -> Result<&'a str, RecordError> {
@@ -317,4 +425,37 @@ pub fn read(bytes: &[u8]) -> Result<Recording, RecordError> {
         size: bytes.len() as u64,
         start,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn channel(topic_len: u32, topic: &[u8]) -> Vec<u8> {
+        let mut b = vec![1, 0, 1, 0];
+        b.extend_from_slice(&topic_len.to_le_bytes());
+        b.extend_from_slice(topic);
+        b.extend_from_slice(&4u32.to_le_bytes());
+        b.extend_from_slice(b"ites");
+        b.extend_from_slice(&0u32.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn length_prefixes_inside_a_record_are_checked_against_the_record() {
+        assert_eq!(field_damage(0x04, &channel(5, b"/step")), None);
+        // The fuzzer's find: a topic claiming 2.7·10⁹ bytes in a 25-byte record.
+        let why = field_damage(0x04, &channel(2_675_965_952, b"/step")).unwrap();
+        assert!(why.contains("string of 2675965952 bytes"), "{why}");
+        // A map entry past its map's end.
+        let mut c = channel(5, b"/step");
+        let n = c.len();
+        c[n - 4..].copy_from_slice(&8u32.to_le_bytes());
+        c.extend_from_slice(&[1, 0, 0, 0, b'k', 9, 0, 0]);
+        let why = field_damage(0x04, &c).unwrap();
+        assert!(why.contains("map value"), "{why}");
+        // Cut off before a prefix; an opcode whose body is opaque is never damage here.
+        assert!(field_damage(0x01, &[3, 0]).unwrap().contains("cut off"));
+        assert_eq!(field_damage(0x05, &[]), None);
+    }
 }
