@@ -43,8 +43,8 @@ pub const MAX_THREADS: usize = 64;
 /// The most tasks one job takes.
 pub const MAX_TASKS: usize = 1 << 16;
 
-/// How long a waiting worker spins before it sleeps (iterations of a spin-loop hint, about
-/// 50 µs).
+/// How long a waiting worker spins before it sleeps, and the caller waiting for the last
+/// tasks before it yields its core (iterations of a spin-loop hint, about 50 µs).
 const SPINS: u32 = 20_000;
 
 /// One job: the task function (its lifetime erased; it lives on the caller's stack until
@@ -258,8 +258,17 @@ impl Pool {
         while let Some(i) = s.claim(g) {
             s.execute(i);
         }
+        // The last tasks are on workers. Spin while they are likely to be running; past
+        // that, a worker has lost its core (more threads than cores, or other processes), and
+        // spinning on would keep it off the core it needs: yield instead.
+        let mut spins = 0u32;
         while s.done.load(Ordering::Acquire) < tasks {
-            std::hint::spin_loop();
+            if spins < SPINS {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
         }
         CURRENT.with(|c| c.set(outer));
         self.busy.store(false, Ordering::Release);
