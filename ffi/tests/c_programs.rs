@@ -58,6 +58,12 @@ fn build(source: &str, cxx: bool, link: Link) -> PathBuf {
             Link::Dynamic => "dynamic",
         }
     ));
+    // Two tests may build the same program at once (`ffi_record.c` is built by two): each
+    // links into a file of its own and renames it into place, so a test never executes a
+    // file the other is still writing (`EACCES` before the linker marks it executable).
+    static BUILDS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let build_no = BUILDS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = exe.with_extension(format!("building-{build_no}"));
     let compiler = if cxx {
         std::env::var("CXX").unwrap_or_else(|_| "c++".into())
     } else {
@@ -70,7 +76,7 @@ fn build(source: &str, cxx: bool, link: Link) -> PathBuf {
         .arg(format!("-I{}", root.join("include").display()))
         .arg(root.join("tests").join(source))
         .arg("-o")
-        .arg(&exe);
+        .arg(&tmp);
     match link {
         Link::Static => {
             cmd.arg(lib.join("libites.a"));
@@ -89,6 +95,8 @@ fn build(source: &str, cxx: bool, link: Link) -> PathBuf {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    std::fs::rename(&tmp, &exe)
+        .unwrap_or_else(|e| panic!("cannot move {} to {}: {e}", tmp.display(), exe.display()));
     exe
 }
 
