@@ -424,15 +424,18 @@ fn default_config(u: &mut Unstructured<'_>) -> Result<ites_config> {
     // SAFETY: a readable task and a writable config with their sizes set.
     let s = unsafe { ffi::ites_config_default(3, algo, &task, &mut cfg) };
     assert_eq!(s, ITES_OK);
-    // As `common::tiny_config`: small buffers.
+    // As `common::tiny_config`: small buffers, 16-wide networks.
     cfg.schedule.exploration_steps = 20;
-    cfg.manager.td3.buffer_capacity = 100;
-    cfg.controller.td3.buffer_capacity = 200;
-    cfg.cost_model.capacity = 200;
-    cfg.world_model.capacity = 200;
-    cfg.world_model.schedule_samples = 100;
+    cfg.manager.td3.buffer_capacity = 20;
+    cfg.controller.td3.buffer_capacity = 50;
+    cfg.cost_model.capacity = 50;
+    cfg.world_model.capacity = 50;
+    cfg.world_model.schedule_samples = 50;
     cfg.adjacency.max_cells = 50;
-    cfg.adjacency.trajectory_capacity = 200;
+    cfg.adjacency.trajectory_capacity = 50;
+    for layers in [&mut cfg.manager.td3.hidden, &mut cfg.controller.td3.hidden, &mut cfg.cost_model.hidden] {
+        layers.width[..layers.count as usize].iter_mut().for_each(|w| *w = 16);
+    }
     cfg.memory_limit = crate::common::MEMORY_CAP as u64;
     Ok(cfg)
 }

@@ -79,18 +79,24 @@ pub fn small_task() -> Task {
 }
 
 /// The tiny preset on the small task with a 20-step warm-up, so that a few episodes train
-/// every part (world model included), and buffers of a few hundred entries (the preset's
-/// thousands make every creation and checkpoint 20 times slower under the sanitizer).
+/// every part (world model included), buffers of a few tens of entries (the preset's
+/// thousands make every creation and checkpoint 20 times slower under the sanitizer; the
+/// bank's four episodes fill the manager's and wrap the controller's) and
+/// 16-wide networks (one AVX-512 vector, two AVX2 ones; the preset's 32 make the files, and
+/// the work per input of every target that makes agents, about three times bigger).
 pub fn tiny_config(algo: Algo) -> Config {
     let mut c = Config::preset(Preset::Tiny, algo, small_task());
+    c.manager.td3.hidden = vec![16, 16];
+    c.controller.td3.hidden = vec![16, 16];
+    c.cost_model.hidden = vec![16, 16];
     c.schedule.exploration_steps = 20;
-    c.manager.td3.buffer_capacity = 100;
-    c.controller.td3.buffer_capacity = 200;
-    c.cost_model.capacity = 200;
-    c.world_model.capacity = 200;
-    c.world_model.schedule = kernel::ites::config::WmSchedule::Budget { epochs: 2, samples: 100 };
+    c.manager.td3.buffer_capacity = 20;
+    c.controller.td3.buffer_capacity = 50;
+    c.cost_model.capacity = 50;
+    c.world_model.capacity = 50;
+    c.world_model.schedule = kernel::ites::config::WmSchedule::Budget { epochs: 2, samples: 50 };
     c.adjacency.max_cells = 50;
-    c.adjacency.trajectory_capacity = 200;
+    c.adjacency.trajectory_capacity = 50;
     c.schedule.eval_every_steps = 1_000;
     c.memory_limit = MEMORY_CAP;
     c

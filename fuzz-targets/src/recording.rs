@@ -143,13 +143,21 @@ pub fn recording(data: &[u8]) {
 }
 
 fn run(data: &[u8]) -> Result<()> {
+    let (file, pristine) = file_of(data)?;
+    check(&file, pristine);
+    Ok(())
+}
+
+/// The file an input stands for, and whether it is an unmutated recording: the input's
+/// bytes after the mode byte (bit 0 clear), or a real recording with the input's edits.
+/// (A regression input found in mutation mode can be kept as the file itself, in raw mode, so
+/// that it does not depend on the recordings the targets make.)
+pub fn file_of(data: &[u8]) -> Result<(Vec<u8>, bool)> {
     let Some((&mode, rest)) = data.split_first() else {
-        check(&[], false);
-        return Ok(());
+        return Ok((Vec::new(), false));
     };
     if mode & 1 == 0 {
-        check(rest, false);
-        return Ok(());
+        return Ok((rest.to_vec(), false));
     }
     let mut u = Unstructured::new(rest);
     let files = recordings();
@@ -159,6 +167,5 @@ fn run(data: &[u8]) -> Result<()> {
     for _ in 0..edits {
         mutate(&mut u, &mut b, &hot)?;
     }
-    check(&b, edits == 0);
-    Ok(())
+    Ok((b, edits == 0))
 }

@@ -610,20 +610,24 @@ pub fn crc32_continue(crc: u32, data: &[u8]) -> u32 {
     let t = &TABLES;
     let mut c = !crc;
     let mut chunks = data.chunks_exact(8);
+    // Indices are `u8`s, so no bounds check is left to compare (and for a build with
+    // coverage instrumentation, the fuzzers, to trace eight times per step).
+    let at = |k: usize, i: u32| t[k][i as u8 as usize];
     for b in &mut chunks {
-        let lo = c ^ u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        let hi = u32::from_le_bytes([b[4], b[5], b[6], b[7]]);
-        c = t[7][(lo & 0xFF) as usize]
-            ^ t[6][((lo >> 8) & 0xFF) as usize]
-            ^ t[5][((lo >> 16) & 0xFF) as usize]
-            ^ t[4][(lo >> 24) as usize]
-            ^ t[3][(hi & 0xFF) as usize]
-            ^ t[2][((hi >> 8) & 0xFF) as usize]
-            ^ t[1][((hi >> 16) & 0xFF) as usize]
-            ^ t[0][(hi >> 24) as usize];
+        let w = u64::from_le_bytes(b.try_into().unwrap_or([0; 8]));
+        let lo = c ^ w as u32;
+        let hi = (w >> 32) as u32;
+        c = at(7, lo)
+            ^ at(6, lo >> 8)
+            ^ at(5, lo >> 16)
+            ^ at(4, lo >> 24)
+            ^ at(3, hi)
+            ^ at(2, hi >> 8)
+            ^ at(1, hi >> 16)
+            ^ at(0, hi >> 24);
     }
     for &b in chunks.remainder() {
-        c = t[0][((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+        c = at(0, c ^ b as u32) ^ (c >> 8);
     }
     !c
 }

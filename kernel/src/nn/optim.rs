@@ -298,12 +298,17 @@ pub fn digest(values: &[f32]) -> u64 {
 }
 
 /// Continues an FNV-1a digest over more values (so several slices hash as one).
+/// The four bytes of a value are written out (little-endian order, as the byte-wise
+/// definition): no inner loop, so a build with coverage instrumentation (the fuzzers) does not
+/// trace a comparison per byte.
 pub fn digest_continue(mut h: u64, values: &[f32]) -> u64 {
+    const PRIME: u64 = 0x0000_0100_0000_01B3;
     for v in values {
-        for b in v.to_bits().to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01B3);
-        }
+        let x = v.to_bits();
+        h = (h ^ (x & 0xFF) as u64).wrapping_mul(PRIME);
+        h = (h ^ ((x >> 8) & 0xFF) as u64).wrapping_mul(PRIME);
+        h = (h ^ ((x >> 16) & 0xFF) as u64).wrapping_mul(PRIME);
+        h = (h ^ (x >> 24) as u64).wrapping_mul(PRIME);
     }
     h
 }
