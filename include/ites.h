@@ -1312,7 +1312,9 @@ ites_status ites_env_get_task(const struct ites_env *env, struct ites_task *out)
  * distribution; evaluation resets use fixed task `eval_task mod spec.eval_tasks` where the
  * environment has a task list (SafeAntMaze) and the training distribution otherwise.
  * The first observation, achieved goal and goal are copied into the out-buffers; each may
- * be NULL to skip it (its length is then ignored), otherwise its length must match the spec.
+ * be NULL to skip it (its length is then ignored), otherwise its length must match the spec
+ * and it must be aligned for float. A call refused for its arguments leaves the environment
+ * unchanged.
  *
  * # Safety
  * `env` is a live environment handle; each non-NULL buffer names its length of writable floats.

@@ -258,9 +258,18 @@ unsafe fn optional_out(p: *mut f32, len: usize, src: &[f32], what: &str) -> Resu
     unsafe { copy_out(p, len, src, what) }
 }
 
+/// Everything [`optional_out`] will check of an out-buffer (its length and its alignment),
+/// checked before the environment moves: a call refused for its buffers leaves the
+/// environment as it was.
 fn check_optional_len(p: *const f32, len: usize, want: usize, what: &str) -> Result<(), Fail> {
-    if !p.is_null() && len != want {
+    if p.is_null() {
+        return Ok(());
+    }
+    if len != want {
         return Err(fail!(ITES_WRONG_LENGTH, "{what} has length {len}, expected {want}"));
+    }
+    if !p.is_aligned() {
+        return Err(fail!(ITES_INVALID_ARGUMENT, "{what} is not aligned for float"));
     }
     Ok(())
 }
@@ -295,7 +304,9 @@ unsafe fn write_state(
 /// distribution; evaluation resets use fixed task `eval_task mod spec.eval_tasks` where the
 /// environment has a task list (SafeAntMaze) and the training distribution otherwise.
 /// The first observation, achieved goal and goal are copied into the out-buffers; each may
-/// be NULL to skip it (its length is then ignored), otherwise its length must match the spec.
+/// be NULL to skip it (its length is then ignored), otherwise its length must match the spec
+/// and it must be aligned for float. A call refused for its arguments leaves the environment
+/// unchanged.
 ///
 /// # Safety
 /// `env` is a live environment handle; each non-NULL buffer names its length of writable floats.

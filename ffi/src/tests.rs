@@ -384,6 +384,71 @@ fn misaligned_and_null_buffers_are_refused() {
     }
 }
 
+/// A reset or a step refused for a misaligned out-buffer leaves the environment as it was:
+/// the buffers are checked before the environment moves (found by the `abi` fuzz target: the
+/// alignment was checked when the state was copied out, after the reset).
+#[test]
+fn env_calls_refused_for_misaligned_buffers_change_nothing() {
+    // SAFETY: valid pointers, except the deliberately misaligned ones, which libites must
+    // refuse before writing.
+    unsafe {
+        let (mut env, mut twin) = (ptr::null_mut(), ptr::null_mut());
+        assert_eq!(ites_env_create(c"PointGoal1".as_ptr(), 7, &mut env), ites_status::ITES_OK);
+        assert_eq!(ites_env_create(c"PointGoal1".as_ptr(), 7, &mut twin), ites_status::ITES_OK);
+        let mut buf = [0u32; 40];
+        let bad = buf.as_mut_ptr().cast::<u8>().add(1).cast::<f32>();
+        let (mut o, mut ag, mut g) = ([0f32; 30], [0f32; 2], [0f32; 2]);
+        let (mut o2, mut ag2, mut g2) = ([0f32; 30], [0f32; 2], [0f32; 2]);
+        for (i, (po, pa, pg)) in [
+            (bad, ag.as_mut_ptr(), g.as_mut_ptr()),
+            (o.as_mut_ptr(), bad, g.as_mut_ptr()),
+            (o.as_mut_ptr(), ag.as_mut_ptr(), bad),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let st = ites_env_reset(env, TRAIN, 0, po, 30, pa, 2, pg, 2);
+            assert_eq!(st, ites_status::ITES_INVALID_ARGUMENT, "buffer {i}");
+            assert!(last_error().contains("is not aligned"), "{}", last_error());
+        }
+        let st = ites_env_reset(env, TRAIN, 0, o.as_mut_ptr(), 30, ag.as_mut_ptr(), 2, g.as_mut_ptr(), 2);
+        assert_eq!(st, ites_status::ITES_OK);
+        let st = ites_env_reset(twin, TRAIN, 0, o2.as_mut_ptr(), 30, ag2.as_mut_ptr(), 2, g2.as_mut_ptr(), 2);
+        assert_eq!(st, ites_status::ITES_OK);
+        assert_eq!((o, ag, g), (o2, ag2, g2), "a refused reset moved the environment");
+        let action = [0.5f32, -0.25];
+        let mut r: ites_env_step_result = sized();
+        let st =
+            ites_env_step(env, action.as_ptr(), 2, &mut r, bad, 30, ptr::null_mut(), 0, ptr::null_mut(), 0);
+        assert_eq!(st, ites_status::ITES_INVALID_ARGUMENT);
+        let mut r2: ites_env_step_result = sized();
+        for (e, r, o, ag, g) in
+            [(env, &mut r, &mut o, &mut ag, &mut g), (twin, &mut r2, &mut o2, &mut ag2, &mut g2)]
+        {
+            let st = ites_env_step(
+                e,
+                action.as_ptr(),
+                2,
+                r,
+                o.as_mut_ptr(),
+                30,
+                ag.as_mut_ptr(),
+                2,
+                g.as_mut_ptr(),
+                2,
+            );
+            assert_eq!(st, ites_status::ITES_OK);
+        }
+        assert_eq!(
+            (o, ag, g, r.reward.to_bits()),
+            (o2, ag2, g2, r2.reward.to_bits()),
+            "a refused step moved the environment"
+        );
+        ites_env_free(env);
+        ites_env_free(twin);
+    }
+}
+
 /// Distinct handles are independent: agents trained on parallel threads end with the digests
 /// of the same agents trained one after another.
 #[test]
