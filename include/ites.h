@@ -584,7 +584,7 @@ typedef struct ites_config {
    * on: the calling thread plus `threads - 1` workers created with the agent and joined by
    * `ites_agent_free` (1 to 64; default 1: the host decides). Every count gives the same
    * bits. Not part of a checkpoint: an agent made from one has 1 (see
-   * `ites_agent_set_threads`).
+   * `ites_agent_set_threads`). An agent in a caller block (`ites_agent_create_in`) needs 1.
    */
   uint32_t threads;
 } ites_config;
@@ -819,7 +819,9 @@ ites_status ites_agent_create(const struct ites_config *config,
  * size. A block that is too small gives `ITES_BUFFER_TOO_SMALL` (the message says how many
  * bytes are needed) and `*out` is left unchanged. Blocks of live agents must not overlap
  * (`ITES_INVALID_ARGUMENT`); at most 64 agents live in caller blocks at once
- * (`ITES_RESOURCE_LIMIT`).
+ * (`ITES_RESOURCE_LIMIT`). An agent in a caller block computes on the calling thread only:
+ * a configuration with `threads` above 1 is `ITES_INVALID_ARGUMENT` (worker threads take
+ * stacks and memory outside the block).
  *
  * # Safety
  * `config` points to a readable `ites_config`; `block` to `block_len` writable bytes;

@@ -235,7 +235,9 @@ pub unsafe extern "C" fn ites_agent_create(
 /// size. A block that is too small gives `ITES_BUFFER_TOO_SMALL` (the message says how many
 /// bytes are needed) and `*out` is left unchanged. Blocks of live agents must not overlap
 /// (`ITES_INVALID_ARGUMENT`); at most 64 agents live in caller blocks at once
-/// (`ITES_RESOURCE_LIMIT`).
+/// (`ITES_RESOURCE_LIMIT`). An agent in a caller block computes on the calling thread only:
+/// a configuration with `threads` above 1 is `ITES_INVALID_ARGUMENT` (worker threads take
+/// stacks and memory outside the block).
 ///
 /// # Safety
 /// `config` points to a readable `ites_config`; `block` to `block_len` writable bytes;

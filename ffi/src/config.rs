@@ -317,7 +317,7 @@ pub struct ites_config {
     /// on: the calling thread plus `threads - 1` workers created with the agent and joined by
     /// `ites_agent_free` (1 to 64; default 1: the host decides). Every count gives the same
     /// bits. Not part of a checkpoint: an agent made from one has 1 (see
-    /// `ites_agent_set_threads`).
+    /// `ites_agent_set_threads`). An agent in a caller block (`ites_agent_create_in`) needs 1.
     pub threads: u32,
 }
 

@@ -362,6 +362,12 @@ fn c_struct(u: &mut Unstructured<'_>) -> Result<()> {
         let mut h: *mut ffi::ites_agent = core::ptr::null_mut();
         // SAFETY: a block of `bytes` writable bytes that outlives the agent.
         let s = unsafe { ffi::ites_agent_create_in(&cfg, 7, block.as_mut_ptr().cast(), bytes, &mut h) };
+        if cfg.threads > 1 {
+            // Documented: an agent in a caller block computes on the calling thread only.
+            assert_eq!(s, ITES_INVALID_ARGUMENT, "a block agent with {} threads", cfg.threads);
+            assert!(h.is_null(), "written on failure");
+            return Ok(());
+        }
         assert_eq!(s, ITES_OK, "a block of the reported size ({bytes}) does not suffice");
         let mut used = 0usize;
         // SAFETY: a live handle and a writable size_t; freed once, before the block.
