@@ -59,6 +59,9 @@ echo "fuzz: cargo ${toolchain[*]} fuzz, sanitizer $sanitizer, ${secs} s per targ
 (cd fuzz && cargo "${toolchain[@]}" fuzz build "${flags[@]}")
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
+# libFuzzer's final statistic $1 of the current run's log, and field $1 of its last status line.
+final_stat() { grep -E "^stat::$1:" "$log" | awk '{print $2}'; }
+field() { grep -oE "$1: [0-9]+" <<<"$last" | awk '{print $2}'; }
 for t in "${targets[@]}"; do
   out="$work/$t"
   if [[ -n "${ITES_FUZZ_KEEP:-}" ]]; then
@@ -82,9 +85,7 @@ for t in "${targets[@]}"; do
     echo "fuzz $t: failed (exit $status); the input is in fuzz/artifacts/$t/" >&2
     exit 1
   fi
-  stat() { grep -E "^stat::$1:" "$log" | awk '{print $2}'; }
   last="$(grep -E '^#[0-9]+' "$log" | tail -n 1)"
-  field() { grep -oE "$1: [0-9]+" <<<"$last" | awk '{print $2}'; }
-  echo "| \`$t\` | $(stat average_exec_per_sec) | $(stat number_of_executed_units) | $(field cov) | $(field ft) | $(field corp) | $(stat peak_rss_mb) MB | 0 |"
+  echo "| \`$t\` | $(final_stat average_exec_per_sec) | $(final_stat number_of_executed_units) | $(field cov) | $(field ft) | $(field corp) | $(final_stat peak_rss_mb) MB | 0 |"
 done
 echo "fuzz: no crash in ${#targets[@]} targets"

@@ -274,8 +274,10 @@ fn check_optional_len(p: *const f32, len: usize, want: usize, what: &str) -> Res
     Ok(())
 }
 
-/// Copies the observation, achieved goal and desired goal into the optional out-buffers
-/// after checking all three lengths.
+/// Copies the observation, achieved goal and desired goal into the optional out-buffers.
+/// The callers check all three with [`check_optional_len`] before the environment moves, so
+/// nothing here is refused after a reset or a step (and no buffer is written before another
+/// is refused).
 ///
 /// # Safety
 /// Each pointer is NULL or names its length of writable floats.
@@ -288,10 +290,6 @@ unsafe fn write_state(
     g: *mut f32,
     g_len: usize,
 ) -> Result<(), Fail> {
-    let s = env.spec();
-    check_optional_len(obs, obs_len, s.obs_dim, "obs")?;
-    check_optional_len(ag, ag_len, s.goal_dim, "achieved_goal")?;
-    check_optional_len(g, g_len, s.goal_dim, "goal")?;
     // SAFETY: forwarded contract.
     unsafe {
         optional_out(obs, obs_len, env.observation(), "obs")?;
