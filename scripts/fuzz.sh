@@ -10,8 +10,10 @@
 #   AddressSanitizer on nightly, the kernel at opt-level 1 (fuzz/Cargo.toml). Finds memory
 #   errors; slow (tens of inputs per second).
 # - `ITES_FUZZ_SANITIZER=none` (the default on stable alone): no sanitizer, everything at
-#   opt-level 3 (a build of its own in fuzz/target-fast). Finds broken properties 5-10 times
-#   faster per second of fuzzing.
+#   opt-level 3, and no comparison tracing (`--no-trace-compares`: a build of its own in
+#   fuzz/target-fast). Finds broken properties 10-60 times faster per second of fuzzing:
+#   without a sanitizer, the traced comparisons in the loops of nalgebra, rapier and the
+#   kernel's checksums were most of the time.
 #
 # `ITES_FUZZ_KEEP=DIR` keeps the new inputs of each target in DIR/<target> (a long run to
 # minimise into the corpus afterwards, or to resume: a second run reads the folder first).
@@ -40,10 +42,12 @@ case "$sanitizer" in
   address)
     toolchain=(+nightly)
     target_dir=target
+    extra=()
     ;;
   none)
     toolchain=()
     target_dir=target-fast
+    extra=(--no-trace-compares)
     # After the profile's opt-level 1 for the kernel (which AddressSanitizer needs to build in
     # the machine's memory): the last -C opt-level wins.
     export RUSTFLAGS="${RUSTFLAGS:-} -Copt-level=3"
@@ -54,7 +58,7 @@ case "$sanitizer" in
     ;;
 esac
 # 16 codegen units: a build of a few minutes on 2 cores instead of many.
-flags=(--sanitizer "$sanitizer" --codegen-units 16 --target-dir "$target_dir")
+flags=(--sanitizer "$sanitizer" --codegen-units 16 --target-dir "$target_dir" "${extra[@]}")
 echo "fuzz: cargo ${toolchain[*]} fuzz, sanitizer $sanitizer, ${secs} s per target"
 (cd fuzz && cargo "${toolchain[@]}" fuzz build "${flags[@]}")
 work="$(mktemp -d)"
