@@ -30,7 +30,7 @@ use kernel::ites::checkpoint::{self, ENTRY_BYTES, HEADER_BYTES, Kind, MAX_SECTIO
 use kernel::ites::{Agent, Config};
 use kernel::math::persist::{crc32, crc32_continue};
 
-use crate::common::{MEMORY_CAP, checkpoints, policies};
+use crate::common::{MEMORY_CAP, checkpoints, policies, resaved};
 
 const WORDS: [u64; 10] = [0, 1, 2, 31, 32, 33, 64, 0xFFFF_FFFF, u64::MAX, 1 << 40];
 
@@ -217,11 +217,11 @@ fn run(mode: u8, u: &mut Unstructured<'_>, rest: &[u8]) -> Result<()> {
     if mode & 2 != 0 {
         fix(&mut bytes, mode & 4 != 0);
     }
-    read(&bytes, &ckpts[base]);
+    read(&bytes, &ckpts[base], &resaved()[base]);
     Ok(())
 }
 
-fn read(bytes: &[u8], target_file: &[u8]) {
+fn read(bytes: &[u8], target_file: &[u8], before: &[u8]) {
     // The parser and what a parsed file offers.
     if let Ok(f) = checkpoint::parse(bytes) {
         for t in f.tags() {
@@ -263,8 +263,9 @@ fn read(bytes: &[u8], target_file: &[u8]) {
     }
 
     // load_checkpoint into a live agent: all or nothing.
+    // (`before`: what the agent saves before the load, the same for every agent made from
+    // the file, saved once per process.)
     let mut target = Agent::from_checkpoint(target_file).expect("a bank checkpoint");
-    let before = target.save_checkpoint(&[]).expect("save_checkpoint");
     match target.load_checkpoint(bytes) {
         Err(_) => {
             let after = target.save_checkpoint(&[]).expect("save_checkpoint");
@@ -276,7 +277,7 @@ fn read(bytes: &[u8], target_file: &[u8]) {
         }
     }
 
-    c_readers(bytes, target_file, &before, small);
+    c_readers(bytes, target_file, before, small);
 }
 
 fn c_readers(bytes: &[u8], target_file: &[u8], before: &[u8], small: bool) {

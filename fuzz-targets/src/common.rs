@@ -172,6 +172,22 @@ pub fn checkpoints() -> &'static [Vec<u8>] {
     })
 }
 
+/// The bank's checkpoints loaded and saved again: what a live agent made from one saves
+/// (made once per process; a target compares an agent's bytes after a refused load with
+/// these).
+pub fn resaved() -> &'static [Vec<u8>] {
+    static FILES: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    FILES.get_or_init(|| {
+        checkpoints()
+            .iter()
+            .map(|c| {
+                let a = Agent::from_checkpoint(c).expect("from_checkpoint");
+                a.save_checkpoint(&[]).expect("save_checkpoint")
+            })
+            .collect()
+    })
+}
+
 /// Policies of the same agents (made once per process).
 pub fn policies() -> &'static [Vec<u8>] {
     static FILES: OnceLock<Vec<Vec<u8>>> = OnceLock::new();

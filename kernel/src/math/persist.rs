@@ -579,9 +579,80 @@ pub fn crc32(data: &[u8]) -> u32 {
 }
 
 /// Continues a CRC-32 over more data (`crc32_continue(crc32(a), b) == crc32(a ++ b)`).
-/// Slicing-by-8: eight bytes per step through eight tables (a few GB/s instead of a few
-/// hundred MB/s byte by byte), the same value as the byte-wise definition.
+///
+/// On x86-64 with carry-less multiplication (`pclmulqdq`, every x86-64 core of this
+/// project's class), inputs of 64 bytes or more are folded 64 bytes per step
+/// ([`crc32_fold`]: tens of GB/s); otherwise, and for the last bytes, slicing-by-8
+/// ([`crc32_tables`]). Both give the byte-wise definition's value.
 pub fn crc32_continue(crc: u32, data: &[u8]) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if data.len() >= 64 && std::is_x86_feature_detected!("pclmulqdq") {
+        // SAFETY: the CPU has the instructions the function is compiled for.
+        return unsafe { crc32_fold(crc, data) };
+    }
+    crc32_tables(crc, data)
+}
+
+/// The CRC-32 by folding (x86-64, `pclmulqdq`): the message is taken as a polynomial over
+/// GF(2), and a 16-byte block followed by `d` more bits contributes `block · x^d mod P`.
+/// Four 16-byte lanes are carried along the data, each step multiplying every lane by
+/// `x^512 mod P` (split into the two 64-bit halves' constants) and adding the next 64
+/// bytes; the four lanes are then folded into one (`x^128 mod P`), and the remaining
+/// 16-byte blocks into it. What is left, one 16-byte block that leaves the same remainder
+/// as everything before it, and the last `len mod 16` bytes go through the tables from a
+/// zero register. The constants are `x^(n±32) mod P` in the reflected order of the
+/// register (the values of Intel's "Fast CRC Computation Using PCLMULQDQ"), and the test
+/// against the byte-wise definition checks every length and alignment up to 300 bytes.
+///
+/// # Safety
+/// The CPU must support `pclmulqdq` (and SSE2, part of x86-64); `data` must hold at least
+/// 64 bytes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "pclmulqdq,sse2")]
+unsafe fn crc32_fold(crc: u32, data: &[u8]) -> u32 {
+    use core::arch::x86_64::*;
+    // (x^(4·128+32) mod P, x^(4·128−32) mod P) and (x^(128+32) mod P, x^(128−32) mod P).
+    const FOLD_512: (i64, i64) = (0x1_5444_2BD4, 0x1_C6E4_1596);
+    const FOLD_128: (i64, i64) = (0x1_7519_97D0, 0x0_CCAA_009E);
+    debug_assert!(data.len() >= 64);
+    let load = |at: usize| -> __m128i {
+        let b: &[u8; 16] = data[at..at + 16].try_into().unwrap_or(&[0; 16]);
+        // SAFETY: 16 readable bytes; unaligned load.
+        unsafe { _mm_loadu_si128(b.as_ptr().cast()) }
+    };
+    // a · x^d + b for a 16-byte `a` followed by `d` bits, the constants of that `d`.
+    let fold = |a: __m128i, b: __m128i, k: __m128i| -> __m128i {
+        let lo = _mm_clmulepi64_si128(a, k, 0x00);
+        let hi = _mm_clmulepi64_si128(a, k, 0x11);
+        _mm_xor_si128(_mm_xor_si128(lo, hi), b)
+    };
+    let mut x = [load(0), load(16), load(32), load(48)];
+    // The register so far enters as the first four bytes of the data.
+    x[0] = _mm_xor_si128(x[0], _mm_cvtsi32_si128(!crc as i32));
+    let k512 = _mm_set_epi64x(FOLD_512.1, FOLD_512.0);
+    let mut at = 64;
+    while at + 64 <= data.len() {
+        for (i, lane) in x.iter_mut().enumerate() {
+            *lane = fold(*lane, load(at + 16 * i), k512);
+        }
+        at += 64;
+    }
+    let k128 = _mm_set_epi64x(FOLD_128.1, FOLD_128.0);
+    let mut r = fold(fold(fold(x[0], x[1], k128), x[2], k128), x[3], k128);
+    while at + 16 <= data.len() {
+        r = fold(r, load(at), k128);
+        at += 16;
+    }
+    let mut block = [0u8; 16];
+    // SAFETY: 16 writable bytes; unaligned store.
+    unsafe { _mm_storeu_si128(block.as_mut_ptr().cast(), r) };
+    // A zero register (`!crc` = 0), the block, then the tail.
+    crc32_tables(crc32_tables(!0, &block), &data[at..])
+}
+
+/// [`crc32_continue`] by slicing-by-8: eight bytes per step through eight tables (a few
+/// GB/s instead of a few hundred MB/s byte by byte).
+pub fn crc32_tables(crc: u32, data: &[u8]) -> u32 {
     const TABLES: [[u32; 256]; 8] = {
         let mut t = [[0u32; 256]; 8];
         let mut i = 0;
@@ -761,6 +832,21 @@ mod tests {
             assert_eq!(crc32_continue(crc32(&data[..cut]), &data[cut..]), crc32(&data));
         }
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        // Every length and alignment of the folding path (64 bytes and more) and of the
+        // tables, and continuing from any register.
+        let data: Vec<u8> = (0..400).map(|_| rng.next_u32() as u8).collect();
+        for start in 0..16 {
+            for len in 0..=300 {
+                let d = &data[start..start + len];
+                let want = crc32_bytewise(d);
+                assert_eq!(crc32(d), want, "start {start}, length {len}");
+                assert_eq!(crc32_tables(0, d), want, "tables, start {start}, length {len}");
+                let seed = rng.next_u32();
+                assert_eq!(crc32_continue(seed, d), crc32_tables(seed, d), "from {seed:#x}");
+            }
+        }
+        let big: Vec<u8> = (0..100_003).map(|_| rng.next_u32() as u8).collect();
+        assert_eq!(crc32(&big), crc32_bytewise(&big));
         assert_eq!(crc32(b""), 0);
         assert_eq!(crc32_continue(crc32(b"1234"), b"56789"), 0xCBF4_3926);
     }
