@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use ites::ites::checkpoint;
 use ites::ites::{Agent, Algo, Config, Preset};
+use ites::math::persist;
 use ites::sim::registry;
 use ites::train::{Trainer, task_from_spec};
 
@@ -103,6 +104,28 @@ pub fn run() -> String {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+    // The checksum every save writes and every load checks, alone: the slicing-by-8 tables
+    // against the path `crc32` takes on this CPU, over 32 MiB.
+    let data: Vec<u8> = (0..32u32 << 20).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+    let gbs = |secs: f64| data.len() as f64 / 1e9 / secs;
+    let tables = time(|| {
+        std::hint::black_box(persist::crc32_tables(0, std::hint::black_box(&data)));
+    });
+    let taken = time(|| {
+        std::hint::black_box(persist::crc32(std::hint::black_box(&data)));
+    });
+    #[cfg(target_arch = "x86_64")]
+    let folding = std::is_x86_feature_detected!("pclmulqdq");
+    #[cfg(not(target_arch = "x86_64"))]
+    let folding = false;
+    let _ = writeln!(
+        s,
+        "\nCRC-32 over 32 MiB: slicing-by-8 tables {:.2} GB/s; `crc32` as it runs here ({}) {:.2} GB/s ({:.1}x).",
+        gbs(tables),
+        if folding { "folding with pclmulqdq" } else { "the tables" },
+        gbs(taken),
+        tables / taken,
+    );
     s.push_str(
         "\n`+ bytes per stored step`: how much a checkpoint grows per training step while the \
          replay rings fill (rings are saved only as far as they are filled; they stop growing at \
