@@ -581,9 +581,10 @@ pub fn crc32(data: &[u8]) -> u32 {
 /// Continues a CRC-32 over more data (`crc32_continue(crc32(a), b) == crc32(a ++ b)`).
 ///
 /// On x86-64 with carry-less multiplication (`pclmulqdq`, every x86-64 core of this
-/// project's class), inputs of 64 bytes or more are folded 64 bytes per step
-/// ([`crc32_fold`]: tens of GB/s); otherwise, and for the last bytes, slicing-by-8
-/// ([`crc32_tables`]). Both give the byte-wise definition's value.
+/// project's class), inputs of 64 bytes or more are folded 64 bytes per step (about 11 GB/s
+/// on a Zen 5 core, `ites bench --only checkpoint`); otherwise, and for the last bytes,
+/// slicing-by-8 ([`crc32_tables`], about 1.7 GB/s). Both give the byte-wise definition's
+/// value.
 pub fn crc32_continue(crc: u32, data: &[u8]) -> u32 {
     #[cfg(target_arch = "x86_64")]
     if data.len() >= 64 && std::is_x86_feature_detected!("pclmulqdq") {
