@@ -29,7 +29,8 @@
 //! job no pool is current, so a kernel called from a task runs serially.
 //!
 //! Waiting workers spin for a short while (a training update runs its kernels back to back)
-//! and then sleep on a condition variable until the next job.
+//! and then sleep on a condition variable until the next job; a new worker sleeps until its
+//! first.
 
 use std::cell::{Cell, UnsafeCell};
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -317,8 +318,11 @@ fn worker(s: &Shared) {
         s.ready.fetch_add(1, Ordering::Release);
         let mut seen = 0u64;
         loop {
-            // Wait for a new generation: spin a little, then sleep.
-            let mut spins = 0u32;
+            // Wait for a new generation: spin a little, then sleep. Before its first job a
+            // worker sleeps at once: an agent may be made long before it trains (or made,
+            // checked and dropped), and a spinning worker would take a core from whatever
+            // the program does meanwhile.
+            let mut spins = if seen == 0 { SPINS } else { 0 };
             let g = loop {
                 let (g, _, _) = unpack(s.claim.load(Ordering::Acquire));
                 if g != seen || s.quit.load(Ordering::Acquire) {
