@@ -26,11 +26,13 @@
 //! - **update mix** per environment step: critic + actor(H = 10) + cost model + 0.1 × manager
 //!   (the manager trains once every `train_freq = 10` steps).
 
+use super::adjacency::Adjacency;
 use super::agent::{Agent, Mode, PartSizes};
 use super::config::{Algo, Config, Preset, Task, WmSchedule};
 use super::controller::{Controller, Horizon, Step};
+use super::cost_model::CostModel;
 use super::manager::{Manager, Segment};
-use super::world_model::bench_minibatch;
+use super::world_model::{WorldModel, bench_minibatch};
 use crate::math::Rng;
 use std::fmt::Write;
 use std::hint::black_box;
@@ -128,28 +130,31 @@ pub fn bench_config() -> Config {
     cfg
 }
 
-/// Runs every part on the wall clock and returns the timings.
-pub fn agent_timings() -> AgentTimings {
-    agent_timings_with(wall_clock)
+/// The parts the benchmark times, filled with its random data, and the data stream after it.
+struct Parts {
+    controller: Controller,
+    manager: Manager,
+    cm: CostModel,
+    wm: WorldModel,
+    adj: Adjacency,
+    data: Rng,
 }
 
-/// Runs every part on `clock` and returns the timings (the world-model minibatch is always
-/// timed on the wall clock by [`bench_minibatch`]).
-pub fn agent_timings_with(clock: Clock) -> AgentTimings {
-    let cfg = bench_config();
+/// The parts of `cfg` with the benchmark's random records, trajectories and world-model data
+/// (the world model trained once on them).
+fn bench_parts(cfg: &Config) -> Parts {
     let t = &cfg.task;
     let (od, gd, ad) = (t.obs_dim, t.goal_dim, t.action_dim);
     let mut init = Rng::stream(11, "bench.agent.init");
     let mut data = Rng::stream(11, "bench.agent.data");
-    let mut rng = Rng::stream(11, "bench.agent.run");
 
-    let mut controller = Controller::new(&cfg, &mut init.fork("controller"));
-    let mut manager = Manager::new(&cfg, &mut init.fork("manager"));
-    let z = PartSizes::of(&cfg);
-    let mut cm = z.cost_model(&cfg, &mut init.fork("cost_model"));
-    let mut wm = z.world_model(&cfg, &mut init.fork("world_model"));
+    let mut controller = Controller::new(cfg, &mut init.fork("controller"));
+    let mut manager = Manager::new(cfg, &mut init.fork("manager"));
+    let z = PartSizes::of(cfg);
+    let mut cm = z.cost_model(cfg, &mut init.fork("cost_model"));
+    let mut wm = z.world_model(cfg, &mut init.fork("world_model"));
     // The manager's adjacency term only runs the A-net: it needs no trained cells.
-    let mut adj = z.adjacency(&cfg, &mut init.fork("adjacency"));
+    let adj = z.adjacency(cfg, &mut init.fork("adjacency"));
 
     let (mut s, mut s2, mut a) = (vec![0.0f32; od], vec![0.0f32; od], vec![0.0f32; ad]);
     let (mut ag, mut ag2, mut g, mut sg) = (vec![0.0; gd], vec![0.0; gd], vec![0.0; gd], vec![0.0; gd]);
@@ -207,6 +212,24 @@ pub fn agent_timings_with(clock: Clock) -> AgentTimings {
         let _ = wm.add(&s, &a, &s2);
     }
     let _ = wm.train(&mut data.fork("split"), &mut data.fork("shuffle"));
+    Parts { controller, manager, cm, wm, adj, data }
+}
+
+/// Runs every part on the wall clock and returns the timings.
+pub fn agent_timings() -> AgentTimings {
+    agent_timings_with(wall_clock)
+}
+
+/// Runs every part on `clock` and returns the timings (the world-model minibatch is always
+/// timed on the wall clock by [`bench_minibatch`]).
+pub fn agent_timings_with(clock: Clock) -> AgentTimings {
+    let cfg = bench_config();
+    let t = &cfg.task;
+    let (od, gd, ad) = (t.obs_dim, t.goal_dim, t.action_dim);
+    let Parts { mut controller, mut manager, mut cm, mut wm, mut adj, mut data } = bench_parts(&cfg);
+    let mut rng = Rng::stream(11, "bench.agent.run");
+    let (mut s, mut a) = (vec![0.0f32; od], vec![0.0f32; ad]);
+    let (mut ag, mut g, mut sg) = (vec![0.0; gd], vec![0.0; gd], vec![0.0; gd]);
     // Batch-1 act: manager proposal + controller action.
     fill(&mut data, &mut s, -5.0, 5.0);
     fill(&mut data, &mut g, -10.0, 10.0);
@@ -338,4 +361,39 @@ pub fn format_agent_bench(t: &AgentTimings) -> String {
     row(&mut s, "manager update (batch 128)", t.manager, "24", "");
     row(&mut s, "update mix: critic + actor(H = 10) + cost model + 0.1 × manager", t.mix, "224", "≤ 25");
     s
+}
+
+/// Milliseconds per imagined rollout (H = 10, forward and backward) of 128 rows: on one
+/// thread, split over a pool of two as the agent splits it, and as two rollouts of 64 rows
+/// each on a thread of its own at once (each with its own networks: the bound of a rollout
+/// split by rows, without the weight-gradient sum).
+pub fn rollout_rows_probe(reps: usize) -> (f64, f64, f64, f64) {
+    let time = |c: &mut Controller, cm: &mut CostModel, wm: &mut WorldModel| {
+        let mut r = Rng::stream(5, "probe");
+        let _ = c.imagined_safety_alone(&mut r, wm, cm, BENCH_HORIZON);
+        let t = Instant::now();
+        for _ in 0..reps {
+            black_box(c.imagined_safety_alone(&mut r, wm, cm, BENCH_HORIZON));
+        }
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    };
+    let parts = |batch: usize| {
+        let mut cfg = bench_config();
+        cfg.controller.td3.batch = batch;
+        let p = bench_parts(&cfg);
+        (p.controller, p.cm, p.wm)
+    };
+    let (mut c, mut cm, mut wm) = parts(128);
+    let one = time(&mut c, &mut cm, &mut wm);
+    let pool = crate::math::pool::Pool::new(2).expect("a pool of two");
+    let split = pool.enter(|| time(&mut c, &mut cm, &mut wm));
+    let (mut c1, mut cm1, mut wm1) = parts(64);
+    let (mut c2, mut cm2, mut wm2) = parts(64);
+    let half = time(&mut c1, &mut cm1, &mut wm1);
+    let both = std::thread::scope(|sc| {
+        let h = sc.spawn(|| time(&mut c2, &mut cm2, &mut wm2));
+        let mine = time(&mut c1, &mut cm1, &mut wm1);
+        mine.max(h.join().expect("the second thread"))
+    });
+    (one, split, half, both)
 }
